@@ -1,0 +1,1 @@
+"""Baseline controllers of the paper: disturbance observer, Reference and DOBC."""

@@ -1,0 +1,113 @@
+"""Physical parameters of the UAV-payload system (paper, Section 4)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["UAVParams"]
+
+
+@dataclass(frozen=True)
+class UAVParams:
+    """Physical parameters in SI units; defaults are the paper's values (Section 4).
+
+    Attributes:
+        m: UAV mass [kg].
+        I_xx: UAV principal moment of inertia about the body i axis [kg m^2].
+        I_yy: UAV principal moment of inertia about the body j axis [kg m^2].
+        I_zz: UAV principal moment of inertia about the body k axis [kg m^2].
+        g: gravitational acceleration, along +k (k points down) [m/s^2].
+        m_p: payload mass [kg].
+        l: length of the massless rigid rod from the UAV centre of mass to the payload [m].
+        C_d_v: quadratic drag coefficient of the UAV, force = C_d |v_rel| v_rel [kg/m] (Eq. 31).
+        C_d_p: quadratic drag coefficient of the payload [kg/m] (Eq. 31).
+        wind: constant wind velocity in the inertial frame (i, j, k) [m/s].
+    """
+
+    m: float = 2.0
+    I_xx: float = 0.04
+    I_yy: float = 0.04
+    I_zz: float = 0.03
+    g: float = 9.81
+    m_p: float = 0.4
+    l: float = 2.0
+    C_d_v: float = 0.1875
+    C_d_p: float = 0.0122
+    wind: tuple[float, float, float] = field(default=(2.0, 1.0, 0.0))
+
+    _POSITIVE = ("m", "I_xx", "I_yy", "I_zz", "m_p", "l")
+    _NON_NEGATIVE = ("g", "C_d_v", "C_d_p")
+
+    def __post_init__(self) -> None:
+        for name in self._POSITIVE + self._NON_NEGATIVE:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
+                raise ValueError(f"UAVParams.{name} must be a real number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ValueError(f"UAVParams.{name} must be finite, got {value!r}")
+            if name in self._POSITIVE and value <= 0.0:
+                raise ValueError(f"UAVParams.{name} must be > 0, got {value!r}")
+            if name in self._NON_NEGATIVE and value < 0.0:
+                raise ValueError(f"UAVParams.{name} must be >= 0, got {value!r}")
+            object.__setattr__(self, name, value)
+        # The rotational block of M(q) is W^T J W; J must be a physical inertia tensor.
+        if (
+            self.I_xx + self.I_yy < self.I_zz
+            or self.I_yy + self.I_zz < self.I_xx
+            or self.I_xx + self.I_zz < self.I_yy
+        ):
+            raise ValueError(
+                "UAVParams inertias violate the triangle inequality of a rigid body: "
+                f"I_xx={self.I_xx}, I_yy={self.I_yy}, I_zz={self.I_zz}"
+            )
+        try:
+            wind = tuple(float(w) for w in self.wind)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"UAVParams.wind must be three real numbers, got {self.wind!r}"
+            ) from exc
+        if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
+            raise ValueError(f"UAVParams.wind must be three finite numbers, got {self.wind!r}")
+        object.__setattr__(self, "wind", wind)
+
+    @property
+    def total_mass(self) -> float:
+        """m + m_p [kg]."""
+        return self.m + self.m_p
+
+    @property
+    def hover_thrust(self) -> float:
+        """U1 at hover, -(m + m_p) g [N] (negative: thrust points along -k, up)."""
+        return -(self.m + self.m_p) * self.g
+
+    def replace(self, **changes) -> UAVParams:
+        """Return a copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_array(self) -> np.ndarray:
+        """Scalar parameters packed for compiled kernels: (m, I_xx, I_yy, I_zz, g, m_p, l, C_d_v, C_d_p)."""
+        return np.array(
+            [
+                self.m,
+                self.I_xx,
+                self.I_yy,
+                self.I_zz,
+                self.g,
+                self.m_p,
+                self.l,
+                self.C_d_v,
+                self.C_d_p,
+            ],
+            dtype=np.float64,
+        )
+
+    def to_dict(self) -> dict:
+        """Plain dict for JSON."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
