@@ -1,5 +1,26 @@
-"""Wind: drag forces (Eq. 31) and wind-field scenarios."""
+"""Wind: drag forces (Eq. 31, sign corrected) and wind-field scenarios."""
 
 from .drag import disturbance_forces, drag_force
+from .models import (
+    WIND_PRESETS,
+    ConstantWind,
+    DiscreteGust,
+    DrydenTurbulence,
+    RandomConstantWind,
+    SumWind,
+    WindModel,
+    make_wind,
+)
 
-__all__ = ["disturbance_forces", "drag_force"]
+__all__ = [
+    "WIND_PRESETS",
+    "ConstantWind",
+    "DiscreteGust",
+    "DrydenTurbulence",
+    "RandomConstantWind",
+    "SumWind",
+    "WindModel",
+    "disturbance_forces",
+    "drag_force",
+    "make_wind",
+]

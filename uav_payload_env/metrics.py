@@ -1,0 +1,301 @@
+"""Tracking-performance metrics IAE, ISE and ITAE (paper Eqs. 33-35), batch and streaming.
+
+For a tracking error e(t) = r_d(t) - r(t) sampled at times t_0 < t_1 < ... < t_{n-1}:
+
+    IAE  = int ||e|| dt                (Eq. 33)
+    ISE  = int e^T e dt                (Eq. 34)
+    ITAE = int (t - t_0) ||e|| dt      (Eq. 35)
+    RMSE = sqrt(ISE / (t_{n-1} - t_0))
+    max_error = max_i ||e(t_i)||
+
+each integral over [t_0, t_{n-1}] by the trapezoidal rule on the samples. The paper integrates
+from 0 to t_f; ITAE here weights by the time since the start of the record, t - t_0, so a record
+that starts at t_0 != 0 (an episode clock that does not start at zero) is scored the same as the
+same errors recorded from t = 0. A 1-D e holds scalar errors (||e|| = |e|); a 2-D e has one row
+per time sample and ||.|| is the Euclidean norm of a row.
+
+The batch functions take whole arrays; ``MetricAccumulator`` takes one sample at a time, as an
+environment wrapper sees them, and returns the same values to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "METRIC_NAMES",
+    "MetricAccumulator",
+    "iae",
+    "ise",
+    "itae",
+    "max_error",
+    "rmse",
+    "tracking_metrics",
+]
+
+METRIC_NAMES = ("iae", "ise", "itae", "rmse", "max_error")
+
+
+def _error_norms(e: Any, n: int | None = None) -> np.ndarray:
+    """Norm of each error sample, shape (n,); validates e as shape (n,) or (n, k), finite."""
+    errors = np.asarray(e, dtype=float)
+    if errors.ndim not in (1, 2):
+        raise ValueError(f"e must have shape (n,) or (n, k), got {errors.shape}")
+    if n is not None and errors.shape[0] != n:
+        raise ValueError(f"e must have one row per time sample ({n}), got shape {errors.shape}")
+    if errors.shape[0] < 1 or errors.size == 0:
+        raise ValueError(f"e must not be empty, got shape {errors.shape}")
+    if not np.all(np.isfinite(errors)):
+        raise ValueError("e must be finite")
+    return np.abs(errors) if errors.ndim == 1 else np.linalg.norm(errors, axis=1)
+
+
+def _validate(t: Any, e: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Times, shape (n,), and error norms, shape (n,), after validating both."""
+    times = np.asarray(t, dtype=float)
+    if times.ndim != 1 or times.size < 2:
+        raise ValueError(f"t must have shape (n,) with n >= 2, got {times.shape}")
+    if not np.all(np.isfinite(times)):
+        raise ValueError("t must be finite")
+    if not np.all(np.diff(times) > 0.0):
+        raise ValueError("t must be strictly increasing")
+    return times, _error_norms(e, times.size)
+
+
+def _iae(times: np.ndarray, norms: np.ndarray) -> float:
+    return float(np.trapezoid(norms, times))  # Eq. 33
+
+
+def _ise(times: np.ndarray, norms: np.ndarray) -> float:
+    return float(np.trapezoid(norms**2, times))  # Eq. 34
+
+
+def _itae(times: np.ndarray, norms: np.ndarray) -> float:
+    return float(np.trapezoid((times - times[0]) * norms, times))  # Eq. 35, time from t_0
+
+
+def iae(t: Any, e: Any) -> float:
+    """Integral of absolute error, int ||e|| dt (Eq. 33), trapezoidal rule.
+
+    Args:
+        t: sample times, shape (n,), n >= 2, strictly increasing [s].
+        e: errors, shape (n,) (scalar errors) or (n, k) (one row per sample) [m].
+
+    Returns:
+        IAE [m s].
+
+    Raises:
+        ValueError: if t or e has the wrong shape or non-finite values, or t is not increasing.
+    """
+    return _iae(*_validate(t, e))
+
+
+def ise(t: Any, e: Any) -> float:
+    """Integral of squared error, int e^T e dt (Eq. 34), trapezoidal rule.
+
+    Args:
+        t: sample times, shape (n,), n >= 2, strictly increasing [s].
+        e: errors, shape (n,) or (n, k) [m].
+
+    Returns:
+        ISE [m^2 s].
+
+    Raises:
+        ValueError: if t or e has the wrong shape or non-finite values, or t is not increasing.
+    """
+    return _ise(*_validate(t, e))
+
+
+def itae(t: Any, e: Any) -> float:
+    """Integral of time-weighted absolute error, int (t - t_0) ||e|| dt (Eq. 35), trapezoidal rule.
+
+    Time is measured from the first sample t_0 (the paper's records start at t = 0).
+
+    Args:
+        t: sample times, shape (n,), n >= 2, strictly increasing [s].
+        e: errors, shape (n,) or (n, k) [m].
+
+    Returns:
+        ITAE [m s^2].
+
+    Raises:
+        ValueError: if t or e has the wrong shape or non-finite values, or t is not increasing.
+    """
+    return _itae(*_validate(t, e))
+
+
+def rmse(t: Any, e: Any) -> float:
+    """Time-weighted root-mean-square error, sqrt(ISE / (t_{n-1} - t_0)).
+
+    Args:
+        t: sample times, shape (n,), n >= 2, strictly increasing [s].
+        e: errors, shape (n,) or (n, k) [m].
+
+    Returns:
+        RMSE [m].
+
+    Raises:
+        ValueError: if t or e has the wrong shape or non-finite values, or t is not increasing.
+    """
+    times, norms = _validate(t, e)
+    return math.sqrt(_ise(times, norms) / (times[-1] - times[0]))
+
+
+def max_error(e: Any) -> float:
+    """Largest error norm over the samples, max_i ||e_i||.
+
+    Args:
+        e: errors, shape (n,) or (n, k), n >= 1 [m].
+
+    Returns:
+        Maximum error [m].
+
+    Raises:
+        ValueError: if e is empty, has the wrong shape or non-finite values.
+    """
+    return float(np.max(_error_norms(e)))
+
+
+def tracking_metrics(t: Any, e: Any) -> dict[str, float]:
+    """All metrics of one record, keyed by ``METRIC_NAMES``.
+
+    Args:
+        t: sample times, shape (n,), n >= 2, strictly increasing [s].
+        e: errors, shape (n,) or (n, k) [m].
+
+    Returns:
+        ``{"iae", "ise", "itae", "rmse", "max_error"}`` as floats, units as in the functions.
+
+    Raises:
+        ValueError: if t or e has the wrong shape or non-finite values, or t is not increasing.
+    """
+    times, norms = _validate(t, e)
+    squared = _ise(times, norms)
+    return {
+        "iae": _iae(times, norms),
+        "ise": squared,
+        "itae": _itae(times, norms),
+        "rmse": math.sqrt(squared / (times[-1] - times[0])),
+        "max_error": float(np.max(norms)),
+    }
+
+
+class _CompensatedSum:
+    """Running sum with Neumaier compensation, so a long episode does not accumulate round-off."""
+
+    def __init__(self) -> None:
+        self._total = 0.0
+        self._compensation = 0.0
+
+    def add(self, value: float) -> None:
+        total = self._total + value
+        # The low-order bits lost in this addition, recovered exactly (Neumaier 1974).
+        if abs(self._total) >= abs(value):
+            self._compensation += (self._total - total) + value
+        else:
+            self._compensation += (value - total) + self._total
+        self._total = total
+
+    @property
+    def value(self) -> float:
+        return self._total + self._compensation
+
+
+class MetricAccumulator:
+    """Streaming IAE, ISE, ITAE, RMSE and maximum error, one sample at a time.
+
+    Each ``update`` adds the trapezoid between the previous sample and the new one, so after
+    samples (t_0, e_0), ..., (t_{n-1}, e_{n-1}) ``result()`` equals
+    ``tracking_metrics(t, e)`` on the same arrays to round-off. ITAE weights by t - t_0 with t_0
+    the first sample since ``reset``. Pure numpy; an environment wrapper calls ``reset`` at the
+    start of an episode, ``update`` every step and ``result`` at its end.
+
+    Example:
+        >>> acc = MetricAccumulator()
+        >>> for t, e in [(0.0, (3.0, 4.0, 0.0)), (2.0, (3.0, 4.0, 0.0))]:
+        ...     acc.update(t, e)
+        >>> acc.result()["iae"]
+        10.0
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all samples."""
+        self._n_samples = 0
+        self._error_shape: tuple[int, ...] | None = None
+        self._t0 = 0.0
+        self._last_t = 0.0
+        self._last_norm = 0.0
+        self._max_norm = 0.0
+        self._iae = _CompensatedSum()
+        self._ise = _CompensatedSum()
+        self._itae = _CompensatedSum()
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples since the last ``reset``."""
+        return self._n_samples
+
+    def update(self, t: float, e: Any) -> None:
+        """Add one sample.
+
+        Args:
+            t: sample time, greater than the previous one [s].
+            e: error, a scalar or shape (k,), the same shape for every sample [m].
+
+        Raises:
+            ValueError: if t is not finite or not after the previous sample, or e is not finite,
+                not a scalar or a vector, or changes shape.
+        """
+        time = float(t)
+        if not math.isfinite(time):
+            raise ValueError(f"t must be finite, got {t!r}")
+        error = np.asarray(e, dtype=float)
+        if error.ndim > 1:
+            raise ValueError(f"e must be a scalar or have shape (k,), got {error.shape}")
+        if not np.all(np.isfinite(error)):
+            raise ValueError("e must be finite")
+        norm = float(np.abs(error)) if error.ndim == 0 else float(np.linalg.norm(error))
+        if self._n_samples == 0:
+            self._error_shape = error.shape
+            self._t0 = time
+        else:
+            if error.shape != self._error_shape:
+                raise ValueError(
+                    f"e must keep the shape of the first sample {self._error_shape}, "
+                    f"got {error.shape}"
+                )
+            if not time > self._last_t:
+                raise ValueError(f"t must be strictly increasing, got {time} after {self._last_t}")
+            dt = time - self._last_t
+            # Same arithmetic as numpy.trapezoid: d * (y[i + 1] + y[i]) / 2.
+            self._iae.add(dt * (norm + self._last_norm) / 2.0)  # Eq. 33
+            self._ise.add(dt * (norm**2 + self._last_norm**2) / 2.0)  # Eq. 34
+            weighted = (time - self._t0) * norm
+            self._itae.add(dt * (weighted + (self._last_t - self._t0) * self._last_norm) / 2.0)
+        self._n_samples += 1
+        self._last_t = time
+        self._last_norm = norm
+        self._max_norm = max(self._max_norm, norm)
+
+    def result(self) -> dict[str, float]:
+        """The metrics of the samples so far, keyed by ``METRIC_NAMES`` (see ``tracking_metrics``).
+
+        Raises:
+            ValueError: with fewer than 2 samples, as the batch functions.
+        """
+        if self._n_samples < 2:
+            raise ValueError(f"need at least 2 samples, got {self._n_samples}")
+        squared = self._ise.value
+        return {
+            "iae": self._iae.value,
+            "ise": squared,
+            "itae": self._itae.value,
+            "rmse": math.sqrt(squared / (self._last_t - self._t0)),
+            "max_error": self._max_norm,
+        }

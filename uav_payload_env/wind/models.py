@@ -1,0 +1,797 @@
+"""Wind-field scenarios: constant, random constant, discrete 1-cosine gusts, Dryden turbulence.
+
+Every model follows the :class:`WindModel` protocol (a wind is ``t, positions -> velocity``):
+``reset(rng, dt)`` starts an episode and draws every random quantity from ``rng`` only,
+``sample(t, positions)`` is called once per simulation step at ``t = 0, dt, 2 dt, ...`` and
+``to_dict()`` describes the model for run records; ``make_wind(model.to_dict())`` rebuilds it.
+
+Frame: inertial (i, j, k) with k pointing DOWN, so an updraft has a negative k component.
+Headings are measured from +i toward +j. All quantities are SI (m, s, m/s) unless a name says
+otherwise (``_deg``, ``_ft``).
+
+The fields are spatially uniform: every point receives the same velocity. The smallest turbulence
+scale length used here (L_w, about the altitude, metres to hundreds of metres) is much longer than
+the UAV-to-payload distance, so the spatial gradient across the vehicle is neglected.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import scipy.linalg
+
+__all__ = [
+    "KNOT",
+    "WIND_PRESETS",
+    "ConstantWind",
+    "DiscreteGust",
+    "DrydenTurbulence",
+    "RandomConstantWind",
+    "SumWind",
+    "WindModel",
+    "dryden_state_space",
+    "low_altitude_turbulence",
+    "make_wind",
+    "van_loan_discretize",
+]
+
+KNOT = 1852.0 / 3600.0  # m/s per knot (exact)
+FOOT = 0.3048  # m per foot (exact)
+
+# MIL-HDBK-1797 low-altitude model is stated for 10 ft <= h <= 1000 ft.
+_LOW_ALTITUDE_MIN_FT = 10.0
+_LOW_ALTITUDE_MAX_FT = 1000.0
+
+# White-noise intensity driving the forming filters: with E[n(t) n(t')] = pi delta(t - t') the
+# output variance is (1 / 2 pi) * int_{-inf}^{inf} |H|^2 pi d omega = int_0^inf |H|^2 d omega
+# = sigma^2 under the MIL-F-8785C one-sided PSD convention Phi(omega) = |H(j omega)|^2.
+_NOISE_INTENSITY = math.pi
+
+
+@runtime_checkable
+class WindModel(Protocol):
+    """Interface of every wind model (structural: any object with these methods is one)."""
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Start a new episode.
+
+        Draws all per-episode random parameters from ``rng`` (never the global ``np.random``),
+        initialises filter states (turbulence starts in its stationary distribution) and
+        remembers ``dt``.
+
+        Args:
+            rng: the episode's random generator.
+            dt: fixed time between consecutive ``sample`` calls [s].
+        """
+        ...
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """Wind velocity at time ``t`` at each point.
+
+        Called once per simulation step at ``t = 0, dt, 2 dt, ...`` in order after ``reset``;
+        stochastic models advance their state by exactly one step of ``dt`` per call.
+
+        Args:
+            t: time since the start of the episode [s].
+            positions: inertial positions of the points, shape (n, 3) [m].
+
+        Returns:
+            Inertial wind velocity at each point, shape (n, 3) [m/s].
+        """
+        ...
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable description (``type`` plus constructor parameters)."""
+        ...
+
+
+# ---------------------------------------------------------------------------------------------
+# Argument validation
+# ---------------------------------------------------------------------------------------------
+
+
+def _finite_float(name: str, value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+def _nonnegative(name: str, value: Any) -> float:
+    number = _finite_float(name, value)
+    if number < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return number
+
+
+def _positive(name: str, value: Any) -> float:
+    number = _finite_float(name, value)
+    if number <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return number
+
+
+def _vector3(name: str, value: Any) -> np.ndarray:
+    try:
+        vector = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of 3 real numbers, got {value!r}") from None
+    if vector.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {value!r}")
+    if not np.all(np.isfinite(vector)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return vector
+
+
+def _interval(name: str, value: Any, minimum: float | None = None) -> tuple[float, float]:
+    """A closed interval (low, high); a single number means the fixed value (x, x)."""
+    if isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, str):
+        if len(value) != 2:
+            raise ValueError(f"{name} must be a number or a (low, high) pair, got {value!r}")
+        low = _finite_float(name, value[0])
+        high = _finite_float(name, value[1])
+    else:
+        low = high = _finite_float(name, value)
+    if low > high:
+        raise ValueError(f"{name} must satisfy low <= high, got {value!r}")
+    if minimum is not None and low < minimum:
+        raise ValueError(f"{name} must lie in [{minimum}, inf), got {value!r}")
+    return low, high
+
+
+def _check_dt(dt: Any) -> float:
+    return _positive("dt", dt)
+
+
+def _num_points(positions: np.ndarray) -> int:
+    shape = np.shape(positions)
+    if len(shape) != 2 or shape[1] != 3:
+        raise ValueError(f"positions must have shape (n, 3), got shape {shape}")
+    return shape[0]
+
+
+def _uniform_field(velocity: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The same velocity (3,) at each of the points, as a fresh (n, 3) array."""
+    return np.tile(velocity, (_num_points(positions), 1))
+
+
+def _horizontal_unit(heading_deg: float) -> np.ndarray:
+    """Unit vector in the i-j plane at ``heading_deg`` from +i toward +j, shape (3,)."""
+    heading = math.radians(heading_deg)
+    return np.array([math.cos(heading), math.sin(heading), 0.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# Constant and random constant wind
+# ---------------------------------------------------------------------------------------------
+
+
+class ConstantWind:
+    """Uniform, steady wind, the paper's Section 4 scenario by default.
+
+    Args:
+        velocity: inertial wind velocity (i, j, k), k down, shape (3,) [m/s].
+    """
+
+    def __init__(self, velocity: Sequence[float] = (2.0, 1.0, 0.0)) -> None:
+        self.velocity = _vector3("velocity", velocity)
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Nothing is random; only ``dt`` is validated. See :meth:`WindModel.reset`."""
+        self.dt = _check_dt(dt)
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """``velocity`` at every point, shape (n, 3) [m/s]."""
+        return _uniform_field(self.velocity, positions)
+
+    def to_dict(self) -> dict:
+        return {"type": "constant", "velocity": self.velocity.tolist()}
+
+
+class RandomConstantWind:
+    """Steady uniform wind whose speed, heading and vertical part are drawn once per episode.
+
+    Per episode, in this order: horizontal speed ~ U(speed_range), heading ~ U(direction_range_deg)
+    (from +i toward +j), vertical component ~ U(vertical_range) (k down, so negative is an
+    updraft). The wind is ``speed * (cos h, sin h, 0) + (0, 0, vertical)``. Each range is a
+    ``(low, high)`` pair or a single number for a fixed value.
+
+    Args:
+        speed_range: horizontal speed range [m/s], low >= 0.
+        direction_range_deg: heading range [deg].
+        vertical_range: vertical (k) component range [m/s].
+
+    Attributes:
+        velocity: this episode's wind, shape (3,) [m/s]; set by ``reset``.
+    """
+
+    def __init__(
+        self,
+        speed_range: Sequence[float] | float = (0.0, 8.0),
+        direction_range_deg: Sequence[float] | float = (0.0, 360.0),
+        vertical_range: Sequence[float] | float = (0.0, 0.0),
+    ) -> None:
+        self.speed_range = _interval("speed_range", speed_range, minimum=0.0)
+        self.direction_range_deg = _interval("direction_range_deg", direction_range_deg)
+        self.vertical_range = _interval("vertical_range", vertical_range)
+        self.velocity: np.ndarray | None = None
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Draw this episode's wind from ``rng``. See :meth:`WindModel.reset`."""
+        self.dt = _check_dt(dt)
+        speed = rng.uniform(*self.speed_range)
+        heading_deg = rng.uniform(*self.direction_range_deg)
+        vertical = rng.uniform(*self.vertical_range)
+        self.velocity = speed * _horizontal_unit(heading_deg)
+        self.velocity[2] = vertical
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """This episode's wind at every point, shape (n, 3) [m/s]."""
+        if self.velocity is None:
+            raise RuntimeError("RandomConstantWind.sample called before reset")
+        return _uniform_field(self.velocity, positions)
+
+    def to_dict(self) -> dict:
+        return {
+            "type": "random_constant",
+            "speed_range": list(self.speed_range),
+            "direction_range_deg": list(self.direction_range_deg),
+            "vertical_range": list(self.vertical_range),
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# Discrete gusts
+# ---------------------------------------------------------------------------------------------
+
+
+class DiscreteGust:
+    """Horizontal "1 - cosine" discrete gusts (MIL-F-8785C), uniform in space.
+
+    Gust g has amplitude V_m [m/s], horizontal heading h (from +i toward +j), onset t0 [s] and
+    duration T [s]; its velocity is ``v_g(t) (cos h, sin h, 0)`` with
+
+        v_g(t) = V_m / 2 * (1 - cos(2 pi (t - t0) / T))   for t0 <= t <= t0 + T,
+        v_g(t) = 0                                          otherwise,
+
+    which rises from zero to V_m at t0 + T/2 and returns to zero, with a continuous first
+    derivative (zero at both ends). The wind is the sum over the gusts (they may overlap).
+
+    MIL-F-8785C gives the gust as a function of distance: it ramps to V_m over the gust length
+    d_m and is crossed at the airspeed V. The profile here is that ramp mirrored at its peak, so
+    a gust of length d_m convected past the vehicle at speed V lasts T = 2 d_m / V. A hovering
+    vehicle has no airspeed of its own, so the gust is parameterised directly by its duration T.
+
+    Per episode and per gust, in this order: V_m ~ U(amplitude_range), heading ~
+    U(direction_range_deg), t0 ~ U(onset_range), T ~ U(duration_range). A range may be a single
+    number for a fixed value.
+
+    Args:
+        amplitude_range: peak speed range V_m [m/s], low >= 0.
+        onset_range: onset time range t0 [s], low >= 0.
+        duration_range: duration range T [s], low > 0.
+        direction_range_deg: heading range [deg].
+        n_gusts: number of gusts per episode, >= 1.
+
+    Attributes:
+        amplitudes, headings_deg, onsets, durations: this episode's gusts, each shape (n_gusts,)
+            [m/s, deg, s, s]; set by ``reset``.
+    """
+
+    def __init__(
+        self,
+        amplitude_range: Sequence[float] | float = (3.0, 6.0),
+        onset_range: Sequence[float] | float = (2.0, 12.0),
+        duration_range: Sequence[float] | float = (0.5, 2.0),
+        direction_range_deg: Sequence[float] | float = (0.0, 360.0),
+        n_gusts: int = 1,
+    ) -> None:
+        self.amplitude_range = _interval("amplitude_range", amplitude_range, minimum=0.0)
+        self.onset_range = _interval("onset_range", onset_range, minimum=0.0)
+        self.duration_range = _interval("duration_range", duration_range, minimum=0.0)
+        if self.duration_range[0] <= 0.0:
+            raise ValueError(f"duration_range must be > 0, got {duration_range!r}")
+        self.direction_range_deg = _interval("direction_range_deg", direction_range_deg)
+        if isinstance(n_gusts, bool) or not isinstance(n_gusts, (int, np.integer)) or n_gusts < 1:
+            raise ValueError(f"n_gusts must be an integer >= 1, got {n_gusts!r}")
+        self.n_gusts = int(n_gusts)
+        self.amplitudes: np.ndarray | None = None
+        self.headings_deg: np.ndarray | None = None
+        self.onsets: np.ndarray | None = None
+        self.durations: np.ndarray | None = None
+        self._directions = np.zeros((self.n_gusts, 3))
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Draw this episode's gusts from ``rng``. See :meth:`WindModel.reset`."""
+        self.dt = _check_dt(dt)
+        draws = np.array(
+            [
+                [
+                    rng.uniform(*self.amplitude_range),
+                    rng.uniform(*self.direction_range_deg),
+                    rng.uniform(*self.onset_range),
+                    rng.uniform(*self.duration_range),
+                ]
+                for _ in range(self.n_gusts)
+            ]
+        )
+        self.amplitudes, self.headings_deg, self.onsets, self.durations = draws.T.copy()
+        self._directions = np.array([_horizontal_unit(h) for h in self.headings_deg])
+
+    def gust_speeds(self, t: float) -> np.ndarray:
+        """Speed v_g(t) of each gust at time ``t``, shape (n_gusts,) [m/s]."""
+        if self.amplitudes is None:
+            raise RuntimeError("DiscreteGust used before reset")
+        phase = (t - self.onsets) / self.durations
+        active = (phase >= 0.0) & (phase <= 1.0)
+        return np.where(active, 0.5 * self.amplitudes * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """Sum of the gusts at time ``t`` at every point, shape (n, 3) [m/s]."""
+        return _uniform_field(self.gust_speeds(t) @ self._directions, positions)
+
+    def to_dict(self) -> dict:
+        return {
+            "type": "discrete_gust",
+            "amplitude_range": list(self.amplitude_range),
+            "onset_range": list(self.onset_range),
+            "duration_range": list(self.duration_range),
+            "direction_range_deg": list(self.direction_range_deg),
+            "n_gusts": self.n_gusts,
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# Dryden turbulence
+# ---------------------------------------------------------------------------------------------
+
+
+def low_altitude_turbulence(
+    altitude_m: float, wind_speed_20ft: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dryden intensities and scale lengths of the MIL-HDBK-1797 low-altitude model.
+
+    With h in feet (10 ft <= h <= 1000 ft) and W_20 the wind speed at 20 ft:
+    L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2 [ft];
+    sigma_w = 0.1 W_20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4.
+    The intensities are linear in W_20, so they come out in the unit of W_20 (m/s here); the
+    lengths are converted from ft to m. Below 10 ft the model is evaluated at 10 ft (3.048 m).
+
+    Args:
+        altitude_m: height above ground, 0 < altitude_m <= 304.8 [m].
+        wind_speed_20ft: mean wind speed at 20 ft (6.1 m) above ground, >= 0 [m/s].
+
+    Returns:
+        ``(sigmas, scale_lengths)``: (sigma_u, sigma_v, sigma_w) [m/s] and (L_u, L_v, L_w) [m],
+        each shape (3,).
+    """
+    altitude_m = _positive("altitude_m", altitude_m)
+    wind_speed_20ft = _nonnegative("wind_speed_20ft", wind_speed_20ft)
+    h_ft = altitude_m / FOOT
+    if h_ft > _LOW_ALTITUDE_MAX_FT * (1.0 + 1e-12):
+        raise ValueError(
+            f"altitude_m must be <= {_LOW_ALTITUDE_MAX_FT * FOOT} m (1000 ft, the limit of the "
+            f"low-altitude model), got {altitude_m!r}"
+        )
+    h_ft = min(max(h_ft, _LOW_ALTITUDE_MIN_FT), _LOW_ALTITUDE_MAX_FT)
+    denominator = 0.177 + 0.000823 * h_ft
+    length_uv_ft = h_ft / denominator**1.2
+    sigma_w = 0.1 * wind_speed_20ft
+    sigma_uv = sigma_w / denominator**0.4
+    sigmas = np.array([sigma_uv, sigma_uv, sigma_w])
+    scale_lengths = FOOT * np.array([length_uv_ft, length_uv_ft, h_ft])
+    return sigmas, scale_lengths
+
+
+def dryden_state_space(
+    sigmas: Sequence[float], scale_lengths: Sequence[float], airspeed: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous state-space realisation (A, B, C) of the three Dryden forming filters.
+
+    MIL-F-8785C / MIL-HDBK-1797 filters, airspeed V, time constants tau = L / V:
+    H_u(s) = sigma_u sqrt(2 L_u / (pi V)) / (1 + tau_u s);
+    H_v(s) = sigma_v sqrt(L_v / (pi V)) (1 + sqrt(3) tau_v s) / (1 + tau_v s)^2; H_w like H_v.
+
+    State x (5,) = (x_u, x_v1, x_v2, x_w1, x_w2), all in m/s. The u filter is one lag with output
+    x_u. For v (and w alike) two equal lags in cascade, x_v1 = K_v / (1 + tau_v s) n_v and
+    x_v2 = x_v1 / (1 + tau_v s), combined as v = sqrt(3) x_v1 + (1 - sqrt(3)) x_v2, which equals
+    K_v (1 + sqrt(3) tau_v s) / (1 + tau_v s)^2 n_v. Every entry of A is of order 1 / tau, so
+    the realisation stays well scaled for short and long scale lengths (a companion form carries
+    1 / tau^2 next to 1). The system dx/dt = A x + B n, turbulence (u, v, w) = C x, is driven by
+    three independent white noises n of two-sided intensity pi (E[n(t) n(t')^T] = pi I
+    delta(t - t')), which gives each output the variance sigma^2.
+
+    Args:
+        sigmas: (sigma_u, sigma_v, sigma_w), each >= 0 [m/s].
+        scale_lengths: (L_u, L_v, L_w), each > 0 [m].
+        airspeed: reference airspeed V > 0 [m/s].
+
+    Returns:
+        ``(A, B, C)`` with shapes (5, 5) [1/s], (5, 3), (3, 5).
+    """
+    sigma_u, sigma_v, sigma_w = sigmas
+    length_u, length_v, length_w = scale_lengths
+    A = np.zeros((5, 5))
+    B = np.zeros((5, 3))
+    C = np.zeros((3, 5))
+    # u: H_u = K / (1 + tau s) = (K / tau) / (s + 1 / tau).
+    tau_u = length_u / airspeed
+    A[0, 0] = -1.0 / tau_u
+    B[0, 0] = sigma_u * math.sqrt(2.0 * length_u / (math.pi * airspeed)) / tau_u
+    C[0, 0] = 1.0
+    # v, w: two lags 1 / (1 + tau s) in cascade, output weights (sqrt(3), 1 - sqrt(3)).
+    for axis, (sigma, length) in enumerate(((sigma_v, length_v), (sigma_w, length_w)), start=1):
+        first = 2 * axis - 1
+        tau = length / airspeed
+        A[first, first] = -1.0 / tau
+        A[first + 1, first] = 1.0 / tau
+        A[first + 1, first + 1] = -1.0 / tau
+        B[first, axis] = sigma * math.sqrt(length / (math.pi * airspeed)) / tau
+        C[axis, first] = math.sqrt(3.0)
+        C[axis, first + 1] = 1.0 - math.sqrt(3.0)
+    return A, B, C
+
+
+def van_loan_discretize(
+    A: np.ndarray, noise_covariance: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation of dx/dt = A x + white noise of intensity Q_c (Van Loan 1978).
+
+    With h = dt / 2^m and F = expm([[-A, Q_c], [0, A^T]] h) = [[., F_12], [0, F_22]]:
+    Phi_h = F_22^T = e^{A h} and Q_h = Phi_h F_12 = int_0^h e^{A s} Q_c e^{A^T s} ds. The block
+    holds e^{-A h}, which grows like e^{h / tau}, and Q_h = Phi_h F_12 then cancels; so m is the
+    smallest count with |A h|_1 <= 1, and the step is doubled back m times exactly,
+    Phi_2h = Phi_h^2, Q_2h = Phi_h Q_h Phi_h^T + Q_h. The discrete process
+    x_{k+1} = Phi_d x_k + w_k, w_k ~ N(0, Q_d), then has exactly the sampled continuous
+    statistics.
+
+    Args:
+        A: continuous state matrix, shape (n, n) [1/s].
+        noise_covariance: continuous noise intensity Q_c = B W B^T, shape (n, n).
+        dt: step [s].
+
+    Returns:
+        ``(Phi_d, Q_d)``, each shape (n, n).
+    """
+    n = A.shape[0]
+    norm = np.linalg.norm(A, 1) * dt
+    doublings = max(0, math.ceil(math.log2(norm))) if norm > 1.0 else 0
+    h = dt / 2**doublings
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = -A
+    block[:n, n:] = noise_covariance
+    block[n:, n:] = A.T
+    F = scipy.linalg.expm(block * h)
+    Phi_d = F[n:, n:].T
+    Q_d = Phi_d @ F[:n, n:]
+    for _ in range(doublings):
+        Q_d = Phi_d @ Q_d @ Phi_d.T + Q_d
+        Phi_d = Phi_d @ Phi_d
+    return Phi_d, 0.5 * (Q_d + Q_d.T)
+
+
+def _psd_factor(covariance: np.ndarray) -> np.ndarray:
+    """G with G G^T = covariance, for a symmetric positive semi-definite matrix.
+
+    An eigen factor rather than Cholesky: the smallest eigenvalue of Q_d scales like dt^3 and can
+    round to a tiny negative number, which Cholesky rejects; here it is clipped to zero.
+    """
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)
+    return eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
+
+
+class DrydenTurbulence:
+    """Dryden turbulence (MIL-F-8785C / MIL-HDBK-1797), optionally about a mean wind.
+
+    Give either ``sigmas`` and ``scale_lengths`` explicitly, or ``altitude_m`` and
+    ``wind_speed_20ft`` for the low-altitude model (:func:`low_altitude_turbulence`).
+
+    The forming filters (:func:`dryden_state_space`) map distance to time through the frozen
+    turbulence hypothesis at the reference airspeed V. Near hover the vehicle's own speed is
+    negligible and the turbulence is convected past it by the mean wind, so by default
+    V = max(|mean_wind|, min_airspeed); ``airspeed`` overrides |mean_wind| (V = max(airspeed,
+    min_airspeed)). The floor keeps the time constants L / V finite when there is no mean wind.
+
+    The filters are discretised exactly (:func:`van_loan_discretize`), so the samples have
+    standard deviation sigma and the Dryden autocorrelation at any ``dt``; the state is drawn
+    from the stationary distribution at reset, so the process is stationary from t = 0. The
+    turbulence noise for an episode comes from a generator seeded from ``rng`` in ``reset``: the
+    turbulence depends only on the state of ``rng`` at reset, not on other draws during the
+    episode.
+
+    Turbulence axes: u along the horizontal direction of ``mean_wind`` (+i if it has none),
+    v horizontal and 90 degrees from u toward +j, w along +k (down). The returned wind is
+    ``mean_wind + axes @ C @ state`` at every point.
+
+    Args:
+        sigmas: (sigma_u, sigma_v, sigma_w) intensities, each >= 0 [m/s].
+        scale_lengths: (L_u, L_v, L_w), each > 0 [m].
+        altitude_m: height above ground for the low-altitude model [m].
+        wind_speed_20ft: W_20, mean wind speed at 20 ft for the low-altitude model [m/s].
+        airspeed: reference airspeed V before the floor, >= 0 [m/s]; default |mean_wind|.
+        min_airspeed: floor on V, > 0 [m/s].
+        mean_wind: mean inertial wind added to the turbulence, shape (3,) [m/s].
+
+    Attributes:
+        sigmas, scale_lengths: resolved (u, v, w) intensities [m/s] and lengths [m], shape (3,).
+        reference_airspeed: V [m/s].
+        A, B, C: continuous realisation, shapes (5, 5), (5, 3), (3, 5); C gives (u, v, w).
+        axes: columns are the inertial unit vectors of u, v, w, shape (3, 3).
+        output_matrix: ``axes @ C``, state to inertial turbulence, shape (3, 5).
+        Phi_d: state transition over dt, e^{A dt}, shape (5, 5); set by ``reset``.
+        Q_d: covariance of the discrete process noise, shape (5, 5); set by ``reset``.
+        noise_factor: G with G G^T = Q_d, shape (5, 5); set by ``reset``.
+        stationary_covariance: P = Phi_d P Phi_d^T + Q_d, shape (5, 5); set by ``reset``.
+        state: filter state x_k, shape (5,); the step is x_{k+1} = Phi_d x_k + G xi_k with
+            xi_k ~ N(0, I_5).
+    """
+
+    def __init__(
+        self,
+        sigmas: Sequence[float] | None = None,
+        scale_lengths: Sequence[float] | None = None,
+        *,
+        altitude_m: float | None = None,
+        wind_speed_20ft: float | None = None,
+        airspeed: float | None = None,
+        min_airspeed: float = 1.0,
+        mean_wind: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        explicit = sigmas is not None or scale_lengths is not None
+        low_altitude = altitude_m is not None or wind_speed_20ft is not None
+        if explicit == low_altitude:
+            raise ValueError(
+                "give either sigmas and scale_lengths, or altitude_m and wind_speed_20ft, got "
+                f"sigmas={sigmas!r}, scale_lengths={scale_lengths!r}, altitude_m={altitude_m!r}, "
+                f"wind_speed_20ft={wind_speed_20ft!r}"
+            )
+        if explicit:
+            if sigmas is None or scale_lengths is None:
+                raise ValueError(
+                    "sigmas and scale_lengths must be given together, got "
+                    f"sigmas={sigmas!r}, scale_lengths={scale_lengths!r}"
+                )
+            self.sigmas = _vector3("sigmas", sigmas)
+            if np.any(self.sigmas < 0.0):
+                raise ValueError(f"sigmas must be >= 0, got {sigmas!r}")
+            self.scale_lengths = _vector3("scale_lengths", scale_lengths)
+            if np.any(self.scale_lengths <= 0.0):
+                raise ValueError(f"scale_lengths must be > 0, got {scale_lengths!r}")
+        else:
+            if altitude_m is None or wind_speed_20ft is None:
+                raise ValueError(
+                    "altitude_m and wind_speed_20ft must be given together, got "
+                    f"altitude_m={altitude_m!r}, wind_speed_20ft={wind_speed_20ft!r}"
+                )
+            self.sigmas, self.scale_lengths = low_altitude_turbulence(altitude_m, wind_speed_20ft)
+        self._spec: dict[str, Any] = (
+            {"sigmas": self.sigmas.tolist(), "scale_lengths": self.scale_lengths.tolist()}
+            if explicit
+            else {"altitude_m": float(altitude_m), "wind_speed_20ft": float(wind_speed_20ft)}
+        )
+        self.airspeed = None if airspeed is None else _nonnegative("airspeed", airspeed)
+        self.min_airspeed = _positive("min_airspeed", min_airspeed)
+        self.mean_wind = _vector3("mean_wind", mean_wind)
+
+        convection_speed = (
+            float(np.linalg.norm(self.mean_wind)) if self.airspeed is None else self.airspeed
+        )
+        self.reference_airspeed = max(convection_speed, self.min_airspeed)
+        self.A, self.B, self.C = dryden_state_space(
+            self.sigmas, self.scale_lengths, self.reference_airspeed
+        )
+        horizontal = math.hypot(self.mean_wind[0], self.mean_wind[1])
+        u_axis = (
+            np.array([self.mean_wind[0] / horizontal, self.mean_wind[1] / horizontal, 0.0])
+            if horizontal > 0.0
+            else np.array([1.0, 0.0, 0.0])
+        )
+        v_axis = np.array([-u_axis[1], u_axis[0], 0.0])
+        self.axes = np.column_stack([u_axis, v_axis, [0.0, 0.0, 1.0]])
+        self.output_matrix = self.axes @ self.C
+        self.Phi_d: np.ndarray | None = None
+        self.Q_d: np.ndarray | None = None
+        self.noise_factor: np.ndarray | None = None
+        self.stationary_covariance: np.ndarray | None = None
+        self.state: np.ndarray | None = None
+        self._noise_rng: np.random.Generator | None = None
+        self._step = 0
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Discretise for ``dt`` and draw a stationary initial state. See WindModel.reset."""
+        self.dt = _check_dt(dt)
+        noise_covariance = self.B @ (_NOISE_INTENSITY * self.B.T)
+        self.Phi_d, self.Q_d = van_loan_discretize(self.A, noise_covariance, self.dt)
+        self.noise_factor = _psd_factor(self.Q_d)
+        P = scipy.linalg.solve_discrete_lyapunov(self.Phi_d, self.Q_d)
+        self.stationary_covariance = 0.5 * (P + P.T)
+        self._noise_rng = np.random.default_rng(rng.integers(0, 2**63))
+        self.state = _psd_factor(self.stationary_covariance) @ self._noise_rng.standard_normal(5)
+        self._step = 0
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """Wind at step k = t / dt at every point, then advance the state one step of dt.
+
+        Raises:
+            RuntimeError: before ``reset``.
+            ValueError: if ``t`` is not the next step time k dt (each call advances the
+                turbulence by dt, so a skipped or repeated call would desynchronise it).
+        """
+        if self.state is None:
+            raise RuntimeError("DrydenTurbulence.sample called before reset")
+        n_points = _num_points(positions)
+        expected_t = self._step * self.dt
+        if not math.isclose(t, expected_t, rel_tol=1e-9, abs_tol=1e-6 * self.dt):
+            raise ValueError(
+                f"t must be the next step time {expected_t!r} (call sample once per step of "
+                f"dt={self.dt!r} from t=0), got {t!r}"
+            )
+        wind = self.mean_wind + self.output_matrix @ self.state
+        self.state = self.Phi_d @ self.state + self.noise_factor @ self._noise_rng.standard_normal(
+            5
+        )
+        self._step += 1
+        return np.tile(wind, (n_points, 1))
+
+    def to_dict(self) -> dict:
+        """Constructor parameters, plus the resolved values under ``derived`` (for the record)."""
+        return {
+            "type": "dryden",
+            **self._spec,
+            "airspeed": self.airspeed,
+            "min_airspeed": self.min_airspeed,
+            "mean_wind": self.mean_wind.tolist(),
+            "derived": {
+                "sigmas": self.sigmas.tolist(),
+                "scale_lengths": self.scale_lengths.tolist(),
+                "reference_airspeed": self.reference_airspeed,
+            },
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# Sum and factory
+# ---------------------------------------------------------------------------------------------
+
+
+class SumWind:
+    """Sum of wind models: each is reset with the same ``rng`` in order, then sampled and added.
+
+    Args:
+        *models: one or more wind models.
+    """
+
+    def __init__(self, *models: WindModel) -> None:
+        if not models:
+            raise ValueError("models must contain at least one wind model, got none")
+        for model in models:
+            if not isinstance(model, WindModel):
+                raise ValueError(f"models must be wind models, got {model!r}")
+        self.models = tuple(models)
+
+    def reset(self, rng: np.random.Generator, dt: float) -> None:
+        """Reset each component with ``rng`` in order. See :meth:`WindModel.reset`."""
+        dt = _check_dt(dt)
+        for model in self.models:
+            model.reset(rng, dt)
+
+    def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """Sum of the components' samples, shape (n, 3) [m/s]."""
+        total = self.models[0].sample(t, positions)
+        for model in self.models[1:]:
+            total = total + model.sample(t, positions)
+        return total
+
+    def to_dict(self) -> dict:
+        return {"type": "sum", "components": [model.to_dict() for model in self.models]}
+
+
+# MIL-F-8785C turbulence categories by the wind speed at 20 ft: light 15 kt, moderate 30 kt.
+_LIGHT_W20 = 15.0 * KNOT  # 7.717 m/s
+_MODERATE_W20 = 30.0 * KNOT  # 15.433 m/s
+_PRESET_ALTITUDE_M = 10.0
+
+WIND_PRESETS: dict[str, dict] = {
+    "none": {"type": "constant", "velocity": [0.0, 0.0, 0.0]},
+    # Section 4 of the paper.
+    "paper": {"type": "constant", "velocity": [2.0, 1.0, 0.0]},
+    "random_constant": {
+        "type": "random_constant",
+        "speed_range": [0.0, 8.0],
+        "direction_range_deg": [0.0, 360.0],
+        "vertical_range": [0.0, 0.0],
+    },
+    "gusts": {
+        "type": "discrete_gust",
+        "amplitude_range": [3.0, 6.0],
+        "onset_range": [2.0, 12.0],
+        "duration_range": [0.5, 2.0],
+        "direction_range_deg": [0.0, 360.0],
+        "n_gusts": 1,
+    },
+    # Turbulence only (zero mean), convected past the hovering vehicle at V = W_20.
+    "dryden_light": {
+        "type": "dryden",
+        "altitude_m": _PRESET_ALTITUDE_M,
+        "wind_speed_20ft": _LIGHT_W20,
+        "airspeed": _LIGHT_W20,
+    },
+    "dryden_moderate": {
+        "type": "dryden",
+        "altitude_m": _PRESET_ALTITUDE_M,
+        "wind_speed_20ft": _MODERATE_W20,
+        "airspeed": _MODERATE_W20,
+    },
+    # The paper's wind plus the dryden_light fluctuation, u along the mean wind.
+    "paper_plus_dryden": {
+        "type": "dryden",
+        "altitude_m": _PRESET_ALTITUDE_M,
+        "wind_speed_20ft": _LIGHT_W20,
+        "airspeed": _LIGHT_W20,
+        "mean_wind": [2.0, 1.0, 0.0],
+    },
+}
+"""Named scenarios, name -> spec for :func:`make_wind`. Treat as read-only."""
+
+_WIND_TYPES = {
+    "constant": ConstantWind,
+    "random_constant": RandomConstantWind,
+    "discrete_gust": DiscreteGust,
+    "dryden": DrydenTurbulence,
+}
+
+
+def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
+    """Build a wind model from a model, a spec dict or a preset name.
+
+    Args:
+        spec: a :class:`WindModel` (returned as is); a preset name from ``WIND_PRESETS``; or a
+            dict ``{"type": name, **constructor_kwargs}`` with type one of "constant",
+            "random_constant", "discrete_gust", "dryden", or ``{"type": "sum", "components":
+            [spec, ...]}``. A ``derived`` key (written by ``to_dict`` for the record) is ignored,
+            so ``make_wind(model.to_dict())`` rebuilds the model.
+
+    Returns:
+        A new wind model (not yet reset).
+
+    Raises:
+        ValueError: unknown preset name or type (the message lists the available ones), or an
+            invalid parameter.
+    """
+    if isinstance(spec, str):
+        if spec not in WIND_PRESETS:
+            raise ValueError(
+                f"unknown wind preset {spec!r}; available presets: {sorted(WIND_PRESETS)}"
+            )
+        return make_wind(copy.deepcopy(WIND_PRESETS[spec]))
+    if isinstance(spec, Mapping):
+        kwargs = {key: value for key, value in spec.items() if key not in ("type", "derived")}
+        kind = spec.get("type")
+        if kind == "sum":
+            components = kwargs.pop("components", None)
+            if kwargs or not isinstance(components, Sequence) or isinstance(components, str):
+                raise ValueError(
+                    f"a sum spec must be {{'type': 'sum', 'components': [...]}}, got {spec!r}"
+                )
+            return SumWind(*(make_wind(component) for component in components))
+        if kind not in _WIND_TYPES:
+            raise ValueError(
+                f"unknown wind type {kind!r}; available types: {sorted([*_WIND_TYPES, 'sum'])}"
+            )
+        try:
+            return _WIND_TYPES[kind](**kwargs)
+        except TypeError as error:
+            raise ValueError(f"invalid parameters for wind type {kind!r}: {error}") from None
+    if isinstance(spec, WindModel):
+        return spec
+    raise ValueError(
+        f"spec must be a WindModel, a spec dict or a preset name among {sorted(WIND_PRESETS)}, "
+        f"got {spec!r}"
+    )
