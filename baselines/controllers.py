@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uav_payload_env import dynamics as dyn
+from uav_payload_env.actuators import ActuatorLimits
 from uav_payload_env.params import UAVParams
 
 from .observer import DisturbanceObserver
@@ -44,47 +45,6 @@ def _arr(values) -> np.ndarray:
     a = np.array(values, dtype=float)
     a.setflags(write=False)
     return a
-
-
-@dataclass(frozen=True)
-class ActuatorLimits:
-    """What a 2 kg quadrotor with four ~12 N rotors on 0.25 m arms can deliver.
-
-    Attributes:
-        thrust_max: largest collective thrust |U1| [N] (48 N: thrust-to-weight 2.0 with payload).
-        thrust_min: smallest collective thrust |U1| [N] (rotors idle; keeps U1 away from 0).
-        torque_max: bound on |U2|, |U3|, |U4| [N m] (roll, pitch: 2 N m; yaw: 0.5 N m).
-    """
-
-    thrust_max: float = 48.0
-    thrust_min: float = 0.5
-    torque_max: tuple[float, float, float] = (2.0, 2.0, 0.5)
-
-    def __post_init__(self) -> None:
-        if not (0 < self.thrust_min < self.thrust_max < math.inf):
-            raise ValueError(
-                f"need 0 < thrust_min < thrust_max < inf, got thrust_min={self.thrust_min}, thrust_max={self.thrust_max}"
-            )
-        torque = tuple(float(v) for v in self.torque_max)
-        if len(torque) != 3 or not all(0 < v < math.inf for v in torque):
-            raise ValueError(f"torque_max must be three positive numbers, got {self.torque_max!r}")
-        object.__setattr__(self, "torque_max", torque)
-
-    @property
-    def lower(self) -> np.ndarray:
-        """Lower bounds of (U1, U2, U3, U4)."""
-        return np.array(
-            [-self.thrust_max, -self.torque_max[0], -self.torque_max[1], -self.torque_max[2]]
-        )
-
-    @property
-    def upper(self) -> np.ndarray:
-        """Upper bounds of (U1, U2, U3, U4)."""
-        return np.array([-self.thrust_min, *self.torque_max])
-
-    def saturate(self, u: np.ndarray) -> np.ndarray:
-        """Clip (U1, U2, U3, U4) to the limits; works on shape (4,) or (n, 4)."""
-        return np.clip(u, self.lower, self.upper)
 
 
 @dataclass(frozen=True)

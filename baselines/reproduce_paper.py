@@ -111,7 +111,9 @@ def eigenvalue_table() -> list[tuple[complex, complex]]:
 def write_eigenvalues(path: Path) -> None:
     lines = ["index,computed_real,computed_imag,paper_real,paper_imag,abs_difference"]
     for i, (a, b) in enumerate(eigenvalue_table()):
-        lines.append(f"{i + 1},{a.real:.4f},{a.imag:.4f},{b.real:.2f},{b.imag:.2f},{abs(a - b):.4f}")
+        lines.append(
+            f"{i + 1},{a.real:.4f},{a.imag:.4f},{b.real:.2f},{b.imag:.2f},{abs(a - b):.4f}"
+        )
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 

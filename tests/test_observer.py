@@ -21,9 +21,10 @@ A, B_U, B_D = linearize(P)
 H = 0.002
 
 
-def run_linear_plant(d_of_t, t_final, observer, u_dev=np.zeros(4)):
+def run_linear_plant(d_of_t, t_final, observer):
     """Linear model of Eq. 15 integrated with RK5 at 2 ms, observer fed the samples."""
     x = np.zeros(16)
+    u_dev = np.zeros(4)
     u = observer.u_hover + u_dev
     observer.reset(x)
     ts, errors = [0.0], [observer.d_hat - d_of_t(0.0)]

@@ -1,0 +1,398 @@
+"""Gymnasium environment wrapping the verified nonlinear RK5 model (glue only: the physics lives
+in `dynamics`, `simulation`, `wind`, `trajectories`)."""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .actuators import ActuatorLimits, action_to_input, input_to_action
+from .dynamics import payload_position
+from .observation import OBS_BOUND, OBS_DIM, build_observation
+from .params import UAVParams
+from .randomization import DomainRandomization
+from .simulation import plant_step
+from .trajectories import make_trajectory
+from .wind.drag import disturbance_forces
+from .wind.models import make_wind
+
+__all__ = ["RESET_OPTIONS", "RewardWeights", "TerminationReason", "UAVPayloadEnv"]
+
+
+class TerminationReason(enum.Enum):
+    """Why an episode ended early (`info["termination_reason"]`)."""
+
+    NONE = "none"
+    TILT = "tilt beyond the limit: the UAV is tipping over"
+    PAYLOAD_SWING = "payload swing approaching the alpha = +-90 deg singularity of the coordinates"
+    POSITION_ERROR = "position error beyond the bound"
+    NON_FINITE = "non-finite state: numerical failure"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class RewardWeights:
+    """Weights of the reward terms (see `UAVPayloadEnv` docstring)."""
+
+    def __init__(
+        self,
+        tracking: float = 1.0,
+        swing: float = 0.5,
+        effort: float = 0.01,
+        termination: float = 100.0,
+    ):
+        for name, value in (
+            ("tracking", tracking),
+            ("swing", swing),
+            ("effort", effort),
+            ("termination", termination),
+        ):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"reward weight {name} must be a finite number >= 0, got {value!r}"
+                )
+        self.tracking, self.swing, self.effort, self.termination = map(
+            float, (tracking, swing, effort, termination)
+        )
+
+    def to_dict(self) -> dict:
+        return dict(
+            tracking=self.tracking,
+            swing=self.swing,
+            effort=self.effort,
+            termination=self.termination,
+        )
+
+
+RESET_OPTIONS = ("initial_state", "wind", "params", "trajectory")
+
+
+class UAVPayloadEnv(gym.Env):
+    """A multirotor carrying a payload on a rigid rod tracks a reference trajectory in wind.
+
+    ## Description
+    The nonlinear Euler-Lagrange model of the paper (8 generalized coordinates q = (x, y, z, phi,
+    theta, psi, alpha, beta), Eq. 13) is integrated with fixed-step RK5 (Dormand-Prince) at
+    `sim_dt`; the action is held over the `ctrl_dt / sim_dt` substeps. Wind drag (Eq. 31, sign
+    corrected) acts on the UAV and on the payload from the wind at each. Frames: inertial
+    (i, j, k) with **k pointing down** (altitude is -z); Euler angles yaw-pitch-roll (Eq. 1); the
+    payload hangs at r + l (c_alpha s_beta, -s_alpha, c_alpha c_beta). See docs/model.md.
+
+    ## Action Space
+    `Box(-1, 1, (4,), float32)`, mapped by `uav_payload_env.actuators.action_to_input` (its
+    inverse `input_to_action` turns a physical command into an action). Values outside [-1, 1] are
+    clipped; NaN or inf raise ValueError.
+
+    | index | input | physical range (default limits) |
+    |---|---|---|
+    | 0 | collective thrust U1 along body k | -1 -> U1 = -0.5 N (idle), +1 -> U1 = -48 N; hover (-23.5 N) is a = -0.030 |
+    | 1 | U2, generalized force on phi | +-2 N m |
+    | 2 | U3, generalized force on theta | +-2 N m |
+    | 3 | U4, generalized force on psi | +-0.5 N m |
+
+    ## Observation Space
+    `Box(-100, 100, (29,), float32)`: tracking errors, attitude, swing, reference acceleration, raw
+    position and velocity and the last applied action, each divided by a fixed scale and clipped
+    to +-100 (never reached before a termination, except a position beyond 1 km); the table is
+    in `uav_payload_env.observation` and `observation_to_state` inverts it.
+
+    ## Rewards
+    r = r_tracking + r_swing + r_effort + r_termination, each in `info["reward_terms"]`:
+    r_tracking = -w_t ||r_d - r|| (so that ctrl_dt * sum r_tracking = -IAE by the rectangle rule),
+    r_swing = -w_s (alpha^2 + beta^2), r_effort = -w_e ||a - a_hover||^2, r_termination = -w_T on a
+    termination. Defaults w_t = 1 /m, w_s = 0.5 /rad^2, w_e = 0.01, w_T = 100.
+
+    ## Starting State
+    At rest at the reference's start position, level, payload hanging, plus uniform noise of
+    +-`initial_noise` (m, rad, m/s, rad/s scaled: position 1x, angles 0.2x, rates 0.2x) if set;
+    `options["initial_state"]` overrides it.
+
+    ## Episode End
+    Terminated (with `info["termination_reason"]`, a `TerminationReason`): |phi| or |theta| >
+    `max_tilt`; |alpha| or |beta| > `max_swing` (default 75 deg, before M(q) becomes
+    ill-conditioned at 90 deg); ||r_d - r|| > `max_position_error`; a non-finite state (the last
+    finite state is kept, so observations stay finite). Truncated by the registered time limit at
+    the end of the mission.
+
+    ## Arguments
+    ```python
+    env = gym.make("UAVPayload-v0", ctrl_dt=0.01, sim_dt=0.002, wind="paper", trajectory="paper",
+                   params=None, randomize=None, initial_noise=0.0, render_mode=None)
+    ```
+    `wind`: preset name, dict or WindModel (`uav_payload_env.wind.make_wind`); `trajectory`: name,
+    dict or Trajectory (`uav_payload_env.trajectories.make_trajectory`); `params`: UAVParams or a
+    dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. If you change
+    `ctrl_dt`, also pass `max_episode_steps = duration / ctrl_dt` to `gym.make`.
+
+    `reset(options=...)` accepts `initial_state` (16,), `wind`, `params` and `trajectory` for that
+    episode (validated; unknown keys raise ValueError).
+
+    Attributes for plots and observer-based baselines: `state` (16,) float64, `time` [s],
+    `reference` (3, 3), `disturbance` (6,) [N] (drag at the last sample), `wind_velocity` (2, 3),
+    `params` (this episode's), `last_input` (4,) [N, N m]; the same values are in `info`.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
+
+    def __init__(
+        self,
+        trajectory: Any = "paper",
+        wind: Any = "paper",
+        params: UAVParams | Mapping | None = None,
+        ctrl_dt: float = 0.01,
+        sim_dt: float = 0.002,
+        randomize: Any = None,
+        initial_noise: float = 0.0,
+        limits: ActuatorLimits | None = None,
+        reward_weights: RewardWeights | Mapping | None = None,
+        max_tilt: float = math.radians(60.0),
+        max_swing: float = math.radians(75.0),
+        max_position_error: float = 5.0,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+        n_sub = round(ctrl_dt / sim_dt)
+        if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
+            raise ValueError(f"ctrl_dt={ctrl_dt} must be a whole multiple of sim_dt={sim_dt}")
+        if not (
+            isinstance(initial_noise, (int, float))
+            and math.isfinite(initial_noise)
+            and initial_noise >= 0
+        ):
+            raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
+        if not (0 < max_tilt < math.pi / 2):
+            raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {max_tilt!r}")
+        if not (0 < max_swing < math.pi / 2):
+            raise ValueError(f"max_swing must be in (0, pi/2) rad, got {max_swing!r}")
+        if not (math.isfinite(max_position_error) and max_position_error > 0):
+            raise ValueError(f"max_position_error must be positive, got {max_position_error!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.ctrl_dt, self.sim_dt, self.n_substeps = float(ctrl_dt), float(sim_dt), n_sub
+        self.nominal_params = self._make_params(params, UAVParams())
+        self.trajectory = make_trajectory(trajectory)
+        self.wind_model = make_wind(wind)
+        self.randomization = DomainRandomization.from_spec(randomize)
+        self.initial_noise = float(initial_noise)
+        self.limits = limits or ActuatorLimits()
+        if isinstance(reward_weights, Mapping):
+            reward_weights = RewardWeights(**reward_weights)
+        self.reward_weights = reward_weights or RewardWeights()
+        self.max_tilt, self.max_swing, self.max_position_error = (
+            float(max_tilt),
+            float(max_swing),
+            float(max_position_error),
+        )
+        self.render_mode = render_mode
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
+        self.hover_action = input_to_action(
+            np.array([self.nominal_params.hover_thrust, 0, 0, 0]), self.limits
+        )
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+        self._episode_wind = self.wind_model
+        self._episode_trajectory = self.trajectory
+        self.params = self.nominal_params
+        self.state = np.zeros(16)
+        self.time = 0.0
+        self.reference = np.zeros((3, 3))
+        self.disturbance = np.zeros(6)
+        self.wind_velocity = np.zeros((2, 3))
+        self.last_action = self.hover_action.copy()
+        self.last_input = action_to_input(self.hover_action, self.limits)
+        self._sim_step = 0
+        self._needs_reset = True
+
+    @staticmethod
+    def _make_params(spec, base: UAVParams) -> UAVParams:
+        if spec is None:
+            return base
+        if isinstance(spec, UAVParams):
+            return spec
+        if isinstance(spec, Mapping):
+            unknown = set(spec) - set(base.to_dict())
+            if unknown:
+                raise ValueError(
+                    f"unknown parameter names {sorted(unknown)}; available: {sorted(base.to_dict())}"
+                )
+            return base.replace(**spec)
+        raise ValueError(f"params must be UAVParams, a dict of overrides or None, got {spec!r}")
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}"
+            )
+        rng = self.np_random
+        self._episode_trajectory = (
+            make_trajectory(options["trajectory"]) if "trajectory" in options else self.trajectory
+        )
+        self._episode_wind = make_wind(options["wind"]) if "wind" in options else self.wind_model
+        params = self.nominal_params
+        if self.randomization is not None:
+            params = self.randomization.sample(rng, params)
+        if "params" in options:
+            params = self._make_params(options["params"], params)
+        self.params = params
+        self._params_array = params.as_array()
+        self.time = 0.0
+        self._sim_step = 0
+        self.reference = self._episode_trajectory.evaluate(0.0)
+        if "initial_state" in options:
+            x0 = np.array(options["initial_state"], dtype=np.float64)
+            if x0.shape != (16,) or not np.all(np.isfinite(x0)):
+                raise ValueError(
+                    f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}"
+                )
+            if (
+                max(abs(x0[6]), abs(x0[7])) >= self.max_swing
+                or max(abs(x0[3]), abs(x0[4])) >= self.max_tilt
+            ):
+                raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
+        else:
+            x0 = np.zeros(16)
+            x0[:3] = self.reference[0]
+            if self.initial_noise > 0:
+                scale = (
+                    np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)])
+                    * self.initial_noise
+                )
+                x0 += rng.uniform(-1.0, 1.0, 16) * scale
+        self.state = x0
+        self._episode_wind.reset(rng, self.sim_dt)
+        self.wind_velocity = self._sample_wind()
+        self.disturbance = disturbance_forces(
+            x0[:8], x0[8:], self.wind_velocity[0], self.wind_velocity[1], params
+        )
+        self.last_action = self.hover_action.copy()
+        self.last_input = action_to_input(self.last_action, self.limits)
+        self._needs_reset = False
+        self._trail = [x0[:3].copy()]
+        return self._observation(), self._info(TerminationReason.NONE, None)
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(), and again after an episode ends")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        a = np.clip(a, -1.0, 1.0)
+        u = action_to_input(a, self.limits)
+        x = self.state
+        reason = TerminationReason.NONE
+        for j in range(self.n_substeps):
+            if j:
+                self.wind_velocity = self._sample_wind(x)
+            x_next = plant_step(
+                x, u, self.wind_velocity[0], self.wind_velocity[1], self.params, self.sim_dt
+            )
+            self._sim_step += 1
+            if not np.all(np.isfinite(x_next)):
+                reason = TerminationReason.NON_FINITE
+                break
+            x = x_next
+        self.state = x
+        self.time = self._sim_step * self.sim_dt
+        self.last_action = a
+        self.last_input = u
+        self.reference = self._episode_trajectory.evaluate(self.time)
+        self.wind_velocity = self._sample_wind(x)
+        self.disturbance = disturbance_forces(
+            x[:8], x[8:], self.wind_velocity[0], self.wind_velocity[1], self.params
+        )
+        error = float(np.linalg.norm(self.reference[0] - x[:3]))
+        if reason is TerminationReason.NONE:
+            if max(abs(x[3]), abs(x[4])) > self.max_tilt:
+                reason = TerminationReason.TILT
+            elif max(abs(x[6]), abs(x[7])) > self.max_swing:
+                reason = TerminationReason.PAYLOAD_SWING
+            elif error > self.max_position_error:
+                reason = TerminationReason.POSITION_ERROR
+        terminated = reason is not TerminationReason.NONE
+        w = self.reward_weights
+        terms = {
+            "tracking": -w.tracking * min(error, self.max_position_error),
+            "swing": -w.swing * float(min(x[6] ** 2 + x[7] ** 2, 2 * self.max_swing**2)),
+            "effort": -w.effort * float(np.sum((a - self.hover_action) ** 2)),
+            "termination": -w.termination if terminated else 0.0,
+        }
+        reward = float(sum(terms.values()))
+        self._needs_reset = terminated
+        if self.render_mode is not None:
+            self._trail.append(x[:3].copy())
+            self._trail = self._trail[-200:]
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), reward, terminated, False, self._info(reason, terms)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
+            )
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.render_mode)
+        return self._renderer.draw(
+            self.state,
+            self.params.l,
+            self.reference[0],
+            self.wind_velocity[0],
+            self.time,
+            trail=np.array(self._trail),
+            info_text=f"|d_v| = {np.linalg.norm(self.disturbance[:3]):.2f} N",
+        )
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+    def _sample_wind(self, x: np.ndarray | None = None) -> np.ndarray:
+        x = self.state if x is None else x
+        positions = np.stack([x[:3], payload_position(x[:8], self.params)])
+        return np.asarray(
+            self._episode_wind.sample(self._sim_step * self.sim_dt, positions), dtype=np.float64
+        )
+
+    def _observation(self) -> np.ndarray:
+        return build_observation(self.state, self.reference, self.last_action)
+
+    def _info(self, reason: TerminationReason, terms: dict | None) -> dict:
+        return {
+            "time": self.time,
+            "state": self.state.copy(),
+            "reference": self.reference.copy(),
+            "disturbance": self.disturbance.copy(),
+            "wind": self.wind_velocity.copy(),
+            "input": self.last_input.copy(),
+            "position_error": float(np.linalg.norm(self.reference[0] - self.state[:3])),
+            "termination_reason": reason,
+            "reward_terms": dict(terms)
+            if terms
+            else {"tracking": 0.0, "swing": 0.0, "effort": 0.0, "termination": 0.0},
+        }

@@ -1,0 +1,105 @@
+"""The observation vector, defined once: layout, scaling, and its inverse for the baselines.
+
+Each entry is the physical quantity divided by its scale (so typical values are of order one) and
+stored as float32. `observation_to_state` recovers the state, the reference and the last applied
+action, so the observer-based baselines can act from the observation alone.
+
+| index | name | quantity | unit | scale |
+|---|---|---|---|---|
+| 0-2 | pos_error | e = r_d - r (inertial, k down) | m | 1 |
+| 3-5 | vel_error | e_dot = r_d_dot - r_dot | m/s | 1 |
+| 6-8 | attitude | phi, theta, psi | rad | 1 |
+| 9-11 | attitude_rates | phi_dot, theta_dot, psi_dot (Euler rates) | rad/s | 5 |
+| 12-13 | swing | alpha, beta (Eq. 3) | rad | 1 |
+| 14-15 | swing_rates | alpha_dot, beta_dot | rad/s | 2 |
+| 16-18 | ref_acc | r_d_ddot | m/s^2 | 2 |
+| 19-21 | position | r | m | 10 |
+| 22-24 | velocity | r_dot | m/s | 2 |
+| 25-28 | last_action | action applied in the previous step (hover at reset) | 1 | 1 |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "OBS_BOUND",
+    "OBS_FIELDS",
+    "OBS_DIM",
+    "OBS_SCALE",
+    "build_observation",
+    "observation_to_state",
+]
+
+# Every scaled entry is clipped to +-OBS_BOUND (and NaN never enters: the env keeps finite states).
+OBS_BOUND = 100.0
+
+# name -> (start, stop, scale)
+OBS_FIELDS: dict[str, tuple[int, int, float]] = {
+    "pos_error": (0, 3, 1.0),
+    "vel_error": (3, 6, 1.0),
+    "attitude": (6, 9, 1.0),
+    "attitude_rates": (9, 12, 5.0),
+    "swing": (12, 14, 1.0),
+    "swing_rates": (14, 16, 2.0),
+    "ref_acc": (16, 19, 2.0),
+    "position": (19, 22, 10.0),
+    "velocity": (22, 25, 2.0),
+    "last_action": (25, 29, 1.0),
+}
+OBS_DIM = 29
+OBS_SCALE = np.ones(OBS_DIM)
+for _start, _stop, _scale in OBS_FIELDS.values():
+    OBS_SCALE[_start:_stop] = _scale
+OBS_SCALE.setflags(write=False)
+
+
+def build_observation(
+    state: np.ndarray, reference: np.ndarray, last_action: np.ndarray, out=None
+) -> np.ndarray:
+    """Observation for one environment (state (16,), reference (3, 3), last_action (4,)) or a batch
+    (state (n, 16), reference (n, 3, 3), last_action (n, 4)); returns float32 (..., 29)."""
+    state = np.asarray(state, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    raw = np.empty(state.shape[:-1] + (OBS_DIM,))
+    raw[..., 0:3] = reference[..., 0, :] - state[..., 0:3]
+    raw[..., 3:6] = reference[..., 1, :] - state[..., 8:11]
+    raw[..., 6:9] = state[..., 3:6]
+    raw[..., 9:12] = state[..., 11:14]
+    raw[..., 12:14] = state[..., 6:8]
+    raw[..., 14:16] = state[..., 14:16]
+    raw[..., 16:19] = reference[..., 2, :]
+    raw[..., 19:22] = state[..., 0:3]
+    raw[..., 22:25] = state[..., 8:11]
+    raw[..., 25:29] = last_action
+    raw /= OBS_SCALE
+    np.clip(raw, -OBS_BOUND, OBS_BOUND, out=raw)
+    if out is None:
+        return raw.astype(np.float32)
+    out[...] = raw
+    return out
+
+
+def observation_to_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of `build_observation` up to float32 rounding: (state, reference, last_action).
+
+    Shapes (..., 16), (..., 3, 3), (..., 4) for obs (..., 29).
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.shape[-1] != OBS_DIM:
+        raise ValueError(
+            f"observation must have {OBS_DIM} entries in its last axis, got shape {obs.shape}"
+        )
+    raw = obs * OBS_SCALE
+    state = np.empty(raw.shape[:-1] + (16,))
+    state[..., 0:3] = raw[..., 19:22]
+    state[..., 3:6] = raw[..., 6:9]
+    state[..., 6:8] = raw[..., 12:14]
+    state[..., 8:11] = raw[..., 22:25]
+    state[..., 11:14] = raw[..., 9:12]
+    state[..., 14:16] = raw[..., 14:16]
+    reference = np.empty(raw.shape[:-1] + (3, 3))
+    reference[..., 0, :] = raw[..., 0:3] + state[..., 0:3]
+    reference[..., 1, :] = raw[..., 3:6] + state[..., 8:11]
+    reference[..., 2, :] = raw[..., 16:19]
+    return state, reference, raw[..., 25:29].copy()

@@ -1,0 +1,64 @@
+"""Registered environment ids; registration happens on `import uav_payload_env`.
+
+Time limits come from registration: max_episode_steps = mission duration / ctrl_dt (0.01 s).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+__all__ = ["ENV_IDS", "register_envs"]
+
+_ENTRY = "uav_payload_env.env:UAVPayloadEnv"
+_CTRL_DT = 0.01
+
+# id -> (kwargs, duration [s], description)
+ENV_IDS: dict[str, tuple[dict, float, str]] = {
+    "UAVPayload-v0": (
+        {"trajectory": "paper", "wind": "paper"},
+        20.0,
+        "the paper's mission and constant wind (2, 1, 0) m/s, as in the reproduction",
+    ),
+    "UAVPayloadHover-v0": (
+        {
+            "trajectory": {"type": "hover", "duration": 10.0},
+            "wind": {"type": "sum", "components": ["random_constant", "gusts"]},
+        },
+        10.0,
+        "hold position under a random constant wind (0-8 m/s) plus a 1-cosine gust",
+    ),
+    "UAVPayloadFigureEight-v0": (
+        {"trajectory": "figure_eight", "wind": "paper"},
+        20.0,
+        "figure-eight tracking in the paper's wind",
+    ),
+    "UAVPayloadTurbulence-v0": (
+        {"trajectory": "paper", "wind": "paper_plus_dryden"},
+        20.0,
+        "the paper's mission in light Dryden turbulence on top of the paper's mean wind",
+    ),
+    "UAVPayloadRandomized-v0": (
+        {
+            "trajectory": "paper",
+            "wind": {"type": "sum", "components": ["random_constant", "gusts", "dryden_light"]},
+            "randomize": True,
+            "initial_noise": 0.2,
+        },
+        20.0,
+        "training task: paper mission, random wind + gusts + turbulence, randomized payload, rod, masses and drag",
+    ),
+}
+
+
+def register_envs() -> None:
+    """Register every id in ENV_IDS (idempotent)."""
+    for env_id, (kwargs, duration, _) in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point=_ENTRY,
+            vector_entry_point="uav_payload_env.vector_env:UAVPayloadVectorEnv",
+            max_episode_steps=round(duration / _CTRL_DT),
+            kwargs=dict(kwargs),
+        )
