@@ -18,24 +18,27 @@ from uav_payload_env.actuators import ActuatorLimits, action_to_input, input_to_
 from uav_payload_env.observation import observation_to_state
 from uav_payload_env.params import UAVParams
 
-from .controllers import DOBCController, ReferenceController
+from .batched import BatchedDOBCController, BatchedReferenceController
 
 __all__ = ["BASELINES", "BaselinePolicy"]
 
-BASELINES = {"reference": ReferenceController, "dobc": DOBCController}
+BASELINES = {"reference": BatchedReferenceController, "dobc": BatchedDOBCController}
 
 
 class BaselinePolicy:
     """A Reference or DOBC controller behind `predict(obs, state, episode_start, deterministic)`.
 
+    The rows of a batch are evaluated in one compiled call (`baselines.batched`), each with its
+    own observer and clock; the results equal the scalar controllers to round-off.
+
     Args:
         kind: "reference" or "dobc".
         env: optional environment to take `ctrl_dt`, `sim_dt`, the actuator limits and the nominal
-            parameters from (the unwrapped UAVPayloadEnv or a wrapper of it); explicit arguments
-            take precedence.
+            parameters from (the unwrapped UAVPayloadEnv, a wrapper of it, or the vector env);
+            explicit arguments take precedence.
         params: the model the controller assumes (default: the env's nominal parameters).
         ctrl_dt, sim_dt, limits: as the environment's.
-        controller_kwargs: passed to the controller (gains, observer, ...).
+        controller_kwargs: passed to the controller (gains, yaw_reference, observer, ...).
     """
 
     def __init__(
@@ -50,29 +53,28 @@ class BaselinePolicy:
     ) -> None:
         if kind not in BASELINES:
             raise ValueError(f"unknown baseline {kind!r}; available: {sorted(BASELINES)}")
-        base = getattr(env, "unwrapped", None)
+        base = getattr(env, "unwrapped", env)
         self.kind = kind
         self.params = params or getattr(base, "nominal_params", None) or UAVParams()
         self.ctrl_dt = float(ctrl_dt or getattr(base, "ctrl_dt", 0.01))
         self.sim_dt = float(sim_dt or getattr(base, "sim_dt", 0.002))
         self.limits = limits or getattr(base, "limits", None) or ActuatorLimits()
         self.controller_kwargs = controller_kwargs
-        self._controllers: list = []
-        self._times = np.zeros(0)
+        self.n_envs = 0
+        self._controller = None
 
-    def _make_controller(self):
+    def reset(self, n_envs: int | None = None) -> None:
+        """Start new episodes for all rows (and set the batch size)."""
+        n = self.n_envs if n_envs is None else int(n_envs)
+        if n < 1:
+            raise ValueError(f"n_envs must be >= 1, got {n_envs!r}")
         kwargs = dict(self.controller_kwargs)
         kwargs.setdefault("limits", self.limits)
         if self.kind == "dobc":
             kwargs.setdefault("sim_dt", self.sim_dt)
-        return BASELINES[self.kind](self.params, **kwargs)
-
-    def reset(self, n_envs: int | None = None) -> None:
-        """Start new episodes for all rows."""
-        n = len(self._controllers) if n_envs is None else n_envs
-        self._controllers = [self._make_controller() for _ in range(n)]
-        for c in self._controllers:
-            c.reset()
+        self._controller = BASELINES[self.kind](n, self.params, **kwargs)
+        self._controller.reset()
+        self.n_envs = n
         self._times = np.zeros(n)
         self._fresh = np.ones(n, dtype=bool)
 
@@ -82,27 +84,19 @@ class BaselinePolicy:
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         n = batch.shape[0]
-        if len(self._controllers) != n:
+        if n != self.n_envs:
             self.reset(n)
         if episode_start is not None:
-            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,))
-            for i in np.flatnonzero(starts):
-                self._controllers[i].reset()
-                self._times[i] = 0.0
-                self._fresh[i] = True
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
+            if starts.any():
+                self._controller.reset(mask=starts)
+                self._times[starts] = 0.0
+                self._fresh[starts] = True
         states, references, last_actions = observation_to_state(batch)
         applied = action_to_input(last_actions, self.limits)
-        u = np.empty((n, 4))
-        for i, controller in enumerate(self._controllers):
-            if not self._fresh[i]:
-                self._times[i] += self.ctrl_dt
-            u[i] = controller(
-                self._times[i],
-                states[i],
-                references[i],
-                applied_input=None if self._fresh[i] else applied[i],
-            )
-            self._fresh[i] = False
+        self._times[~self._fresh] += self.ctrl_dt
+        u = self._controller(self._times.copy(), states, references, applied_input=applied)
+        self._fresh[:] = False
         return u[0] if single else u
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
@@ -113,4 +107,6 @@ class BaselinePolicy:
     @property
     def d_hat(self) -> np.ndarray:
         """Disturbance estimates of the rows (n, 6) [N] (zeros for the Reference controller)."""
-        return np.array([getattr(c, "d_hat", np.zeros(6)) for c in self._controllers])
+        if self._controller is None:
+            return np.zeros((0, 6))
+        return np.asarray(getattr(self._controller, "d_hat", np.zeros((self.n_envs, 6))))

@@ -1,6 +1,6 @@
 """Step responses of the Reference controller in still air (the gain figures of docs/paper_notes.md).
 
-    python tools/step_response.py
+python tools/step_response.py
 """
 
 from __future__ import annotations
@@ -17,7 +17,12 @@ def main() -> None:
     for axis, target in ((2, -0.5), (0, 1.0)):
         goal = [0.0, 0.0, 0.0]
         goal[axis] = target
-        r = simulate(ReferenceController(), Hover(tuple(goal), duration=12.0), ConstantWind((0, 0, 0)), x0=np.zeros(16))
+        r = simulate(
+            ReferenceController(),
+            Hover(tuple(goal), duration=12.0),
+            ConstantWind((0, 0, 0)),
+            x0=np.zeros(16),
+        )
         y = r.x[:, axis] / target
         rise = r.t[np.argmax(y >= 0.9)] - r.t[np.argmax(y >= 0.1)]
         settle = r.t[np.flatnonzero(np.abs(y - 1) > 0.02)[-1]]

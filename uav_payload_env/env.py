@@ -11,12 +11,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ._compiled import STATUS_OK, WORK_SHAPE, step_single
+from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
 from .dynamics import payload_position
-from .observation import OBS_BOUND, OBS_DIM, build_observation
+from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation
 from .params import UAVParams
 from .randomization import DomainRandomization
-from .simulation import plant_step
 from .trajectories import make_trajectory
 from .wind.drag import disturbance_forces
 from .wind.models import make_wind
@@ -71,6 +72,58 @@ class RewardWeights:
 
 
 RESET_OPTIONS = ("initial_state", "wind", "params", "trajectory")
+REWARD_TERMS = ("tracking", "swing", "effort", "termination")
+_REASONS = tuple(TerminationReason[name] for name in REASON_CODES)
+OBS_SCALE_ARRAY = np.array(OBS_SCALE)
+
+
+def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_model):
+    """Draw what an episode starts from, in a fixed order (same seed, same episode).
+
+    `env` supplies the configuration (a UAVPayloadEnv or the vector env); `wind_model` is the
+    wind object this environment owns. Order of the draws from `rng`: domain randomization,
+    initial-state noise, then the wind model's own draws in its reset.
+
+    Returns:
+        (params, trajectory, wind, x0).
+    """
+    options = {} if options is None else dict(options)
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown:
+        raise ValueError(
+            f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}"
+        )
+    trajectory = (
+        make_trajectory(options["trajectory"]) if "trajectory" in options else env.trajectory
+    )
+    wind = make_wind(options["wind"]) if "wind" in options else wind_model
+    params = env.nominal_params
+    if env.randomization is not None:
+        params = env.randomization.sample(rng, params)
+    if "params" in options:
+        params = UAVPayloadEnv._make_params(options["params"], params)
+    start = trajectory.evaluate(0.0)
+    if "initial_state" in options:
+        x0 = np.array(options["initial_state"], dtype=np.float64)
+        if x0.shape != (16,) or not np.all(np.isfinite(x0)):
+            raise ValueError(
+                f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}"
+            )
+        if (
+            max(abs(x0[6]), abs(x0[7])) >= env.max_swing
+            or max(abs(x0[3]), abs(x0[4])) >= env.max_tilt
+        ):
+            raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
+    else:
+        x0 = np.zeros(16)
+        x0[:3] = start[0]
+        if env.initial_noise > 0:
+            scale = (
+                np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * env.initial_noise
+            )
+            x0 += rng.uniform(-1.0, 1.0, 16) * scale
+    wind.reset(rng, env.sim_dt)
+    return params, trajectory, wind, x0
 
 
 class UAVPayloadEnv(gym.Env):
@@ -217,6 +270,16 @@ class UAVPayloadEnv(gym.Env):
         self.last_input = action_to_input(self.hover_action, self.limits)
         self._sim_step = 0
         self._needs_reset = True
+        self._winds = np.zeros((self.n_substeps, 2, 3))
+        self._limits_array = limits_array(self.limits)
+        w = self.reward_weights
+        self._weights_array = np.array([w.tracking, w.swing, w.effort, w.termination])
+        self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])
+        self._wind_cache = None
+        self._ctrl_step = 0
+        self._ref_grid = np.zeros((0, 3, 3))
+        self._work = np.empty(WORK_SHAPE)
+        self._x_next = np.empty(16)
 
     @staticmethod
     def _make_params(spec, base: UAVParams) -> UAVParams:
@@ -236,115 +299,95 @@ class UAVPayloadEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        options = {} if options is None else dict(options)
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}"
-            )
-        rng = self.np_random
-        self._episode_trajectory = (
-            make_trajectory(options["trajectory"]) if "trajectory" in options else self.trajectory
-        )
-        self._episode_wind = make_wind(options["wind"]) if "wind" in options else self.wind_model
-        params = self.nominal_params
-        if self.randomization is not None:
-            params = self.randomization.sample(rng, params)
-        if "params" in options:
-            params = self._make_params(options["params"], params)
+        episode = sample_episode(self, self.np_random, options, self.wind_model)
+        self._start_episode(*episode)
+        self._trail = [self.state[:3].copy()]
+        return self._observation(), self._info(TerminationReason.NONE, None)
+
+    def _start_episode(self, params: UAVParams, trajectory, wind, x0: np.ndarray) -> None:
         self.params = params
         self._params_array = params.as_array()
-        self.time = 0.0
+        self._episode_trajectory = trajectory
+        self._episode_wind = wind
+        self._wind_cache = None
         self._sim_step = 0
-        self.reference = self._episode_trajectory.evaluate(0.0)
-        if "initial_state" in options:
-            x0 = np.array(options["initial_state"], dtype=np.float64)
-            if x0.shape != (16,) or not np.all(np.isfinite(x0)):
-                raise ValueError(
-                    f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}"
-                )
-            if (
-                max(abs(x0[6]), abs(x0[7])) >= self.max_swing
-                or max(abs(x0[3]), abs(x0[4])) >= self.max_tilt
-            ):
-                raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
-        else:
-            x0 = np.zeros(16)
-            x0[:3] = self.reference[0]
-            if self.initial_noise > 0:
-                scale = (
-                    np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)])
-                    * self.initial_noise
-                )
-                x0 += rng.uniform(-1.0, 1.0, 16) * scale
+        self._ctrl_step = 0
+        self.time = 0.0
+        # The reference on the control grid t_k = k ctrl_dt, evaluated once per episode.
+        n_grid = math.ceil(trajectory.duration / self.ctrl_dt) + 2
+        self._ref_grid = trajectory.evaluate(np.arange(n_grid) * self.ctrl_dt)
+        self.reference = self._reference_at(0)
         self.state = x0
-        self._episode_wind.reset(rng, self.sim_dt)
-        self.wind_velocity = self._sample_wind()
+        self.wind_velocity = self._wind_at(0, x0)
+        if getattr(wind, "time_invariant", False):
+            self._wind_cache = self.wind_velocity
         self.disturbance = disturbance_forces(
             x0[:8], x0[8:], self.wind_velocity[0], self.wind_velocity[1], params
         )
         self.last_action = self.hover_action.copy()
         self.last_input = action_to_input(self.last_action, self.limits)
         self._needs_reset = False
-        self._trail = [x0[:3].copy()]
-        return self._observation(), self._info(TerminationReason.NONE, None)
 
     def step(self, action):
         if self._needs_reset:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        raw = np.asarray(action, dtype=np.float64)
+        if raw.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {raw.shape}")
+        a, u = np.empty(4), np.empty(4)
+        if not action_to_input_into(raw, self._limits_array, a, u):  # clip to [-1, 1], then scale
             raise ValueError(f"action must be finite, got {action!r}")
-        a = np.clip(a, -1.0, 1.0)
-        u = action_to_input(a, self.limits)
-        x = self.state
-        reason = TerminationReason.NONE
-        for j in range(self.n_substeps):
-            if j:
-                self.wind_velocity = self._sample_wind(x)
-            x_next = plant_step(
-                x, u, self.wind_velocity[0], self.wind_velocity[1], self.params, self.sim_dt
-            )
-            self._sim_step += 1
-            if not np.all(np.isfinite(x_next)):
-                reason = TerminationReason.NON_FINITE
-                break
-            x = x_next
+        winds = self._winds
+        winds[0] = self.wind_velocity
+        for j in range(1, self.n_substeps):  # uniform fields: the start-of-period positions suffice
+            winds[j] = self._wind_at(self._sim_step + j, self.state)
+        status = step_single(
+            self.state,
+            u,
+            winds,
+            self._params_array,
+            self.sim_dt,
+            self.n_substeps,
+            self._work,
+            self._x_next,
+        )
+        self._sim_step += self.n_substeps
+        self._ctrl_step += 1
+        x = self._x_next.copy()
         self.state = x
-        self.time = self._sim_step * self.sim_dt
+        self.time = self._ctrl_step * self.ctrl_dt
         self.last_action = a
         self.last_input = u
-        self.reference = self._episode_trajectory.evaluate(self.time)
-        self.wind_velocity = self._sample_wind(x)
-        self.disturbance = disturbance_forces(
-            x[:8], x[8:], self.wind_velocity[0], self.wind_velocity[1], self.params
+        self.reference = self._reference_at(self._ctrl_step)
+        self.wind_velocity = self._wind_at(self._sim_step, x)
+        obs = np.empty(OBS_DIM, dtype=np.float32)
+        self.disturbance = np.empty(6)
+        terms = np.empty(4)
+        code, error = post_step_into(
+            x,
+            self.reference,
+            a,
+            self.hover_action,
+            self.wind_velocity,
+            self._params_array,
+            self._weights_array,
+            self._bounds,
+            status != STATUS_OK,
+            OBS_SCALE_ARRAY,
+            obs,
+            self.disturbance,
+            terms,
         )
-        error = float(np.linalg.norm(self.reference[0] - x[:3]))
-        if reason is TerminationReason.NONE:
-            if max(abs(x[3]), abs(x[4])) > self.max_tilt:
-                reason = TerminationReason.TILT
-            elif max(abs(x[6]), abs(x[7])) > self.max_swing:
-                reason = TerminationReason.PAYLOAD_SWING
-            elif error > self.max_position_error:
-                reason = TerminationReason.POSITION_ERROR
-        terminated = reason is not TerminationReason.NONE
-        w = self.reward_weights
-        terms = {
-            "tracking": -w.tracking * min(error, self.max_position_error),
-            "swing": -w.swing * float(min(x[6] ** 2 + x[7] ** 2, 2 * self.max_swing**2)),
-            "effort": -w.effort * float(np.sum((a - self.hover_action) ** 2)),
-            "termination": -w.termination if terminated else 0.0,
-        }
-        reward = float(sum(terms.values()))
+        reason = _REASONS[code]
+        terminated = code != 0
         self._needs_reset = terminated
+        reward_terms = dict(zip(REWARD_TERMS, terms.tolist(), strict=True))
         if self.render_mode is not None:
             self._trail.append(x[:3].copy())
             self._trail = self._trail[-200:]
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, terminated, False, self._info(reason, terms)
+        return obs, float(terms.sum()), terminated, False, self._info(reason, reward_terms, error)
 
     def render(self):
         if self.render_mode is None:
@@ -372,17 +415,28 @@ class UAVPayloadEnv(gym.Env):
             self._renderer = None
 
     # ------------------------------------------------------------------ helpers
-    def _sample_wind(self, x: np.ndarray | None = None) -> np.ndarray:
-        x = self.state if x is None else x
-        positions = np.stack([x[:3], payload_position(x[:8], self.params)])
+    def _reference_at(self, k: int) -> np.ndarray:
+        if k < len(self._ref_grid):
+            return self._ref_grid[k]
+        return self._episode_trajectory.evaluate(k * self.ctrl_dt)
+
+    def _wind_at(self, sim_step: int, x: np.ndarray) -> np.ndarray:
+        """Wind at the UAV and the payload (2, 3) at t = sim_step * sim_dt (sampled once per step)."""
+        if self._wind_cache is not None:
+            return self._wind_cache
+        points = np.stack([x[:3], payload_position(x[:8], self.params)])
         return np.asarray(
-            self._episode_wind.sample(self._sim_step * self.sim_dt, positions), dtype=np.float64
+            self._episode_wind.sample(sim_step * self.sim_dt, points), dtype=np.float64
         )
 
     def _observation(self) -> np.ndarray:
         return build_observation(self.state, self.reference, self.last_action)
 
-    def _info(self, reason: TerminationReason, terms: dict | None) -> dict:
+    def _info(
+        self, reason: TerminationReason, terms: dict | None, error: float | None = None
+    ) -> dict:
+        if error is None:
+            error = float(np.linalg.norm(self.reference[0] - self.state[:3]))
         return {
             "time": self.time,
             "state": self.state.copy(),
@@ -390,9 +444,7 @@ class UAVPayloadEnv(gym.Env):
             "disturbance": self.disturbance.copy(),
             "wind": self.wind_velocity.copy(),
             "input": self.last_input.copy(),
-            "position_error": float(np.linalg.norm(self.reference[0] - self.state[:3])),
+            "position_error": error,
             "termination_reason": reason,
-            "reward_terms": dict(terms)
-            if terms
-            else {"tracking": 0.0, "swing": 0.0, "effort": 0.0, "termination": 0.0},
+            "reward_terms": terms if terms is not None else dict.fromkeys(REWARD_TERMS, 0.0),
         }

@@ -180,6 +180,8 @@ class ConstantWind:
         velocity: inertial wind velocity (i, j, k), k down, shape (3,) [m/s].
     """
 
+    time_invariant = True  # sample() returns the same field all episode: callers may cache it
+
     def __init__(self, velocity: Sequence[float] = (2.0, 1.0, 0.0)) -> None:
         self.velocity = _vector3("velocity", velocity)
 
@@ -211,6 +213,8 @@ class RandomConstantWind:
     Attributes:
         velocity: this episode's wind, shape (3,) [m/s]; set by ``reset``.
     """
+
+    time_invariant = True  # constant within an episode once reset
 
     def __init__(
         self,
@@ -675,6 +679,7 @@ class SumWind:
             if not isinstance(model, WindModel):
                 raise ValueError(f"models must be wind models, got {model!r}")
         self.models = tuple(models)
+        self.time_invariant = all(getattr(m, "time_invariant", False) for m in self.models)
 
     def reset(self, rng: np.random.Generator, dt: float) -> None:
         """Reset each component with ``rng`` in order. See :meth:`WindModel.reset`."""

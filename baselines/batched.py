@@ -1,0 +1,696 @@
+"""The baselines of Section 3 evaluated on N environments at once (numba kernels over arrays).
+
+`control_law_batch` is `ReferenceController.control_law` (Eqs. 22-30) applied to each row of
+(N, 16) states, `BatchedObserver` is N copies of `DisturbanceObserver` (Eqs. 17-18), and
+`BatchedReferenceController` / `BatchedDOBCController` are N copies of the scalar controllers with
+per-environment reset, so an autoresetting vector environment can reset some environments while
+the others keep their observer state. The equations, guard rails and integration scheme are the
+scalar ones; tests/test_batched.py checks the batch against a loop of the scalar classes.
+
+Two implementation notes. The 5 x 5 solve of the thrust channel is Gaussian elimination with
+partial pivoting, as LAPACK's dgesv that numpy calls, with an exactly zero pivot treated as
+numpy's LinAlgError. The parallel loops run over one chunk of rows per thread, so each thread
+allocates its scratch arrays (M, h, the 5 x 5 system, the RK5 stages) once per call and not once
+per row.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from uav_payload_env import _jit
+from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
+from uav_payload_env.params import UAVParams
+from uav_payload_env.state import N_DIST, N_INPUT, N_Q, N_STATE
+
+from .controllers import ActuatorLimits, ControllerGains
+from .observer import DisturbanceObserver
+
+__all__ = [
+    "N_GAIN_ENTRIES",
+    "N_LIMIT_ENTRIES",
+    "BatchedDOBCController",
+    "BatchedObserver",
+    "BatchedReferenceController",
+    "control_law_batch",
+    "gains_as_array",
+    "limits_as_array",
+]
+
+# Layout of gains_as_array: K1..K4 of the active channels (z, phi, theta, psi), K1..K4 of the
+# passive channels (x, y), then max_tilt.
+_KP1, _KP2, _KD1, _KD2 = 0, 4, 8, 12
+_KP3, _KP4, _KD3, _KD4 = 16, 18, 20, 22
+_MAX_TILT = 24
+N_GAIN_ENTRIES = 25
+# Layout of limits_as_array: thrust_max, thrust_min, torque_max (3).
+_THRUST_MAX, _THRUST_MIN, _TORQUE_MAX = 0, 1, 2
+N_LIMIT_ENTRIES = 5
+_N_PARAMS = 9  # UAVParams.as_array()
+
+_TWO_PI = 2.0 * math.pi
+
+
+def gains_as_array(gains: ControllerGains) -> np.ndarray:
+    """ControllerGains packed for `control_law_batch`, shape (25,).
+
+    Order: kp1_active (4), kp2_active (4), kd1_active (4), kd2_active (4), kp3_passive (2),
+    kp4_passive (2), kd3_passive (2), kd4_passive (2), max_tilt [rad].
+    """
+    return np.array(
+        [
+            *gains.kp1_active,
+            *gains.kp2_active,
+            *gains.kd1_active,
+            *gains.kd2_active,
+            *gains.kp3_passive,
+            *gains.kp4_passive,
+            *gains.kd3_passive,
+            *gains.kd4_passive,
+            gains.max_tilt,
+        ],
+        dtype=np.float64,
+    )
+
+
+def limits_as_array(limits: ActuatorLimits) -> np.ndarray:
+    """ActuatorLimits packed for `control_law_batch`: (thrust_max, thrust_min, *torque_max) (5,)."""
+    return np.array([limits.thrust_max, limits.thrust_min, *limits.torque_max], dtype=np.float64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels.
+
+
+@numba.njit(cache=True, nogil=True)
+def _remainder_two_pi(x):
+    """math.remainder(x, 2 pi), exactly (numba has no math.remainder).
+
+    fmod is exact, and each subtraction below has operands within a factor two of each other, so
+    it is exact too (Sterbenz); ties go to the even multiple of 2 pi as IEEE 754 requires.
+    """
+    y = _TWO_PI
+    r = np.fmod(x, 2.0 * y)  # x = 2 y k + r, |r| < 2 y
+    a = abs(r)
+    if a <= 0.5 * y:
+        return r
+    b = a - y
+    if b >= 0.5 * y:
+        b -= y
+    return b if r > 0 else -b
+
+
+@numba.njit(cache=True, nogil=True)
+def _clip(v, lo, hi):
+    """min(max(v, lo), hi) with NaN passing through, as the scalar code's min/max and np.clip."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_third_unknown(A, b):
+    """Third entry of the solution of A x = b (5 x 5) by Gaussian elimination, partial pivoting.
+
+    A and b are overwritten. Returns (x[2], singular); singular means an exactly zero pivot, where
+    LAPACK's dgesv (numpy.linalg.solve) reports a singular matrix.
+    """
+    n = 5
+    for col in range(n):
+        pivot_row = col
+        pivot_abs = abs(A[col, col])
+        for r in range(col + 1, n):
+            if abs(A[r, col]) > pivot_abs:
+                pivot_abs = abs(A[r, col])
+                pivot_row = r
+        if pivot_abs == 0.0:
+            return 0.0, True
+        if pivot_row != col:
+            for c in range(col, n):
+                A[col, c], A[pivot_row, c] = A[pivot_row, c], A[col, c]
+            b[col], b[pivot_row] = b[pivot_row], b[col]
+        for r in range(col + 1, n):
+            factor = A[r, col] / A[col, col]
+            for c in range(col + 1, n):
+                A[r, c] -= factor * A[col, c]
+            b[r] -= factor * b[col]
+    for r in range(n - 1, 1, -1):
+        s = b[r]
+        for c in range(r + 1, n):
+            s -= A[r, c] * b[c]
+        b[r] = s / A[r, r]
+    return b[2], False
+
+
+@numba.njit(cache=True, nogil=True)
+def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs, zeros_u, u, att):
+    """ReferenceController.control_law (Eqs. 22-30) for one state; writes u (4,) and att (3,).
+
+    M (64,), h (8,), Q_d (8,), A (5, 5), rhs (5,) are scratch; zeros_u is (4,) zeros.
+    """
+    q = x[:N_Q]
+    qd = x[N_Q:]
+    _jit.mass_matrix_flat(q, p, M)
+    _jit.bias_vector(q, qd, p, h)
+    _jit.generalized_forces(q, zeros_u, d_hat, p, Q_d)  # E(q) d_hat
+    m, g, m_p = p[0], p[4], p[5]
+    hover_thrust = -(m + m_p) * g
+
+    # z channel (Eq. 25) and its exact linearization: unknowns (x_dd, y_dd, a_dd, b_dd, U1).
+    eta_z = ref[2, 2] + (
+        k[_KP1] * math.tanh(k[_KP2] * (ref[0, 2] - q[2]))
+        + k[_KD1] * math.tanh(k[_KD2] * (ref[1, 2] - qd[2]))
+    )
+    sf, cf = math.sin(q[3]), math.cos(q[3])
+    st, ct = math.sin(q[4]), math.cos(q[4])
+    sp, cp = math.sin(q[5]), math.cos(q[5])
+    b0 = cf * st * cp + sf * sp  # body k axis, third row of R (Eq. 2)
+    b1 = cf * st * sp - sf * cp
+    b2 = cf * ct
+    for r in range(5):
+        row = r if r < 3 else r + 3  # rows x, y, z, alpha, beta of M
+        A[r, 0] = M[row * N_Q + 0]
+        A[r, 1] = M[row * N_Q + 1]
+        A[r, 3] = M[row * N_Q + 6]
+        A[r, 4] = M[row * N_Q + 7]
+        A[r, 2] = 0.0
+        rhs[r] = Q_d[row] - h[row] - M[row * N_Q + 2] * eta_z
+    A[0, 2], A[1, 2], A[2, 2] = -b0, -b1, -b2  # thrust enters the x, y, z rows
+    U1, singular = _solve_third_unknown(A, rhs)
+    if singular or not math.isfinite(U1):
+        U1 = hover_thrust
+    U1 = min(max(U1, -lim[_THRUST_MAX]), -lim[_THRUST_MIN])
+
+    # Passive x, y (Eqs. 26-28), then the attitude references (Eqs. 29-30).
+    eta_x = ref[2, 0] + (
+        k[_KP3] * math.tanh(k[_KP4] * (ref[0, 0] - q[0]))
+        + k[_KD3] * math.tanh(k[_KD4] * (ref[1, 0] - qd[0]))
+    )
+    eta_y = ref[2, 1] + (
+        k[_KP3 + 1] * math.tanh(k[_KP4 + 1] * (ref[0, 1] - q[1]))
+        + k[_KD3 + 1] * math.tanh(k[_KD4 + 1] * (ref[1, 1] - qd[1]))
+    )
+    u_x = (m * eta_x - (d_hat[0] + d_hat[3])) / U1
+    u_y = (m * eta_y - (d_hat[1] + d_hat[4])) / U1
+    s_max = math.sin(k[_MAX_TILT])
+    phi_d = math.asin(_clip(u_x * sp - u_y * cp, -s_max, s_max))
+    theta_d = math.asin(_clip((u_x * cp + u_y * sp) / math.cos(phi_d), -s_max, s_max))
+    att[0], att[1], att[2] = phi_d, theta_d, yaw_reference
+
+    # Attitude channels (Eq. 25, attitude-reference rates taken as zero) and exact linearization.
+    e0 = phi_d - q[3]
+    e1 = theta_d - q[4]
+    e2 = _remainder_two_pi(yaw_reference - q[5])
+    eta0 = k[_KP1 + 1] * math.tanh(k[_KP2 + 1] * e0) + k[_KD1 + 1] * math.tanh(k[_KD2 + 1] * -qd[3])
+    eta1 = k[_KP1 + 2] * math.tanh(k[_KP2 + 2] * e1) + k[_KD1 + 2] * math.tanh(k[_KD2 + 2] * -qd[4])
+    eta2 = k[_KP1 + 3] * math.tanh(k[_KP2 + 3] * e2) + k[_KD1 + 3] * math.tanh(k[_KD2 + 3] * -qd[5])
+    u[0] = U1
+    for j in range(3):
+        row = (3 + j) * N_Q
+        torque = M[row + 3] * eta0 + M[row + 4] * eta1 + M[row + 5] * eta2 + h[3 + j] - Q_d[3 + j]
+        u[1 + j] = _clip(torque, -lim[_TORQUE_MAX + j], lim[_TORQUE_MAX + j])
+
+
+@numba.njit(parallel=True, cache=True)
+def _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
+    """Rows of U (N, 4) and att (N, 3); P is (1, 9) or (N, 9), yaw is (1,) or (N,).
+
+    n_chunks: number of row blocks, one per thread (numba.get_num_threads() inside a kernel
+    would keep it from being cached).
+    """
+    n = X.shape[0]
+    for c in prange(n_chunks):
+        M = np.empty(N_Q * N_Q)
+        h = np.empty(N_Q)
+        Q_d = np.empty(N_Q)
+        A = np.empty((5, 5))
+        rhs = np.empty(5)
+        zeros_u = np.zeros(N_INPUT)
+        for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
+            p = P[i if P.shape[0] > 1 else 0]
+            psi_d = yaw[i if yaw.shape[0] > 1 else 0]
+            _control_law_row(
+                X[i], R[i], D_hat[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i]
+            )
+
+
+@numba.njit(parallel=True, cache=True)
+def _observer_update_kernel(
+    z,
+    x_last,
+    X_new,
+    U,
+    dt,
+    active,
+    F,
+    G_x,
+    G_u,
+    L,
+    u_hover,
+    sim_dt,
+    max_estimate,
+    a,
+    b,
+    c,
+    D,
+    n_chunks,
+):
+    """DisturbanceObserver.update for the active rows; D (N, 6) gets every row's estimate.
+
+    z (N, 6) and x_last (N, 16) are updated in place for the active rows. Between the samples the
+    state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
+    (a, b, c) is the DP5 tableau; n_chunks as in `_control_law_kernel`.
+    """
+    n = z.shape[0]
+    for chunk in prange(n_chunks):
+        stages = np.empty((6, N_DIST))
+        zs = np.empty(N_DIST)
+        forcing = np.empty(N_DIST)  # G_x x_old + G_u (u - u*)
+        forcing_rate = np.empty(N_DIST)  # G_x slope
+        for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            if active[i]:
+                dt_i = dt[i]
+                n_sub = max(1, round(dt_i / sim_dt))
+                step = dt_i / n_sub
+                for r in range(N_DIST):
+                    acc = 0.0
+                    rate = 0.0
+                    for j in range(N_STATE):
+                        acc += G_x[r, j] * x_last[i, j]
+                        rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
+                    for j in range(N_INPUT):
+                        acc += G_u[r, j] * (U[i, j] - u_hover[j])
+                    forcing[r] = acc
+                    forcing_rate[r] = rate
+                for s in range(n_sub):
+                    t0 = s * step
+                    for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
+                        for r in range(N_DIST):
+                            acc = 0.0
+                            for j in range(stage):
+                                acc += a[stage, j] * stages[j, r]
+                            zs[r] = z[i, r] + step * acc
+                        t = t0 + c[stage] * step
+                        for r in range(N_DIST):
+                            acc = forcing[r] + forcing_rate[r] * t
+                            for j in range(N_DIST):
+                                acc += F[r, j] * zs[j]
+                            stages[stage, r] = acc
+                    for r in range(N_DIST):
+                        acc = 0.0
+                        for j in range(6):
+                            acc += b[j] * stages[j, r]
+                        z[i, r] += step * acc
+                for j in range(N_STATE):
+                    x_last[i, j] = X_new[i, j]
+            finite = True
+            for r in range(N_DIST):
+                acc = z[i, r]
+                for j in range(N_STATE):
+                    acc += L[r, j] * x_last[i, j]
+                D[i, r] = acc
+                finite = finite and math.isfinite(acc)
+            if active[i]:
+                for r in range(N_DIST):
+                    # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
+                    d = _clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
+                    D[i, r] = d
+                    acc = d
+                    for j in range(N_STATE):
+                        acc -= L[r, j] * x_last[i, j]
+                    z[i, r] = acc
+
+
+# ---------------------------------------------------------------------------------------------
+# Argument checking.
+
+
+def _float_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return np.ascontiguousarray(a)
+
+
+def _per_env(name: str, value, n: int, tail: tuple[int, ...] = ()) -> np.ndarray:
+    """value of shape tail (shared) or (n, *tail), as a C-contiguous (1 or n, *tail) array."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape == tail:
+        return np.ascontiguousarray(a.reshape((1, *tail)))
+    if a.shape == (n, *tail):
+        return np.ascontiguousarray(a)
+    raise ValueError(f"{name} must have shape {tail} or {(n, *tail)}, got {a.shape}")
+
+
+def _mask(mask, n: int) -> np.ndarray:
+    if mask is None:
+        return np.ones(n, dtype=bool)
+    m = np.asarray(mask)
+    if m.shape != (n,) or m.dtype != np.bool_:
+        raise ValueError(f"mask must be a boolean array of shape ({n},), got {m.dtype} {m.shape}")
+    return m
+
+
+def _n_chunks(n: int) -> int:
+    """Row blocks for the parallel kernels: one per numba thread, none empty."""
+    return min(n, numba.get_num_threads())
+
+
+def _n_envs(n_envs) -> int:
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    return int(n_envs)
+
+
+def control_law_batch(
+    X: np.ndarray,
+    R: np.ndarray,
+    D_hat: np.ndarray,
+    params: np.ndarray,
+    gains_array: np.ndarray,
+    limits_array: np.ndarray,
+    yaw_reference: float | np.ndarray = 0.0,
+    attitude_reference_out: np.ndarray | None = None,
+) -> np.ndarray:
+    """`ReferenceController.control_law` (Eqs. 22-30) for N states at once.
+
+    Args:
+        X: states (N, 16) (Eq. 14).
+        R: references (N, 3, 3): desired position, velocity, acceleration per row [m, m/s, m/s^2].
+        D_hat: disturbance estimates (d_v, d_p) (N, 6) [N]; zeros for the Reference controller.
+        params: `UAVParams.as_array()`, shape (9,) shared or (N, 9) per environment.
+        gains_array: `gains_as_array(gains)`, shape (25,).
+        limits_array: `limits_as_array(limits)`, shape (5,).
+        yaw_reference: psi_d [rad], scalar or shape (N,).
+        attitude_reference_out: optional float64 (N, 3) array that receives
+            (phi_d, theta_d, psi_d) of Eqs. 29-30 [rad].
+
+    Returns:
+        U (N, 4): (U1, U2, U3, U4) [N, N m], saturated at the limits.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != N_STATE:
+        raise ValueError(f"X must have shape (N, {N_STATE}), got {X.shape}")
+    n = X.shape[0]
+    X = np.ascontiguousarray(X)
+    R = _float_array("R", R, (n, 3, 3))
+    D_hat = _float_array("D_hat", D_hat, (n, N_DIST))
+    P = _per_env("params", params, n, (_N_PARAMS,))
+    k = _float_array("gains_array", gains_array, (N_GAIN_ENTRIES,))
+    lim = _float_array("limits_array", limits_array, (N_LIMIT_ENTRIES,))
+    yaw = _per_env("yaw_reference", yaw_reference, n).reshape(-1)
+    if attitude_reference_out is None:
+        att = np.empty((n, 3))
+    else:
+        att = attitude_reference_out
+        if (
+            not isinstance(att, np.ndarray)
+            or att.shape != (n, 3)
+            or att.dtype != np.float64
+            or not att.flags.c_contiguous
+            or not att.flags.writeable
+        ):
+            raise ValueError(
+                f"attitude_reference_out must be a writeable C-contiguous float64 array of shape "
+                f"({n}, 3), got {getattr(att, 'dtype', type(att))} {np.shape(att)}"
+            )
+    U = np.empty((n, N_INPUT))
+    _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, _n_chunks(n))
+    return U
+
+
+# ---------------------------------------------------------------------------------------------
+# Observer and controllers.
+
+
+class BatchedObserver:
+    """N disturbance observers (Eqs. 17-18) on the nominal model, as `DisturbanceObserver`.
+
+    Each environment has its own internal state z (N, 6) and last sample x (N, 16); all share
+    params, L, sim_dt and max_estimate.
+
+    Args:
+        n_envs: N.
+        Other arguments as `DisturbanceObserver`.
+    """
+
+    def __init__(
+        self,
+        n_envs: int,
+        params: UAVParams | None = None,
+        L: np.ndarray | None = None,
+        sim_dt: float = 0.002,
+        max_estimate: float = 100.0,
+    ) -> None:
+        self.n_envs = _n_envs(n_envs)
+        model = DisturbanceObserver(params, L, sim_dt, max_estimate)  # validates the arguments
+        self.params, self.L = model.params, model.L
+        self.sim_dt, self.max_estimate = model.sim_dt, model.max_estimate
+        self.F, self.G_x, self.G_u, self.u_hover = model.F, model.G_x, model.G_u, model.u_hover
+        self.z = np.zeros((self.n_envs, N_DIST))
+        self._x = np.zeros((self.n_envs, N_STATE))
+
+    @property
+    def last_state(self) -> np.ndarray:
+        """The latest state samples (N, 16) (read-only view)."""
+        view = self._x.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def d_hat(self) -> np.ndarray:
+        """Current estimates (d_v, d_p) [N], shape (N, 6) (Eq. 18)."""
+        return self.z + self._x @ self.L.T
+
+    def reset(
+        self, X0: np.ndarray, mask: np.ndarray | None = None, d_hat0: np.ndarray | None = None
+    ) -> None:
+        """Restart the environments in mask from the samples X0 with the estimates d_hat0.
+
+        Args:
+            X0: states (N, 16); rows outside mask are ignored.
+            mask: boolean (N,), default all.
+            d_hat0: (6,) shared or (N, 6); default 0.
+        """
+        n = self.n_envs
+        X0 = _float_array("X0", X0, (n, N_STATE))
+        m = _mask(mask, n)
+        d0 = np.zeros((1, N_DIST)) if d_hat0 is None else _per_env("d_hat0", d_hat0, n, (N_DIST,))
+        d0 = np.broadcast_to(d0, (n, N_DIST))
+        self._x[m] = X0[m]
+        self.z[m] = d0[m] - X0[m] @ self.L.T  # so that d_hat(0) = d_hat0 (Eq. 18)
+
+    def update(
+        self,
+        X_new: np.ndarray,
+        U_applied: np.ndarray,
+        dt: float | np.ndarray,
+        mask: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance the environments in mask from their last samples to X_new, dt later.
+
+        Args:
+            X_new: states (N, 16) sampled dt after the previous ones.
+            U_applied: inputs (N, 4) held since the previous samples (absolute, not deviations).
+            dt: time since the previous samples [s], scalar or (N,); > 0 in the masked rows.
+            mask: boolean (N,), default all; the other rows keep their state.
+
+        Returns:
+            d_hat (N, 6) at the new samples (the current estimate in rows outside mask).
+        """
+        n = self.n_envs
+        X_new = _float_array("X_new", X_new, (n, N_STATE))
+        U_applied = _float_array("U_applied", U_applied, (n, N_INPUT))
+        dt = np.ascontiguousarray(np.broadcast_to(_per_env("dt", dt, n).reshape(-1), (n,)))
+        m = np.ascontiguousarray(_mask(mask, n))
+        if not np.all(np.isfinite(dt[m]) & (dt[m] > 0)):
+            raise ValueError(f"dt must be positive and finite in the updated rows, got {dt[m]}")
+        D = np.empty((n, N_DIST))
+        _observer_update_kernel(
+            self.z,
+            self._x,
+            X_new,
+            U_applied,
+            dt,
+            m,
+            self.F,
+            self.G_x,
+            self.G_u,
+            self.L,
+            self.u_hover,
+            self.sim_dt,
+            self.max_estimate,
+            DP5_A,
+            DP5_B,
+            DP5_C,
+            D,
+            _n_chunks(n),
+        )
+        return D
+
+
+class BatchedReferenceController:
+    """N copies of `ReferenceController` (the paper's "Reference" case), evaluated in one call.
+
+    Call it as ``U = controller(t, X, R)`` with X (N, 16), R (N, 3, 3) and t a scalar or (N,)
+    per-environment times [s]; U (N, 4) in N and N m. Construction resets every environment.
+
+    Args:
+        n_envs: N.
+        params: the nominal model the controller assumes (shared).
+        gains: Eqs. 25 and 28.
+        limits: actuator limits; the output is saturated at them.
+        yaw_reference: psi_d [rad], scalar or (N,).
+    """
+
+    uses_observer = False
+
+    def __init__(
+        self,
+        n_envs: int,
+        params: UAVParams | None = None,
+        gains: ControllerGains | None = None,
+        limits: ActuatorLimits | None = None,
+        yaw_reference: float | np.ndarray = 0.0,
+    ) -> None:
+        self.n_envs = _n_envs(n_envs)
+        self.params = params or UAVParams()
+        self.gains = gains or ControllerGains()
+        self.limits = limits or ActuatorLimits()
+        yaw = _per_env("yaw_reference", yaw_reference, self.n_envs).reshape(-1)
+        self.yaw_reference = np.broadcast_to(yaw, (self.n_envs,)).copy()
+        self._params_array = self.params.as_array()
+        self._gains_array = gains_as_array(self.gains)
+        self._limits_array = limits_as_array(self.limits)
+        n = self.n_envs
+        self.last_attitude_reference = np.zeros((n, 3))
+        self._t = np.zeros(n)
+        self._u = np.zeros((n, N_INPUT))
+        self._fresh = np.ones(n, dtype=bool)  # no call since the last reset
+        self.reset()
+
+    def reset(self, X0: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
+        """Forget the previous episode of the environments in mask (default all).
+
+        Args:
+            X0: initial states (N, 16) (rows outside mask ignored), or None.
+            mask: boolean (N,).
+        """
+        m = _mask(mask, self.n_envs)
+        if X0 is not None:
+            X0 = _float_array("X0", X0, (self.n_envs, N_STATE))
+        self._fresh[m] = True
+        self._u[m] = (self.params.hover_thrust, 0.0, 0.0, 0.0)
+        self._reset_estimator(X0, m)
+
+    def _reset_estimator(self, X0: np.ndarray | None, mask: np.ndarray) -> None:
+        return None
+
+    def __call__(
+        self,
+        t: float | np.ndarray,
+        X: np.ndarray,
+        R: np.ndarray,
+        applied_input: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Compute U at the times t.
+
+        Args:
+            t: time [s], scalar or (N,).
+            X: states (N, 16).
+            R: references (N, 3, 3): desired position, velocity, acceleration.
+            applied_input: the inputs (N, 4) actually applied since the previous call, if they
+                differ from this controller's last output; only the observer-based controller
+                uses them.
+        """
+        n = self.n_envs
+        X = _float_array("X", X, (n, N_STATE))
+        R = _float_array("R", R, (n, 3, 3))
+        t = np.broadcast_to(_per_env("t", t, n).reshape(-1), (n,))
+        if applied_input is not None:
+            applied_input = _float_array("applied_input", applied_input, (n, N_INPUT))
+        D_hat = self._estimate(t, X, applied_input)
+        U = control_law_batch(
+            X,
+            R,
+            D_hat,
+            self._params_array,
+            self._gains_array,
+            self._limits_array,
+            self.yaw_reference,
+            self.last_attitude_reference,
+        )
+        self._t[:] = t
+        self._u[:] = U
+        self._fresh[:] = False
+        return U
+
+    def _estimate(self, t, X, applied_input) -> np.ndarray:
+        return np.zeros((self.n_envs, N_DIST))
+
+
+class BatchedDOBCController(BatchedReferenceController):
+    """N copies of `DOBCController` (the paper's "Observed" case), evaluated in one call.
+
+    At each call the observer of every environment that was called before since its reset is
+    advanced over dt = t - t_previous under the input applied in between (this controller's own
+    last output unless `applied_input` is given); environments called for the first time since
+    their reset use the initial estimate, so environments may be reset at different times.
+
+    Args:
+        observer: a `BatchedObserver` with n_envs environments; default: the paper's gain
+            (Eq. 32) on the nominal model.
+        Other arguments as `BatchedReferenceController`.
+    """
+
+    uses_observer = True
+
+    def __init__(
+        self,
+        n_envs: int,
+        params: UAVParams | None = None,
+        gains: ControllerGains | None = None,
+        limits: ActuatorLimits | None = None,
+        yaw_reference: float | np.ndarray = 0.0,
+        observer: BatchedObserver | None = None,
+        sim_dt: float = 0.002,
+    ) -> None:
+        n_envs = _n_envs(n_envs)
+        params = params or UAVParams()
+        if observer is None:
+            observer = BatchedObserver(n_envs, params, sim_dt=sim_dt)
+        if observer.n_envs != n_envs:
+            raise ValueError(f"observer.n_envs = {observer.n_envs}, need n_envs = {n_envs}")
+        self.observer = observer
+        self._needs_init = np.zeros(n_envs, dtype=bool)
+        super().__init__(n_envs, params, gains, limits, yaw_reference)
+
+    def _reset_estimator(self, X0: np.ndarray | None, mask: np.ndarray) -> None:
+        # As DOBCController.reset: without X0 the observer starts from the first sample instead.
+        self.observer.reset(np.zeros((self.n_envs, N_STATE)) if X0 is None else X0, mask)
+        self._needs_init[mask] = X0 is None
+
+    def _estimate(self, t, X, applied_input) -> np.ndarray:
+        initialise = self._fresh & self._needs_init
+        if initialise.any():
+            self.observer.reset(X, initialise)
+            self._needs_init[initialise] = False
+        advance = ~self._fresh
+        if not advance.any():
+            return self.observer.d_hat
+        U_applied = self._u if applied_input is None else applied_input
+        dt = np.where(advance, t - self._t, 1.0)
+        if not np.all(dt > 0):
+            raise ValueError(f"t must increase between calls, got dt = {dt[advance]}")
+        return self.observer.update(X, U_applied, dt, advance)
+
+    @property
+    def d_hat(self) -> np.ndarray:
+        """The observers' current estimates (d_v, d_p) [N], shape (N, 6)."""
+        return self.observer.d_hat

@@ -1,0 +1,386 @@
+"""Batched baselines (baselines/batched.py) against a loop of the scalar controllers and observer.
+
+Tolerances. The batch and the scalar code evaluate the same expressions; they differ only in the
+order of floating-point operations (the 5 x 5 thrust solve is Gaussian elimination in the kernel
+and LAPACK's blocked LU in numpy, the matrix products are summed in other orders, numba's and
+numpy's tanh may differ in the last bit). Each of those is a few ulps times the condition number
+of the thrust system, below 1e2 for the tilts sampled here, so agreement to 1e-12 relative (or
+1e-12 of the actuator range, absolute) leaves two orders of magnitude of margin.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from baselines.batched import (
+    N_GAIN_ENTRIES,
+    N_LIMIT_ENTRIES,
+    BatchedDOBCController,
+    BatchedObserver,
+    BatchedReferenceController,
+    _remainder_two_pi,
+    control_law_batch,
+    gains_as_array,
+    limits_as_array,
+)
+from baselines.controllers import (
+    ActuatorLimits,
+    ControllerGains,
+    DOBCController,
+    ReferenceController,
+)
+from baselines.observer import DisturbanceObserver
+from uav_payload_env.params import UAVParams
+from uav_payload_env.simulation import plant_step
+from uav_payload_env.trajectories import paper_mission
+
+P = UAVParams()
+RTOL = 1e-12
+ATOL = 1e-12 * ActuatorLimits().thrust_max  # 1e-12 of the actuator range [N]
+
+
+def random_cases(rng, n):
+    """States, references and estimates from hover to absurd: large tilts and swings, fast
+    rotation, headings far outside (-pi, pi], references kilometres away, estimates at the
+    observer's clip."""
+    regime = rng.integers(0, 4, n)  # 0: near hover, 1: large angles, 2: fast, 3: absurd
+    angle = np.choose(regime, [0.1, 1.3, 0.6, 1.0])[:, None]
+    rate = np.choose(regime, [0.3, 2.0, 30.0, 5.0])[:, None]
+    reach = np.choose(regime, [1.0, 5.0, 10.0, 1e3])[:, None]
+    X = np.zeros((n, 16))
+    X[:, :3] = rng.uniform(-5, 5, (n, 3))
+    X[:, 3:8] = rng.uniform(-1, 1, (n, 5)) * angle
+    X[:, 5] += 2 * np.pi * rng.integers(-3, 4, n)  # headings that the psi error must wrap
+    X[:, 8:] = rng.normal(size=(n, 8)) * rate
+    R = rng.normal(size=(n, 3, 3)) * reach[:, :, None]
+    D = rng.uniform(-1, 1, (n, 6)) * np.choose(regime, [2.0, 20.0, 50.0, 100.0])[:, None]
+    return X, R, D
+
+
+def scalar_loop(controller, X, R, D):
+    U, att = [], []
+    for x, r, d in zip(X, R, D, strict=True):
+        U.append(controller.control_law(x, r, d))
+        att.append(controller.last_attitude_reference)
+    return np.array(U), np.array(att)
+
+
+def test_control_law_batch_equals_the_scalar_control_law_row_by_row():
+    rng = np.random.default_rng(1)
+    X, R, D = random_cases(rng, 400)
+    scalar = ReferenceController(P)
+    U_ref, att_ref = scalar_loop(scalar, X, R, D)
+    att = np.empty((len(X), 3))
+    U = control_law_batch(
+        X,
+        R,
+        D,
+        P.as_array(),
+        gains_as_array(scalar.gains),
+        limits_as_array(scalar.limits),
+        0.0,
+        att,
+    )
+    np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
+    np.testing.assert_allclose(att, att_ref, rtol=RTOL, atol=1e-14)
+    # The cases cover unsaturated commands, both thrust bounds, the torque bounds and the tilt clip.
+    lim = scalar.limits
+    inside = np.all((lim.lower < U) & (lim.upper > U), axis=1)
+    assert 20 < inside.sum() < len(U) - 20
+    assert np.any(U[:, 0] == -lim.thrust_max) and np.any(U[:, 0] == -lim.thrust_min)
+    assert np.any(np.abs(U[:, 1:]) == lim.torque_max)
+    assert np.any(np.isclose(np.abs(att[:, :2]), scalar.gains.max_tilt, rtol=1e-12))
+
+
+def test_per_environment_params_yaw_and_other_gains_and_limits():
+    rng = np.random.default_rng(2)
+    n = 60
+    X, R, D = random_cases(rng, n)
+    gains = ControllerGains(
+        kp1_active=(3.0, 40.0, 50.0, 10.0), kd4_passive=(0.5, 0.9), max_tilt=0.4
+    )
+    limits = ActuatorLimits(thrust_max=60.0, thrust_min=2.0, torque_max=(1.0, 1.5, 0.3))
+    params = [
+        P.replace(m=rng.uniform(1, 3), m_p=rng.uniform(0.1, 1), l=rng.uniform(0.5, 3), g=9.7)
+        for _ in range(n)
+    ]
+    yaw = rng.uniform(-4, 4, n)
+    U_ref, att_ref = [], []
+    for i in range(n):
+        scalar = ReferenceController(params[i], gains, limits, yaw_reference=yaw[i])
+        U_ref.append(scalar.control_law(X[i], R[i], D[i]))
+        att_ref.append(scalar.last_attitude_reference)
+    att = np.empty((n, 3))
+    P_rows = np.array([p.as_array() for p in params])
+    U = control_law_batch(X, R, D, P_rows, gains_as_array(gains), limits_as_array(limits), yaw, att)
+    np.testing.assert_allclose(U, np.array(U_ref), rtol=RTOL, atol=ATOL)
+    np.testing.assert_allclose(att, np.array(att_ref), rtol=RTOL, atol=1e-14)
+
+
+def test_non_finite_states_take_the_same_guard_rails():
+    """An infinite rate makes the solve non-finite: U1 falls back to hover thrust, as in the
+    scalar code; NaN propagates to the torques in both."""
+    X = np.zeros((3, 16))
+    X[0, 8] = np.inf
+    X[1, 13] = np.inf
+    X[2, 3] = np.nan
+    R, D = np.zeros((3, 3, 3)), np.zeros((3, 6))
+    scalar = ReferenceController(P)
+    with np.errstate(invalid="ignore"):
+        U_ref, _ = scalar_loop(scalar, X, R, D)
+    U = control_law_batch(
+        X, R, D, P.as_array(), gains_as_array(scalar.gains), limits_as_array(scalar.limits)
+    )
+    np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
+    assert U[0, 0] == P.hover_thrust
+
+
+def test_remainder_is_exactly_math_remainder():
+    rng = np.random.default_rng(3)
+    xs = np.concatenate(
+        [
+            rng.uniform(-50, 50, 2000),
+            rng.normal(size=200) * 1e9,
+            [0.0, -0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, 1e300, 5e-324],
+            np.nextafter(math.pi, [0.0, 4.0]),
+        ]
+    )
+    for x in xs:
+        assert _remainder_two_pi(x) == math.remainder(x, 2 * math.pi), x
+
+
+def test_observer_batch_equals_the_scalar_observer():
+    """Steps not a multiple of sim_dt (round(2.5) = 2 substeps), per-environment dt, the clip at
+    max_estimate and the reset of a non-finite estimate."""
+    rng = np.random.default_rng(4)
+    n = 5
+    batch = BatchedObserver(n, P, max_estimate=3.0)
+    scalars = [DisturbanceObserver(P, max_estimate=3.0) for _ in range(n)]
+    X = rng.normal(size=(n, 16)) * 0.1
+    d0 = rng.uniform(-1, 1, (n, 6))
+    batch.reset(X, d_hat0=d0)
+    for i, s in enumerate(scalars):
+        s.reset(X[i], d0[i])
+    np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in scalars], rtol=RTOL, atol=1e-13)
+    dt = np.array([0.002, 0.005, 0.01, 0.0013, 0.02])
+    for k in range(40):
+        X = X + rng.normal(size=(n, 16)) * 0.02
+        if k == 20:
+            X[3, 9] = np.inf  # non-finite sample: that estimate restarts from 0
+        U = P.hover_thrust * np.array([1, 0, 0, 0]) + rng.normal(size=(n, 4))
+        D = batch.update(X, U, dt)
+        with np.errstate(invalid="ignore"):  # the scalar observer warns about the inf sample
+            D_ref = np.array([s.update(X[i], U[i], dt[i]) for i, s in enumerate(scalars)])
+        np.testing.assert_allclose(D, D_ref, rtol=RTOL, atol=1e-12)
+        if k == 20:
+            np.testing.assert_array_equal(D[3], 0.0)
+            X[3, 9] = 0.0
+    assert np.any(np.abs(D) == 3.0)  # the clip was active
+
+
+def test_partial_reset_only_touches_the_masked_environments():
+    n = 4
+    rng = np.random.default_rng(5)
+    obs = BatchedObserver(n, P)
+    obs.reset(rng.normal(size=(n, 16)))
+    obs.update(rng.normal(size=(n, 16)), rng.normal(size=(n, 4)), 0.01)
+    z, x, d = obs.z.copy(), obs.last_state.copy(), obs.d_hat
+    mask = np.array([True, False, True, False])
+    X0 = rng.normal(size=(n, 16))
+    d0 = np.arange(6.0)
+    obs.reset(X0, mask, d_hat0=d0)
+    np.testing.assert_array_equal(obs.z[~mask], z[~mask])
+    np.testing.assert_array_equal(obs.last_state[~mask], x[~mask])
+    np.testing.assert_array_equal(obs.last_state[mask], X0[mask])
+    np.testing.assert_allclose(obs.d_hat[mask], np.tile(d0, (2, 1)), atol=1e-13)
+    assert not np.allclose(d[mask], obs.d_hat[mask])
+    # An update restricted to a mask leaves the other rows alone too.
+    z = obs.z.copy()
+    D = obs.update(rng.normal(size=(n, 16)), rng.normal(size=(n, 4)), 0.01, mask=~mask)
+    np.testing.assert_array_equal(obs.z[mask], z[mask])
+    np.testing.assert_array_equal(obs.last_state[mask], X0[mask])
+    np.testing.assert_allclose(D[mask], np.tile(d0, (2, 1)), atol=1e-13)
+    assert np.all(obs.z[~mask] != z[~mask])
+
+
+def test_dobc_batch_with_resets_at_different_times_equals_scalar_controllers():
+    """An autoresetting vector env: envs 0 and 2 restart mid-run (their clocks restart at 0; env 2
+    without an initial state, so its observer starts from the first sample), env 3 is driven with
+    an applied input that differs from the controller's output (a residual policy)."""
+    n, dt = 4, 0.01
+    rng = np.random.default_rng(6)
+    batch = BatchedDOBCController(n, P, yaw_reference=0.2)
+    scalars = [DOBCController(P, yaw_reference=0.2) for _ in range(n)]
+    X = rng.normal(size=(n, 16)) * 0.05
+    batch.reset(X)
+    for i, s in enumerate(scalars):
+        s.reset(X[i])
+    t = np.zeros(n)
+    mission = paper_mission()
+    residual = np.array([[0, 0, 0, 0]] * 3 + [[-0.5, 0.01, -0.02, 0.0]])
+    U = np.zeros((n, 4))
+    for k in range(60):
+        if k == 25:
+            X0 = rng.normal(size=(n, 16)) * 0.05
+            batch.reset(X0, np.array([True, False, False, False]))
+            batch.reset(mask=np.array([False, False, True, False]))
+            scalars[0].reset(X0[0])
+            scalars[2].reset()
+            t[[0, 2]] = 0.0
+        R = np.stack([mission.evaluate(ti) for ti in t])
+        applied = None
+        if k % 3 == 2:
+            applied = U + residual
+        U = batch(t, X, R, applied_input=applied)
+        U_ref = np.array(
+            [
+                s(t[i], X[i], R[i], None if applied is None else applied[i])
+                for i, s in enumerate(scalars)
+            ]
+        )
+        np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
+        np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in scalars], rtol=RTOL, atol=1e-11)
+        np.testing.assert_allclose(
+            batch.last_attitude_reference,
+            [s.last_attitude_reference for s in scalars],
+            rtol=RTOL,
+            atol=1e-14,
+        )
+        X = X + rng.normal(size=(n, 16)) * 0.01
+        t = t + dt
+
+
+def test_reference_batch_equals_scalar_reference_controllers():
+    rng = np.random.default_rng(7)
+    n = 8
+    X, R, _ = random_cases(rng, n)
+    batch = BatchedReferenceController(n, P)
+    U_ref = []
+    for i in range(n):
+        s = ReferenceController(P)
+        s.reset()
+        U_ref.append(s(0.0, X[i], R[i]))
+    np.testing.assert_allclose(batch(0.0, X, R), np.array(U_ref), rtol=RTOL, atol=ATOL)
+
+
+def test_closed_loop_batched_dobc_equals_four_scalar_dobc_controllers():
+    """Four copies of the plant in the paper's wind, different initial states, 2 s of the mission at
+    ctrl_dt = 10 ms and sim_dt = 2 ms: once under the batch, once under four scalar controllers."""
+    n, sim_dt, ctrl_dt = 4, 0.002, 0.01
+    substeps = round(ctrl_dt / sim_dt)
+    wind = np.array(P.wind)
+    rng = np.random.default_rng(8)
+    X0 = np.zeros((n, 16))
+    X0[:, :3] = rng.uniform(-0.5, 0.5, (n, 3))
+    X0[:, 6:8] = rng.uniform(-0.2, 0.2, (n, 2))
+    mission = paper_mission()
+
+    def run(controller):
+        X = X0.copy()
+        commands, estimates = [], []
+        for k in range(round(2.0 / ctrl_dt)):
+            t = k * ctrl_dt
+            U = controller(t, X, np.broadcast_to(mission.evaluate(t), (n, 3, 3)))
+            commands.append(U)
+            estimates.append(controller.d_hat)
+            for i in range(n):
+                for _ in range(substeps):
+                    X[i] = plant_step(X[i], U[i], wind, wind, P, sim_dt)
+        return np.array(commands), np.array(estimates), X
+
+    class Loop:
+        """The four scalar controllers behind the batch's call signature."""
+
+        def __init__(self):
+            self.controllers = [DOBCController(P, sim_dt=sim_dt) for _ in range(n)]
+            for c, x0 in zip(self.controllers, X0, strict=True):
+                c.reset(x0)
+
+        def __call__(self, t, X, R):
+            return np.array([c(t, x, r) for c, x, r in zip(self.controllers, X, R, strict=True)])
+
+        @property
+        def d_hat(self):
+            return np.array([c.d_hat for c in self.controllers])
+
+    batch = BatchedDOBCController(n, P, sim_dt=sim_dt)
+    batch.reset(X0)
+    U_batch, D_batch, X_batch = run(batch)
+    U_loop, D_loop, X_loop = run(Loop())
+    np.testing.assert_allclose(U_batch, U_loop, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(D_batch, D_loop, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(X_batch, X_loop, rtol=0, atol=1e-10)
+    assert np.max(np.abs(D_batch[-1, :, :2])) > 0.3  # the observer did pick up the drag
+
+
+def _law_args(n=3):
+    return dict(
+        X=np.zeros((n, 16)),
+        R=np.zeros((n, 3, 3)),
+        D_hat=np.zeros((n, 6)),
+        params=P.as_array(),
+        gains_array=gains_as_array(ControllerGains()),
+        limits_array=limits_as_array(ActuatorLimits()),
+        yaw_reference=0.0,
+        attitude_reference_out=np.empty((n, 3)),
+    )
+
+
+@pytest.mark.parametrize(
+    "name, bad",
+    [
+        ("X", np.zeros((3, 15))),
+        ("X", np.zeros(16)),
+        ("R", np.zeros((3, 3))),
+        ("R", np.zeros((2, 3, 3))),
+        ("D_hat", np.zeros((3, 5))),
+        ("params", np.zeros(8)),
+        ("params", np.zeros((2, 9))),
+        ("gains_array", np.zeros(N_GAIN_ENTRIES - 1)),
+        ("limits_array", np.zeros(N_LIMIT_ENTRIES + 1)),
+        ("yaw_reference", np.zeros(2)),
+        ("attitude_reference_out", np.empty((3, 2))),
+        ("attitude_reference_out", np.empty((3, 3), dtype=np.float32)),
+    ],
+)
+def test_control_law_batch_rejects_wrong_shapes(name, bad):
+    args = _law_args()
+    args[name] = bad
+    with pytest.raises(ValueError, match=name):
+        control_law_batch(**args)
+
+
+def test_observer_and_controllers_reject_wrong_shapes():
+    n = 3
+    obs = BatchedObserver(n)
+    X, U = np.zeros((n, 16)), np.zeros((n, 4))
+    cases = [
+        ("X0", lambda: obs.reset(np.zeros((n + 1, 16)))),
+        ("mask", lambda: obs.reset(X, mask=np.ones(n))),
+        ("mask", lambda: obs.reset(X, mask=np.ones(n + 1, dtype=bool))),
+        ("d_hat0", lambda: obs.reset(X, d_hat0=np.zeros(5))),
+        ("X_new", lambda: obs.update(np.zeros((n, 8)), U, 0.01)),
+        ("U_applied", lambda: obs.update(X, np.zeros((n, 3)), 0.01)),
+        ("dt", lambda: obs.update(X, U, np.full(n + 1, 0.01))),
+        ("dt", lambda: obs.update(X, U, 0.0)),
+        ("n_envs", lambda: BatchedObserver(0)),
+        ("n_envs", lambda: BatchedDOBCController(2, observer=obs)),
+    ]
+    ctrl = BatchedDOBCController(n)
+    ctrl.reset(X)
+    R = np.zeros((n, 3, 3))
+    cases += [
+        ("X", lambda: ctrl(0.0, np.zeros((n, 15)), R)),
+        ("R", lambda: ctrl(0.0, X, np.zeros((n, 3)))),
+        ("t", lambda: ctrl(np.zeros(n + 1), X, R)),
+        ("applied_input", lambda: ctrl(0.0, X, R, applied_input=np.zeros(4))),
+        ("X0", lambda: ctrl.reset(np.zeros(16))),
+        ("yaw_reference", lambda: BatchedReferenceController(n, yaw_reference=np.zeros(2))),
+    ]
+    for name, call in cases:
+        with pytest.raises(ValueError, match=name):
+            call()
+    ctrl(0.0, X, R)
+    with pytest.raises(ValueError, match="t must increase"):
+        ctrl(0.0, X, R)
