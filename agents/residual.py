@@ -23,7 +23,7 @@ import numpy as np
 from baselines.policy import BaselinePolicy
 from uav_payload_env.actuators import input_to_action
 
-__all__ = ["D_HAT_SCALE", "ResidualWrapper", "residual_authority"]
+__all__ = ["D_HAT_SCALE", "ResidualWrapper", "augment_observation", "combine", "residual_authority"]
 
 D_HAT_SCALE = 1.0  # N per observation unit for the d_hat block
 
@@ -31,6 +31,25 @@ D_HAT_SCALE = 1.0  # N per observation unit for the d_hat block
 def residual_authority(limits) -> np.ndarray:
     """Half-range of each input [N, N m, N m, N m]: the physical size of one action unit."""
     return 0.5 * (limits.upper - limits.lower)
+
+
+def combine(u_base: np.ndarray, residual: np.ndarray, step_size: np.ndarray, limits) -> np.ndarray:
+    """Environment action(s) for u = sat(u_base + s a): float32 in [-1, 1], shape (4,) or (n, 4).
+
+    The residual is clipped to [-1, 1] first; the sum is saturated at the actuator limits.
+    """
+    a = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+    return input_to_action(limits.saturate(u_base + step_size * a), limits).astype(np.float32)
+
+
+def augment_observation(obs, d_hat, u_base, limits, include_d_hat: bool, include_base_action: bool):
+    """Append the baseline's d_hat (N / D_HAT_SCALE) and/or its command (as an action) to obs."""
+    parts = [np.asarray(obs, dtype=np.float32)]
+    if include_d_hat:
+        parts.append(np.clip(np.asarray(d_hat) / D_HAT_SCALE, -100, 100).astype(np.float32))
+    if include_base_action:
+        parts.append(input_to_action(u_base, limits).astype(np.float32))
+    return np.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -73,12 +92,14 @@ class ResidualWrapper(gym.Wrapper):
 
     def _augment(self, obs: np.ndarray, episode_start: bool) -> np.ndarray:
         self._u_base = self.base.command(obs, episode_start=[episode_start])
-        parts = [np.asarray(obs, dtype=np.float32)]
-        if self.include_d_hat:
-            parts.append(np.clip(self.base.d_hat[0] / D_HAT_SCALE, -100, 100).astype(np.float32))
-        if self.include_base_action:
-            parts.append(input_to_action(self._u_base, self.limits).astype(np.float32))
-        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+        return augment_observation(
+            obs,
+            self.base.d_hat[0],
+            self._u_base,
+            self.limits,
+            self.include_d_hat,
+            self.include_base_action,
+        )
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -90,8 +111,7 @@ class ResidualWrapper(gym.Wrapper):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (4,) or not np.all(np.isfinite(a)):
             raise ValueError(f"residual action must be 4 finite numbers, got {action!r}")
-        u = self.limits.saturate(self._u_base + self.step_size * np.clip(a, -1.0, 1.0))
-        return input_to_action(u, self.limits).astype(np.float32)
+        return combine(self._u_base, a, self.step_size, self.limits)
 
     def step(self, action):
         env_action = self.command(action)

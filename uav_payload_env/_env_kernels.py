@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from ._compiled import drag_into
-from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE
+from .observation import OBS_BOUND, OBS_SCALE
 
 __all__ = [
     "REASON_CODES",
@@ -50,23 +50,26 @@ def action_to_input_into(action, lim, a_out, u_out) -> bool:
     return True
 
 
+@numba.njit(**_JIT, inline="always")
+def _put(obs, i, value, scale):
+    obs[i] = min(max(value / scale[i], -OBS_BOUND), OBS_BOUND)
+
+
 @numba.njit(**_JIT)
 def _observation(x, ref, last_action, scale, obs):
-    raw = np.empty(OBS_DIM)
     for i in range(3):
-        raw[i] = ref[0, i] - x[i]
-        raw[3 + i] = ref[1, i] - x[8 + i]
-        raw[6 + i] = x[3 + i]
-        raw[9 + i] = x[11 + i]
-        raw[16 + i] = ref[2, i]
-        raw[19 + i] = x[i]
-        raw[22 + i] = x[8 + i]
-    raw[12], raw[13] = x[6], x[7]
-    raw[14], raw[15] = x[14], x[15]
+        _put(obs, i, ref[0, i] - x[i], scale)
+        _put(obs, 3 + i, ref[1, i] - x[8 + i], scale)
+        _put(obs, 6 + i, x[3 + i], scale)
+        _put(obs, 9 + i, x[11 + i], scale)
+        _put(obs, 16 + i, ref[2, i], scale)
+        _put(obs, 19 + i, x[i], scale)
+        _put(obs, 22 + i, x[8 + i], scale)
+    for i in range(2):
+        _put(obs, 12 + i, x[6 + i], scale)
+        _put(obs, 14 + i, x[14 + i], scale)
     for i in range(4):
-        raw[25 + i] = last_action[i]
-    for i in range(OBS_DIM):
-        obs[i] = min(max(raw[i] / scale[i], -OBS_BOUND), OBS_BOUND)
+        _put(obs, 25 + i, last_action[i], scale)
 
 
 @numba.njit(**_JIT)

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "BatchMetricAccumulator",
     "METRIC_NAMES",
     "MetricAccumulator",
     "iae",
@@ -298,4 +299,63 @@ class MetricAccumulator:
             "itae": self._itae.value,
             "rmse": math.sqrt(squared / (self._last_t - self._t0)),
             "max_error": self._max_norm,
+        }
+
+
+class BatchMetricAccumulator:
+    """`MetricAccumulator` for N independent records at once (one per environment of a vector env).
+
+    Same trapezoid terms as `MetricAccumulator` (plain sums instead of compensated ones: over a
+    few thousand samples the difference is below 1e-13 relative). Rows are reset individually.
+
+    Args:
+        n: number of records.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.t0 = np.zeros(self.n)
+        self.last_t = np.zeros(self.n)
+        self.last_norm = np.zeros(self.n)
+        self.count = np.zeros(self.n, dtype=np.int64)
+        self.sums = np.zeros((self.n, 3))  # iae, ise, itae
+        self.max_norm = np.zeros(self.n)
+
+    def reset(self, mask: np.ndarray, t: np.ndarray, norms: np.ndarray) -> None:
+        """Start the rows in `mask` with their first sample (t, ||e||)."""
+        self.t0[mask] = t[mask]
+        self.last_t[mask] = t[mask]
+        self.last_norm[mask] = norms[mask]
+        self.count[mask] = 1
+        self.sums[mask] = 0.0
+        self.max_norm[mask] = norms[mask]
+
+    def update(self, mask: np.ndarray, t: np.ndarray, norms: np.ndarray) -> None:
+        """Add one sample (t, ||e||) to the rows in `mask`."""
+        m = np.asarray(mask, dtype=bool)
+        dt = t[m] - self.last_t[m]
+        n_new, n_old = norms[m], self.last_norm[m]
+        self.sums[m, 0] += dt * (n_new + n_old) / 2.0
+        self.sums[m, 1] += dt * (n_new**2 + n_old**2) / 2.0
+        self.sums[m, 2] += (
+            dt * ((t[m] - self.t0[m]) * n_new + (self.last_t[m] - self.t0[m]) * n_old) / 2.0
+        )
+        self.last_t[m] = t[m]
+        self.last_norm[m] = n_new
+        self.max_norm[m] = np.maximum(self.max_norm[m], n_new)
+        self.count[m] += 1
+
+    def result(self) -> dict[str, np.ndarray]:
+        """Arrays (n,) keyed by METRIC_NAMES (rows with fewer than 2 samples give 0)."""
+        duration = self.last_t - self.t0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rmse = np.where(
+                duration > 0, np.sqrt(self.sums[:, 1] / np.where(duration > 0, duration, 1.0)), 0.0
+            )
+        return {
+            "iae": self.sums[:, 0].copy(),
+            "ise": self.sums[:, 1].copy(),
+            "itae": self.sums[:, 2].copy(),
+            "rmse": rmse,
+            "max_error": self.max_norm.copy(),
         }

@@ -21,6 +21,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
+import numba
 import numpy as np
 import scipy.linalg
 
@@ -481,6 +482,30 @@ def van_loan_discretize(
     return Phi_d, 0.5 * (Q_d + Q_d.T)
 
 
+@numba.njit(cache=True, nogil=True)
+def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out):
+    """wind_out = mean + C x (the wind at this step), then x <- Phi_d x + F xi in place.
+
+    Compiled so that the single and the vector environment share the exact arithmetic.
+    """
+    for r in range(3):
+        acc = 0.0
+        for c in range(state.shape[0]):
+            acc += output_matrix[r, c] * state[c]
+        wind_out[r] = mean_wind[r] + acc
+    new = np.empty(state.shape[0])
+    for r in range(state.shape[0]):
+        acc = 0.0
+        for c in range(state.shape[0]):
+            acc += Phi_d[r, c] * state[c]
+        noise = 0.0
+        for c in range(xi.shape[0]):
+            noise += noise_factor[r, c] * xi[c]
+        new[r] = acc + noise
+    for r in range(state.shape[0]):
+        state[r] = new[r]
+
+
 def _psd_factor(covariance: np.ndarray) -> np.ndarray:
     """G with G G^T = covariance, for a symmetric positive semi-definite matrix.
 
@@ -610,14 +635,18 @@ class DrydenTurbulence:
 
     def reset(self, rng: np.random.Generator, dt: float) -> None:
         """Discretise for ``dt`` and draw a stationary initial state. See WindModel.reset."""
-        self.dt = _check_dt(dt)
-        noise_covariance = self.B @ (_NOISE_INTENSITY * self.B.T)
-        self.Phi_d, self.Q_d = van_loan_discretize(self.A, noise_covariance, self.dt)
-        self.noise_factor = _psd_factor(self.Q_d)
-        P = scipy.linalg.solve_discrete_lyapunov(self.Phi_d, self.Q_d)
-        self.stationary_covariance = 0.5 * (P + P.T)
+        dt = _check_dt(dt)
+        if getattr(self, "_discretized_dt", None) != dt:  # deterministic: computed once per dt
+            self.dt = dt
+            noise_covariance = self.B @ (_NOISE_INTENSITY * self.B.T)
+            self.Phi_d, self.Q_d = van_loan_discretize(self.A, noise_covariance, self.dt)
+            self.noise_factor = _psd_factor(self.Q_d)
+            P = scipy.linalg.solve_discrete_lyapunov(self.Phi_d, self.Q_d)
+            self.stationary_covariance = 0.5 * (P + P.T)
+            self._initial_factor = _psd_factor(self.stationary_covariance)
+            self._discretized_dt = dt
         self._noise_rng = np.random.default_rng(rng.integers(0, 2**63))
-        self.state = _psd_factor(self.stationary_covariance) @ self._noise_rng.standard_normal(5)
+        self.state = self._initial_factor @ self._noise_rng.standard_normal(5)
         self._step = 0
 
     def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
@@ -637,10 +666,11 @@ class DrydenTurbulence:
                 f"t must be the next step time {expected_t!r} (call sample once per step of "
                 f"dt={self.dt!r} from t=0), got {t!r}"
             )
-        wind = self.mean_wind + self.output_matrix @ self.state
-        self.state = self.Phi_d @ self.state + self.noise_factor @ self._noise_rng.standard_normal(
-            5
-        )
+        wind = np.empty(3)
+        dryden_step(
+            self.state, self.Phi_d, self.noise_factor, self.output_matrix, self.mean_wind,
+            self._noise_rng.standard_normal(5), wind,
+        )  # fmt: skip
         self._step += 1
         return np.tile(wind, (n_points, 1))
 

@@ -1,0 +1,185 @@
+"""stable-baselines3 `VecEnv` over the native vector environment, optionally with a residual.
+
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", n_envs=16, base="dobc", seed=0)
+    model = PPO("MlpPolicy", VecNormalize(venv), ...)
+
+All N environments step in one compiled call (`uav_payload_env.vector_env`), and with `base` the
+baseline controller of every environment is evaluated in one compiled call too
+(`baselines.batched`), so training does not pay for N Python environments and N controllers.
+The residual action follows `agents.residual` exactly (same `combine` and observation layout).
+
+SB3 conventions: automatic reset in the same step, `info["terminal_observation"]` (augmented
+with the baseline's values of the previous step when extras are on: only the value bootstrap at
+a time limit uses it), `info["TimeLimit.truncated"]`, `info["episode"]` = {r, l, t}, and the
+episode metrics of `TrackingMetrics` as flat keys in the info of the step that ends an episode.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from baselines.policy import BaselinePolicy
+from uav_payload_env.vector_env import EPISODE_KEYS, UAVPayloadVectorEnv
+
+from .residual import augment_observation, combine, residual_authority
+
+__all__ = ["SB3VectorEnv", "make_sb3_vec_env"]
+
+
+class SB3VectorEnv(VecEnv):
+    """Adapter: a `UAVPayloadVectorEnv` (SAME_STEP autoreset) as an SB3 `VecEnv`.
+
+    Args:
+        venv: the vector env; it is switched to SAME_STEP autoreset.
+        base: None (the agent commands the UAV directly), "dobc", "reference" or a BaselinePolicy.
+        residual_scale, include_d_hat, include_base_action: as `agents.residual.ResidualWrapper`.
+    """
+
+    def __init__(
+        self,
+        venv: UAVPayloadVectorEnv,
+        base: str | BaselinePolicy | None = None,
+        residual_scale: float | np.ndarray = 0.1,
+        include_d_hat: bool = False,
+        include_base_action: bool = False,
+    ) -> None:
+        from gymnasium.vector import AutoresetMode
+
+        venv.autoreset_mode = AutoresetMode.SAME_STEP
+        self.venv = venv
+        self.base = None
+        obs_space = venv.single_observation_space
+        self.include_d_hat = bool(include_d_hat) and base is not None
+        self.include_base_action = bool(include_base_action) and base is not None
+        if base is not None:
+            self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, venv)
+            scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
+            if not np.all(np.isfinite(scale)) or np.any(scale <= 0) or np.any(scale > 1):
+                raise ValueError(
+                    f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}"
+                )
+            self.residual_scale = scale
+            self.step_size = scale * residual_authority(venv.limits)
+            extra = 6 * self.include_d_hat + 4 * self.include_base_action
+            low = np.concatenate([obs_space.low, np.full(extra, -100.0, np.float32)])
+            high = np.concatenate([obs_space.high, np.full(extra, 100.0, np.float32)])
+            obs_space = gym.spaces.Box(low, high, dtype=np.float32)
+        super().__init__(venv.num_envs, obs_space, venv.single_action_space)
+        self._actions = np.zeros((self.num_envs, 4), dtype=np.float32)
+        self._u_base = np.zeros((self.num_envs, 4))
+        self._returns = np.zeros(self.num_envs)
+        self._lengths = np.zeros(self.num_envs, dtype=np.int64)
+        self._start = time.time()
+        self._last_obs = None
+
+    def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+        if self.base is None:
+            return obs
+        self._u_base = self.base.command(obs, episode_start=episode_start)
+        return augment_observation(
+            obs,
+            self.base.d_hat,
+            self._u_base,
+            self.venv.limits,
+            self.include_d_hat,
+            self.include_base_action,
+        )
+
+    def reset(self):
+        seeds = self._seeds
+        seed_arg = None if all(s is None for s in seeds) else [s for s in seeds]
+        obs, _ = self.venv.reset(seed=seed_arg)
+        self._reset_seeds()
+        self._reset_options()
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        self._last_obs = self._observe(obs, np.ones(self.num_envs, dtype=bool))
+        return self._last_obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def env_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The vector env's actions for the agent's `actions` (the residual combined with the base)."""
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 4)
+        if self.base is None:
+            return actions
+        return combine(self._u_base, actions, self.step_size, self.venv.limits)
+
+    def step_wait(self):
+        obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions))
+        dones = terminated | truncated
+        self._returns += rewards
+        self._lengths += 1
+        previous = self._last_obs
+        new_obs = self._observe(obs, dones)
+        info_list = [{} for _ in range(self.num_envs)]
+        if dones.any():
+            final = infos["final_info"]
+            final_obs = infos["final_obs"]
+            for i in np.flatnonzero(dones):
+                terminal = final_obs[i]
+                if self.base is not None and new_obs.shape[1] > terminal.shape[0]:
+                    terminal = np.concatenate([terminal, previous[i, terminal.shape[0] :]])
+                info = {key: float(final[key][i]) for key in EPISODE_KEYS}
+                info["terminal_observation"] = terminal
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                info["termination_code"] = int(final["termination_code"][i])
+                info["episode"] = {
+                    "r": float(self._returns[i]),
+                    "l": int(self._lengths[i]),
+                    "t": round(time.time() - self._start, 6),
+                }
+                info_list[i] = info
+            self._returns[dones] = 0.0
+            self._lengths[dones] = 0
+        self._last_obs = new_obs
+        return new_obs, rewards.astype(np.float32), dones, info_list
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [
+            getattr(self.venv, method_name)(*method_args, **method_kwargs)
+            for _ in self._get_indices(indices)
+        ]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_sb3_vec_env(
+    env_id: str,
+    n_envs: int,
+    base: str | None = None,
+    seed: int | None = None,
+    env_kwargs: dict | None = None,
+    **residual_kwargs,
+) -> SB3VectorEnv:
+    """Build the native vector env of a registered id and adapt it for SB3 (seeds seed, seed+1, ...)."""
+    import uav_payload_env
+
+    if env_id not in uav_payload_env.ENV_IDS:
+        raise ValueError(
+            f"unknown environment id {env_id!r}; available: {sorted(uav_payload_env.ENV_IDS)}"
+        )
+    venv = gym.make_vec(
+        env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **(env_kwargs or {})
+    )
+    sb3_env = SB3VectorEnv(
+        venv.unwrapped if hasattr(venv, "unwrapped") else venv, base=base, **residual_kwargs
+    )
+    if seed is not None:
+        sb3_env.seed(seed)
+    return sb3_env

@@ -1,0 +1,359 @@
+"""A native vectorized environment: N copies of `UAVPayloadEnv` stepped in one compiled call.
+
+    envs = gym.make_vec("UAVPayload-v0", num_envs=1024, vectorization_mode="vector_entry_point")
+
+The plant of all N environments advances in `uav_payload_env._compiled.step_batch` (threads over
+environments) and the observation, drag, termination and reward of all N in one more compiled
+call. Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (same random
+draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
+envs with the same seeds give the same trajectories (tests/test_vector_env.py).
+
+Autoreset: gymnasium's default NEXT_STEP mode (the step after an episode ended resets that
+environment, ignoring its action, and returns reward 0), or SAME_STEP (reset at once; the last
+observation and info of the ended episode are in `infos["final_obs"]` and `infos["final_info"]`).
+
+Each step's `infos` hold arrays over the environments (with the `_key` masks of gymnasium's vector
+convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `position_error`,
+`termination_code` (index into `REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an
+episode, the episode metrics `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`,
+`control_effort`, `episode_time`, `failed` (the keys of `TrackingMetrics`).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._compiled import step_batch
+from ._env_kernels import REASON_CODES, post_step_batch
+from .actuators import action_to_input
+from .dynamics import payload_position
+from .env import OBS_SCALE_ARRAY, REWARD_TERMS, UAVPayloadEnv, sample_episode
+from .metrics import BatchMetricAccumulator
+from .observation import OBS_DIM, build_observation
+from .wind.batched import BatchedWindSampler
+from .wind.drag import disturbance_forces
+
+__all__ = ["REASON_CODES", "UAVPayloadVectorEnv"]
+
+EPISODE_KEYS = (
+    "iae",
+    "ise",
+    "itae",
+    "rmse",
+    "max_error",
+    "max_swing_deg",
+    "control_effort",
+    "episode_time",
+    "failed",
+)
+
+
+class UAVPayloadVectorEnv(VectorEnv):
+    """N `UAVPayloadEnv` in lockstep; arguments as `UAVPayloadEnv`, plus:
+
+    Args:
+        num_envs: N.
+        max_episode_steps: truncation after this many steps (gymnasium passes the registered time
+            limit); None: never truncate.
+        autoreset_mode: "next_step" (default) or "same_step".
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        **env_kwargs,
+    ) -> None:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
+            )
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError(
+                "the vector env does not render; use a single UAVPayloadEnv for videos"
+            )
+        env_kwargs.pop("render_mode", None)
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        if self.autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(
+                f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}"
+            )
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
+        template = UAVPayloadEnv(**env_kwargs)  # validates every argument
+        self.template = template
+        for name in (
+            "ctrl_dt", "sim_dt", "n_substeps", "nominal_params", "trajectory", "wind_model", "randomization",
+            "initial_noise", "limits", "reward_weights", "max_tilt", "max_swing", "max_position_error",
+            "hover_action",
+        ):  # fmt: skip
+            setattr(self, name, getattr(template, name))
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = max_episode_steps
+        self.single_observation_space = template.observation_space
+        self.single_action_space = template.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n = self.num_envs
+        self._wind_models = [copy.deepcopy(template.wind_model) for _ in range(n)]
+        self._episode_winds = list(self._wind_models)
+        self._wind_sampler = BatchedWindSampler(self._wind_models)
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self.params = [template.nominal_params] * n
+        self._P = np.tile(template.nominal_params.as_array(), (n, 1))
+        self.states = np.zeros((n, 16))
+        self.last_actions = np.tile(self.hover_action, (n, 1))
+        self.last_inputs = action_to_input(self.last_actions, self.limits)
+        self.references = np.zeros((n, 3, 3))
+        self.winds = np.zeros((n, 2, 3))
+        self.disturbances = np.zeros((n, 6))
+        self._invariant = np.zeros(n, dtype=bool)
+        self._ctrl_step = np.zeros(n, dtype=np.int64)
+        self._sim_step = np.zeros(n, dtype=np.int64)
+        self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
+        self._trajectories = [template.trajectory] * n
+        # The reference on the control grid t_k = k ctrl_dt, shared by all envs on the default trajectory.
+        n_grid = math.ceil(self.trajectory.duration / self.ctrl_dt) + 2
+        self._shared_grid = self.trajectory.evaluate(np.arange(n_grid) * self.ctrl_dt)
+        self._on_shared_grid = np.ones(n, dtype=bool)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._metrics = BatchMetricAccumulator(n)
+        self._max_swing_seen = np.zeros(n)
+        self._effort = np.zeros(n)
+        self._W = np.zeros((n, self.n_substeps, 2, 3))
+        self._X_next = np.zeros((n, 16))
+        self._status = np.zeros(n, dtype=np.int8)
+        w = self.reward_weights
+        self._weights = np.array([w.tracking, w.swing, w.effort, w.termination])
+        self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])
+        self._reasons = np.zeros(n, dtype=np.int64)
+        self._errors = np.zeros(n)
+
+    # ------------------------------------------------------------------ per-environment reset
+    def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
+        if seed is not None or self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random(seed)
+        params, trajectory, wind, x0 = sample_episode(
+            self, self._rngs[i], options, self._wind_models[i]
+        )
+        self.params[i] = params
+        self._P[i] = params.as_array()
+        self._trajectories[i] = trajectory
+        self._episode_winds[i] = wind
+        if trajectory is self.trajectory:
+            grid = self._shared_grid
+        else:
+            grid = trajectory.evaluate(
+                np.arange(math.ceil(trajectory.duration / self.ctrl_dt) + 2) * self.ctrl_dt
+            )
+        self._grids[i] = grid
+        self._on_shared_grid[i] = trajectory is self.trajectory
+        self._ctrl_step[i] = 0
+        self._sim_step[i] = 0
+        self.states[i] = x0
+        self.references[i] = grid[0]
+        self.winds[i] = self._sample(i, 0, x0)
+        self._invariant[i] = bool(getattr(wind, "time_invariant", False))
+        self._wind_sampler.refresh(i, wind)  # after step 0: the sampler continues from step 1
+        self.disturbances[i] = disturbance_forces(
+            x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params
+        )
+        self.last_actions[i] = self.hover_action
+        self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
+        self._max_swing_seen[i] = np.max(np.abs(x0[6:8]))
+        self._effort[i] = 0.0
+
+    def _points(self, i: int) -> np.ndarray:
+        x = self.states[i]
+        return np.stack([x[:3], payload_position(x[:8], self.params[i])])
+
+    def _sample(self, i: int, sim_step: int, x: np.ndarray) -> np.ndarray:
+        points = np.stack([x[:3], payload_position(x[:8], self.params[i])])
+        return np.asarray(
+            self._episode_winds[i].sample(sim_step * self.sim_dt, points), dtype=np.float64
+        )
+
+    def _reference(self, i: int, k: int) -> np.ndarray:
+        grid = self._grids[i]
+        return grid[k] if k < grid.shape[0] else self._trajectories[i].evaluate(k * self.ctrl_dt)
+
+    def _seeds(self, seed) -> list:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed must be an int or {self.num_envs} seeds, got {len(seeds)}")
+        return seeds
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """Reset all environments (or those in `options["reset_mask"]`)."""
+        options = dict(options or {})
+        mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
+        if mask.shape != (self.num_envs,):
+            raise ValueError(
+                f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}"
+            )
+        seeds = self._seeds(seed)
+        for i in np.flatnonzero(mask):
+            self._reset_one(i, seeds[i], options or None)
+        self._autoreset[mask] = False
+        self._start_metrics(mask)
+        obs = build_observation(self.states, self.references, self.last_actions)
+        return obs, self._infos(np.zeros(self.num_envs, dtype=np.int64), None, mask)
+
+    def _start_metrics(self, mask: np.ndarray) -> None:
+        norms = np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1)
+        self._metrics.reset(mask, self._ctrl_step * self.ctrl_dt, norms)
+
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {actions.shape}")
+        if not np.all(np.isfinite(actions)):
+            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
+            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
+        resetting = self._autoreset.copy()
+        active = ~resetting
+        a = np.clip(actions, -1.0, 1.0)
+        u = action_to_input(a, self.limits)
+        W = self._W
+        W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
+        rows = np.flatnonzero(active & ~self._invariant)
+        if rows.size:  # steps s+1 .. s+n of the time-varying winds, all rows at once
+            block = self._wind_sampler.sample(
+                rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
+            )
+            W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
+        step_batch(
+            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status
+        )
+        X = self.states
+        X[active] = self._X_next[active]
+        self._sim_step[active] += self.n_substeps
+        self._ctrl_step[active] += 1
+        self.last_actions[active] = a[active]
+        self.last_inputs[active] = u[active]
+        shared = active & self._on_shared_grid & (self._ctrl_step < self._shared_grid.shape[0])
+        self.references[shared] = self._shared_grid[self._ctrl_step[shared]]
+        for i in np.flatnonzero(active & ~shared):
+            self.references[i] = self._reference(i, self._ctrl_step[i])
+        if rows.size:
+            self.winds[rows] = block[:, self.n_substeps - 1, None, :]
+        obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
+        terms = np.zeros((self.num_envs, 4))
+        status = np.where(active, self._status, 0).astype(np.int8)
+        post_step_batch(
+            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self._weights,
+            self._bounds, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons, self._errors,
+        )  # fmt: skip
+        reasons = np.where(active, self._reasons, 0)
+        terms[resetting] = 0.0
+        rewards = terms.sum(axis=1)
+        terminated = active & (reasons != 0)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        if self.max_episode_steps is not None:
+            truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
+        # Episode metrics of the active rows.
+        t = self._ctrl_step * self.ctrl_dt
+        self._metrics.update(active, t, self._errors)
+        self._max_swing_seen[active] = np.maximum(
+            self._max_swing_seen[active], np.max(np.abs(X[active, 6:8]), axis=1)
+        )
+        self._effort[active] += np.sum((a[active] - self.hover_action) ** 2, axis=1) * self.ctrl_dt
+        done = terminated | truncated
+        infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
+        if done.any():
+            self._episode_infos(infos, done, terminated)
+        # Resets: NEXT_STEP rows that ended last step, or SAME_STEP rows that end now.
+        for i in np.flatnonzero(resetting):
+            self._reset_one(i, None, None)
+        if resetting.any():
+            self._start_metrics(resetting)
+            obs[resetting] = build_observation(
+                self.states[resetting], self.references[resetting], self.last_actions[resetting]
+            )
+            for key in (
+                "time",
+                "state",
+                "reference",
+                "disturbance",
+                "wind",
+                "input",
+                "position_error",
+            ):
+                infos[key][resetting] = self._infos_arrays()[key][resetting]
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            if done.any():
+                infos["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
+                infos["_final_obs"] = done.copy()
+                infos["final_info"] = {
+                    k: v.copy() for k, v in infos.items() if not k.startswith("final")
+                }
+                infos["_final_info"] = done.copy()
+                for i in np.flatnonzero(done):
+                    self._reset_one(i, None, None)
+                self._start_metrics(done)
+                obs[done] = build_observation(
+                    self.states[done], self.references[done], self.last_actions[done]
+                )
+            self._autoreset[:] = False
+        else:
+            self._autoreset = done
+        return obs, rewards, terminated, truncated, infos
+
+    # ------------------------------------------------------------------ infos
+    def _infos_arrays(self) -> dict:
+        return {
+            "time": self._ctrl_step * self.ctrl_dt,
+            "state": self.states.copy(),
+            "reference": self.references.copy(),
+            "disturbance": self.disturbances.copy(),
+            "wind": self.winds.copy(),
+            "input": self.last_inputs.copy(),
+            "position_error": np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1),
+        }
+
+    def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray) -> dict:
+        infos = self._infos_arrays()
+        infos["termination_code"] = reasons.astype(np.int64)
+        infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms
+        for key in list(infos):
+            infos[f"_{key}"] = mask.copy()
+        return infos
+
+    def _episode_infos(self, infos: dict, done: np.ndarray, terminated: np.ndarray) -> None:
+        result = self._metrics.result()
+        result["max_swing_deg"] = np.degrees(self._max_swing_seen)
+        result["control_effort"] = self._effort.copy()
+        result["episode_time"] = self._ctrl_step * self.ctrl_dt
+        result["failed"] = terminated.astype(np.float64)
+        for key in EPISODE_KEYS:
+            infos[key] = np.where(done, result[key], 0.0)
+            infos[f"_{key}"] = done.copy()
+
+    @property
+    def reward_term_names(self) -> tuple[str, ...]:
+        return REWARD_TERMS
+
+    def close_extras(self, **kwargs) -> None:
+        self.template.close()
