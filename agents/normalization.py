@@ -72,25 +72,15 @@ def load_stats(path: str | os.PathLike, obs_dim: int | None = None) -> dict:
         EOFError,
         json.JSONDecodeError,
     ) as exc:
-        raise NormalizationError(
-            f"{path} is not a readable normalization file ({type(exc).__name__}: {exc})"
-        ) from None
+        raise NormalizationError(f"{path} is not a readable normalization file ({type(exc).__name__}: {exc})") from None
     if meta.get("format") != FORMAT:
         raise NormalizationError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     stats.update(meta)
     mean, var = stats["obs_mean"], stats["obs_var"]
-    if (
-        mean.ndim != 1
-        or mean.shape != var.shape
-        or not (np.all(np.isfinite(mean)) and np.all(var >= 0))
-    ):
-        raise NormalizationError(
-            f"{path} holds invalid observation statistics (shape {mean.shape}, {var.shape})"
-        )
+    if mean.ndim != 1 or mean.shape != var.shape or not (np.all(np.isfinite(mean)) and np.all(var >= 0)):
+        raise NormalizationError(f"{path} holds invalid observation statistics (shape {mean.shape}, {var.shape})")
     if obs_dim is not None and mean.shape != (obs_dim,):
-        raise NormalizationError(
-            f"{path} is for observations of size {mean.shape[0]}, the environment has {obs_dim}"
-        )
+        raise NormalizationError(f"{path} is for observations of size {mean.shape[0]}, the environment has {obs_dim}")
     return stats
 
 

@@ -75,9 +75,7 @@ class ResidualWrapper(gym.Wrapper):
         self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, env)
         scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
         if not np.all(np.isfinite(scale)) or np.any(scale <= 0) or np.any(scale > 1):
-            raise ValueError(
-                f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}"
-            )
+            raise ValueError(f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}")
         self.residual_scale = scale
         self.limits = self.base.limits
         self.step_size = scale * residual_authority(self.limits)  # s in u = u_base + s a

@@ -59,9 +59,7 @@ class SB3VectorEnv(VecEnv):
             self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, venv)
             scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
             if not np.all(np.isfinite(scale)) or np.any(scale <= 0) or np.any(scale > 1):
-                raise ValueError(
-                    f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}"
-                )
+                raise ValueError(f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}")
             self.residual_scale = scale
             self.step_size = scale * residual_authority(venv.limits)
             extra = 6 * self.include_d_hat + 4 * self.include_base_action
@@ -150,10 +148,7 @@ class SB3VectorEnv(VecEnv):
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        return [
-            getattr(self.venv, method_name)(*method_args, **method_kwargs)
-            for _ in self._get_indices(indices)
-        ]
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False for _ in self._get_indices(indices)]
@@ -171,15 +166,9 @@ def make_sb3_vec_env(
     import uav_payload_env
 
     if env_id not in uav_payload_env.ENV_IDS:
-        raise ValueError(
-            f"unknown environment id {env_id!r}; available: {sorted(uav_payload_env.ENV_IDS)}"
-        )
-    venv = gym.make_vec(
-        env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **(env_kwargs or {})
-    )
-    sb3_env = SB3VectorEnv(
-        venv.unwrapped if hasattr(venv, "unwrapped") else venv, base=base, **residual_kwargs
-    )
+        raise ValueError(f"unknown environment id {env_id!r}; available: {sorted(uav_payload_env.ENV_IDS)}")
+    venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **(env_kwargs or {}))
+    sb3_env = SB3VectorEnv(venv.unwrapped if hasattr(venv, "unwrapped") else venv, base=base, **residual_kwargs)
     if seed is not None:
         sb3_env.seed(seed)
     return sb3_env

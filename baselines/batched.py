@@ -164,8 +164,7 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
 
     # z channel (Eq. 25) and its exact linearization: unknowns (x_dd, y_dd, a_dd, b_dd, U1).
     eta_z = ref[2, 2] + (
-        k[_KP1] * math.tanh(k[_KP2] * (ref[0, 2] - q[2]))
-        + k[_KD1] * math.tanh(k[_KD2] * (ref[1, 2] - qd[2]))
+        k[_KP1] * math.tanh(k[_KP2] * (ref[0, 2] - q[2])) + k[_KD1] * math.tanh(k[_KD2] * (ref[1, 2] - qd[2]))
     )
     sf, cf = math.sin(q[3]), math.cos(q[3])
     st, ct = math.sin(q[4]), math.cos(q[4])
@@ -189,8 +188,7 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
 
     # Passive x, y (Eqs. 26-28), then the attitude references (Eqs. 29-30).
     eta_x = ref[2, 0] + (
-        k[_KP3] * math.tanh(k[_KP4] * (ref[0, 0] - q[0]))
-        + k[_KD3] * math.tanh(k[_KD4] * (ref[1, 0] - qd[0]))
+        k[_KP3] * math.tanh(k[_KP4] * (ref[0, 0] - q[0])) + k[_KD3] * math.tanh(k[_KD4] * (ref[1, 0] - qd[0]))
     )
     eta_y = ref[2, 1] + (
         k[_KP3 + 1] * math.tanh(k[_KP4 + 1] * (ref[0, 1] - q[1]))
@@ -235,9 +233,7 @@ def _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
             p = P[i if P.shape[0] > 1 else 0]
             psi_d = yaw[i if yaw.shape[0] > 1 else 0]
-            _control_law_row(
-                X[i], R[i], D_hat[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i]
-            )
+            _control_law_row(X[i], R[i], D_hat[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i])
 
 
 @numba.njit(parallel=True, cache=True)
@@ -468,9 +464,7 @@ class BatchedObserver:
         """Current estimates (d_v, d_p) [N], shape (N, 6) (Eq. 18)."""
         return self.z + self._x @ self.L.T
 
-    def reset(
-        self, X0: np.ndarray, mask: np.ndarray | None = None, d_hat0: np.ndarray | None = None
-    ) -> None:
+    def reset(self, X0: np.ndarray, mask: np.ndarray | None = None, d_hat0: np.ndarray | None = None) -> None:
         """Restart the environments in mask from the samples X0 with the estimates d_hat0.
 
         Args:

@@ -80,17 +80,13 @@ class ControllerGains:
     def _check(self, name: str, n: int) -> None:
         values = tuple(float(v) for v in getattr(self, name))
         if len(values) != n or not all(0 < v < math.inf for v in values):
-            raise ValueError(
-                f"ControllerGains.{name} must be {n} positive finite numbers, got {getattr(self, name)!r}"
-            )
+            raise ValueError(f"ControllerGains.{name} must be {n} positive finite numbers, got {getattr(self, name)!r}")
         object.__setattr__(self, name, values)
 
 
 def _pd(k1, k2, k3, k4, e, e_dot):
     """K1 tanh(K2 e) + K3 tanh(K4 e_dot) (Eqs. 25 and 28)."""
-    return np.asarray(k1) * np.tanh(np.asarray(k2) * e) + np.asarray(k3) * np.tanh(
-        np.asarray(k4) * e_dot
-    )
+    return np.asarray(k1) * np.tanh(np.asarray(k2) * e) + np.asarray(k3) * np.tanh(np.asarray(k4) * e_dot)
 
 
 # Rows/columns of the translational-payload block (x, y, z, alpha, beta) and of the attitude block.
@@ -162,9 +158,7 @@ class ReferenceController:
         x = np.asarray(x, dtype=float)
         reference = np.asarray(reference, dtype=float)
         if x.shape != (16,) or reference.shape != (3, 3):
-            raise ValueError(
-                f"need x shape (16,) and reference shape (3, 3), got {x.shape} and {reference.shape}"
-            )
+            raise ValueError(f"need x shape (16,) and reference shape (3, 3), got {x.shape} and {reference.shape}")
         d_hat = self._estimate(t, x, applied_input)
         u = self.control_law(x, reference, d_hat)
         self._mem.t = float(t)
@@ -228,9 +222,7 @@ class ReferenceController:
         # Attitude channels (Eq. 25, attitude-reference rates taken as zero) and exact linearization.
         e_att = att_d - q[3:6]
         e_att[2] = math.remainder(e_att[2], 2 * math.pi)
-        eta_rot = _pd(
-            k.kp1_active[1:], k.kp2_active[1:], k.kd1_active[1:], k.kd2_active[1:], e_att, -qd[3:6]
-        )
+        eta_rot = _pd(k.kp1_active[1:], k.kp2_active[1:], k.kd1_active[1:], k.kd2_active[1:], e_att, -qd[3:6])
         torques = M[np.ix_(_ROT, _ROT)] @ eta_rot + h[_ROT] - Q_d[_ROT]
         return self.limits.saturate(np.array([U1, *torques]))
 

@@ -40,9 +40,7 @@ PAPER_L[:, [8, 9, 10, 14, 15]] = np.array(
 PAPER_L.setflags(write=False)
 
 # Eigenvalues of -L B_d reported in Section 4 for the gain of Eq. 32.
-PAPER_EIGENVALUES = np.array(
-    [-1.51 + 6.27j, -1.51 - 6.27j, -6.14 + 9.90j, -6.14 - 9.90j, -7.52, -4.62]
-)
+PAPER_EIGENVALUES = np.array([-1.51 + 6.27j, -1.51 - 6.27j, -6.14 + 9.90j, -6.14 - 9.90j, -7.52, -4.62])
 
 
 def error_dynamics_eigenvalues(L: np.ndarray, params: UAVParams | None = None) -> np.ndarray:

@@ -69,9 +69,7 @@ def metrics_rows(results: dict[str, SimulationResult]) -> list[dict]:
     rows = []
     for name, r in results.items():
         e = r.position_error
-        rows.append(
-            {"condition": name, "IAE": iae(r.t, e), "ISE": ise(r.t, e), "ITAE": itae(r.t, e)}
-        )
+        rows.append({"condition": name, "IAE": iae(r.t, e), "ISE": ise(r.t, e), "ITAE": itae(r.t, e)})
     ref, obs = rows
     rows.append(
         {
@@ -111,9 +109,7 @@ def eigenvalue_table() -> list[tuple[complex, complex]]:
 def write_eigenvalues(path: Path) -> None:
     lines = ["index,computed_real,computed_imag,paper_real,paper_imag,abs_difference"]
     for i, (a, b) in enumerate(eigenvalue_table()):
-        lines.append(
-            f"{i + 1},{a.real:.4f},{a.imag:.4f},{b.real:.2f},{b.imag:.2f},{abs(a - b):.4f}"
-        )
+        lines.append(f"{i + 1},{a.real:.4f},{a.imag:.4f},{b.real:.2f},{b.imag:.2f},{abs(a - b):.4f}")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -139,9 +135,7 @@ def plot_positions(path: Path, results: dict[str, SimulationResult]) -> None:
         ax.legend(fontsize=8)
     ax = fig.add_subplot(2, 2, 4, projection="3d")
     r0 = next(iter(results.values()))
-    ax.plot(
-        r0.reference[:, 0, 0], r0.reference[:, 0, 1], -r0.reference[:, 0, 2], "c--", label="desired"
-    )
+    ax.plot(r0.reference[:, 0, 0], r0.reference[:, 0, 1], -r0.reference[:, 0, 2], "c--", label="desired")
     for name, r in results.items():
         ax.plot(r.x[:, 0], r.x[:, 1], -r.x[:, 2], label=f"UAV ({name})", **styles[name])
         ax.plot(
@@ -197,27 +191,21 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m baselines.reproduce_paper",
         description="Reproduce Table 1 and Figures 2-3 of the paper (Reference vs Observed/DOBC).",
     )
-    parser.add_argument(
-        "--out", required=True, type=Path, help="output directory (created if missing)"
-    )
+    parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument(
         "--duration",
         type=float,
         default=None,
         help="simulated time [s] (default: the whole 20 s mission)",
     )
-    parser.add_argument(
-        "--sim-dt", type=float, default=0.002, help="RK5 step [s] (default: 0.002, the paper's)"
-    )
+    parser.add_argument("--sim-dt", type=float, default=0.002, help="RK5 step [s] (default: 0.002, the paper's)")
     parser.add_argument(
         "--ctrl-dt",
         type=float,
         default=0.002,
         help="control period [s], a multiple of --sim-dt (default: 0.002)",
     )
-    parser.add_argument(
-        "--overwrite", action="store_true", help="replace existing result files in --out"
-    )
+    parser.add_argument("--overwrite", action="store_true", help="replace existing result files in --out")
     return parser
 
 
@@ -247,9 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     params = UAVParams()
     ref_ctrl = ReferenceController(params)
     record = {
-        "command": " ".join(
-            ["python -m baselines.reproduce_paper", *(argv if argv is not None else sys.argv[1:])]
-        ),
+        "command": " ".join(["python -m baselines.reproduce_paper", *(argv if argv is not None else sys.argv[1:])]),
         "params": params.to_dict(),
         "mission": paper_mission().to_dict(),
         "wind": ConstantWind(params.wind).to_dict(),

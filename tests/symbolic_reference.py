@@ -20,10 +20,7 @@ from sympy.physics import mechanics as me
 def lagrange_model():
     """Return f(q, qd, u, d, p) -> (M (8, 8), forcing (8,)) with M qdd = forcing."""
     q = me.dynamicsymbols("x y z phi theta psi alpha beta")
-    qd = [
-        me.dynamicsymbols(f"{s}", 1)
-        for s in ("x", "y", "z", "phi", "theta", "psi", "alpha", "beta")
-    ]
+    qd = [me.dynamicsymbols(f"{s}", 1) for s in ("x", "y", "z", "phi", "theta", "psi", "alpha", "beta")]
     x, y, z, phi, theta, psi, alpha, beta = q
     m, Ixx, Iyy, Izz, g, mp, l = sp.symbols("m I_xx I_yy I_zz g m_p l", positive=True)
     U1, U2, U3, U4 = sp.symbols("U1:5")

@@ -97,14 +97,9 @@ def test_per_environment_params_yaw_and_other_gains_and_limits():
     rng = np.random.default_rng(2)
     n = 60
     X, R, D = random_cases(rng, n)
-    gains = ControllerGains(
-        kp1_active=(3.0, 40.0, 50.0, 10.0), kd4_passive=(0.5, 0.9), max_tilt=0.4
-    )
+    gains = ControllerGains(kp1_active=(3.0, 40.0, 50.0, 10.0), kd4_passive=(0.5, 0.9), max_tilt=0.4)
     limits = ActuatorLimits(thrust_max=60.0, thrust_min=2.0, torque_max=(1.0, 1.5, 0.3))
-    params = [
-        P.replace(m=rng.uniform(1, 3), m_p=rng.uniform(0.1, 1), l=rng.uniform(0.5, 3), g=9.7)
-        for _ in range(n)
-    ]
+    params = [P.replace(m=rng.uniform(1, 3), m_p=rng.uniform(0.1, 1), l=rng.uniform(0.5, 3), g=9.7) for _ in range(n)]
     yaw = rng.uniform(-4, 4, n)
     U_ref, att_ref = [], []
     for i in range(n):
@@ -129,9 +124,7 @@ def test_non_finite_states_take_the_same_guard_rails():
     scalar = ReferenceController(P)
     with np.errstate(invalid="ignore"):
         U_ref, _ = scalar_loop(scalar, X, R, D)
-    U = control_law_batch(
-        X, R, D, P.as_array(), gains_as_array(scalar.gains), limits_as_array(scalar.limits)
-    )
+    U = control_law_batch(X, R, D, P.as_array(), gains_as_array(scalar.gains), limits_as_array(scalar.limits))
     np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
     assert U[0, 0] == P.hover_thrust
 
@@ -233,12 +226,7 @@ def test_dobc_batch_with_resets_at_different_times_equals_scalar_controllers():
         if k % 3 == 2:
             applied = U + residual
         U = batch(t, X, R, applied_input=applied)
-        U_ref = np.array(
-            [
-                s(t[i], X[i], R[i], None if applied is None else applied[i])
-                for i, s in enumerate(scalars)
-            ]
-        )
+        U_ref = np.array([s(t[i], X[i], R[i], None if applied is None else applied[i]) for i, s in enumerate(scalars)])
         np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
         np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in scalars], rtol=RTOL, atol=1e-11)
         np.testing.assert_allclose(

@@ -71,15 +71,12 @@ def test_mass_matrix_structure_used_by_the_compiled_path():
             q_origin = np.concatenate([np.zeros(3), q[3:]])
             jac = np.column_stack(
                 [
-                    (dyn.payload_position(q_origin + e, p) - dyn.payload_position(q_origin - e, p))
-                    / 2e-6
+                    (dyn.payload_position(q_origin + e, p) - dyn.payload_position(q_origin - e, p)) / 2e-6
                     for e in 1e-6 * np.eye(8)[6:]
                 ]
             )
             np.testing.assert_allclose(Bc, p.m_p * jac, rtol=0, atol=1e-9 * p.m_p * p.l)
-            np.testing.assert_allclose(
-                Bc.T @ Bc, (p.m_p * p.l) ** 2 * np.diag([1.0, ca**2]), rtol=0, atol=1e-14
-            )
+            np.testing.assert_allclose(Bc.T @ Bc, (p.m_p * p.l) ** 2 * np.diag([1.0, ca**2]), rtol=0, atol=1e-14)
             D = M[6:, 6:]
             np.testing.assert_allclose(D, p.m_p * p.l**2 * np.diag([1.0, ca**2]), atol=1e-14)
             # Attitude: M_rot = W^T J W and h_rot = W^T (J dW/dt q_dot + omega x J omega).

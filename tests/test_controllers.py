@@ -54,9 +54,9 @@ def test_feedback_linearization_gives_the_commanded_active_accelerations():
         assert np.all(u > ctrl.limits.lower) and np.all(u < ctrl.limits.upper)
         qdd = dyn.accelerations(x[:8], x[8:], u, np.zeros(6), P)
         k = ctrl.gains
-        eta_z = k.kp1_active[0] * math.tanh(k.kp2_active[0] * (ref[0, 2] - x[2])) + k.kd1_active[
-            0
-        ] * math.tanh(k.kd2_active[0] * (-x[10]))
+        eta_z = k.kp1_active[0] * math.tanh(k.kp2_active[0] * (ref[0, 2] - x[2])) + k.kd1_active[0] * math.tanh(
+            k.kd2_active[0] * (-x[10])
+        )
         assert qdd[2] == pytest.approx(eta_z, abs=1e-9)
         att_d = ctrl.last_attitude_reference
         e = att_d - x[3:6]
@@ -113,9 +113,7 @@ def test_step_response_matches_the_gain_design():
     integrator with omega_n = 2.5 rad/s, zeta = 1, so no overshoot and a 10-90% rise time of
     3.36 / omega_n = 1.34 s (tanh saturation is inactive for a 0.5 m step: K2 e < 0.53)."""
     ctrl = ReferenceController(P)
-    r = simulate(
-        ctrl, Hover((0.0, 0.0, -0.5), duration=6.0), ConstantWind((0, 0, 0)), P, x0=np.zeros(16)
-    )
+    r = simulate(ctrl, Hover((0.0, 0.0, -0.5), duration=6.0), ConstantWind((0, 0, 0)), P, x0=np.zeros(16))
     z = -r.x[:, 2]
     overshoot = (z.max() - 0.5) / 0.5
     t10 = r.t[np.argmax(z >= 0.05)]

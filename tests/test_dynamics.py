@@ -95,24 +95,16 @@ def test_generalized_forces_follow_eq_12():
         f, t, s, a, b = q[3], q[4], q[5], q[6], q[7]
         l = P.l
         expected = [
-            (math.cos(f) * math.sin(t) * math.cos(s) + math.sin(f) * math.sin(s)) * u[0]
-            + d[0]
-            + d[3],
-            (math.cos(f) * math.sin(t) * math.sin(s) - math.sin(f) * math.cos(s)) * u[0]
-            + d[1]
-            + d[4],
+            (math.cos(f) * math.sin(t) * math.cos(s) + math.sin(f) * math.sin(s)) * u[0] + d[0] + d[3],
+            (math.cos(f) * math.sin(t) * math.sin(s) - math.sin(f) * math.cos(s)) * u[0] + d[1] + d[4],
             math.cos(f) * math.cos(t) * u[0] + d[2] + d[5],
             u[1],
             u[2],
             u[3],
-            -d[3] * l * math.sin(a) * math.sin(b)
-            - d[4] * l * math.cos(a)
-            - d[5] * l * math.sin(a) * math.cos(b),
+            -d[3] * l * math.sin(a) * math.sin(b) - d[4] * l * math.cos(a) - d[5] * l * math.sin(a) * math.cos(b),
             d[3] * l * math.cos(a) * math.cos(b) - d[5] * l * math.cos(a) * math.sin(b),
         ]
-        np.testing.assert_allclose(
-            dyn.generalized_forces(q, u, d, P), expected, rtol=1e-13, atol=1e-12
-        )
+        np.testing.assert_allclose(dyn.generalized_forces(q, u, d, P), expected, rtol=1e-13, atol=1e-12)
     E = dyn.disturbance_matrix(np.array([0, 0, 0, 0, 0, 0, 0.3, 0.5]), P)
     assert E[7, 5] == pytest.approx(-P.l * math.cos(0.3) * math.sin(0.5))
 
@@ -175,9 +167,7 @@ def test_energy_and_horizontal_momentum_conserved_in_free_flight():
     drifts at O(1e-3) or more.
     """
     t, xs = free_flight(0.002)
-    assert (
-        np.max(np.abs(xs[:, 4])) < 1.1 and np.max(np.abs(xs[:, 6])) < 1.1
-    )  # away from singularities
+    assert np.max(np.abs(xs[:, 4])) < 1.1 and np.max(np.abs(xs[:, 6])) < 1.1  # away from singularities
     assert np.ptp(xs[:, 3]) > 1.0 and np.ptp(xs[:, 5]) > 1.0  # it really tumbles
     e = np.array([dyn.energy(x[:8], x[8:], P) for x in xs])
     assert np.max(np.abs(e - e[0])) / np.max(np.abs(e)) < 1e-9
@@ -205,9 +195,7 @@ def test_pendulum_period_with_immovable_uav():
     u = np.array([heavy.hover_thrust, 0, 0, 0])
     x0 = np.zeros(16)
     x0[6] = 0.01
-    t, xs = integrate_fixed(
-        lambda t, x: dyn.state_derivative(t, x, u, np.zeros(6), heavy), x0, 12.0, 0.002
-    )
+    t, xs = integrate_fixed(lambda t, x: dyn.state_derivative(t, x, u, np.zeros(6), heavy), x0, 12.0, 0.002)
     omega = measured_frequency(t, xs[:, 6])
     assert omega == pytest.approx(math.sqrt(heavy.g / heavy.l), rel=1e-4)
 
@@ -219,9 +207,7 @@ def test_swing_mode_frequency_with_free_uav():
     u = np.array([P.hover_thrust, 0, 0, 0])
     x0 = np.zeros(16)
     x0[7] = 0.01
-    t, xs = integrate_fixed(
-        lambda t, x: dyn.state_derivative(t, x, u, np.zeros(6), P), x0, 12.0, 0.002
-    )
+    t, xs = integrate_fixed(lambda t, x: dyn.state_derivative(t, x, u, np.zeros(6), P), x0, 12.0, 0.002)
     omega_expected = math.sqrt(P.g * (P.m + P.m_p) / (P.m * P.l))
     A, _, _ = linearize(P)
     eig = np.linalg.eigvals(A)
@@ -238,9 +224,7 @@ def test_payload_kinematics():
     h = 1e-6  # central difference of Eq. 3: error ~ h^2 l
     numeric = (dyn.payload_position(q + h * qd, P) - dyn.payload_position(q - h * qd, P)) / (2 * h)
     np.testing.assert_allclose(dyn.payload_velocity(q, qd, P), numeric, atol=1e-9)
-    np.testing.assert_allclose(
-        dyn.payload_position(np.zeros(8), P), [0, 0, P.l]
-    )  # hangs below (k down)
+    np.testing.assert_allclose(dyn.payload_position(np.zeros(8), P), [0, 0, P.l])  # hangs below (k down)
 
 
 def test_thrust_direction_and_rotation():

@@ -28,9 +28,7 @@ ALLOWED_WARNINGS = (
 
 
 def _unexpected(caught):
-    return [
-        str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)
-    ]
+    return [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -95,9 +93,7 @@ def test_action_mapping_is_invertible_and_clipped():
     lim = ActuatorLimits()
     a = np.random.default_rng(0).uniform(-1, 1, (100, 4))
     np.testing.assert_allclose(input_to_action(action_to_input(a, lim), lim), a, atol=1e-14)
-    np.testing.assert_allclose(
-        action_to_input(np.array([-1.0, -1, -1, -1]), lim), [-0.5, -2, -2, -0.5]
-    )
+    np.testing.assert_allclose(action_to_input(np.array([-1.0, -1, -1, -1]), lim), [-0.5, -2, -2, -0.5])
     np.testing.assert_allclose(action_to_input(np.array([5.0, 1, 1, 1]), lim), [-48.0, 2, 2, 0.5])
 
 
@@ -105,9 +101,7 @@ def test_out_of_range_actions_are_clipped():
     env = UAVPayloadEnv()
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([7.0, -3.0, 0.0, 2.0], dtype=np.float32))
-    np.testing.assert_allclose(
-        info["input"], action_to_input(np.array([1.0, -1.0, 0.0, 1.0]), env.limits)
-    )
+    np.testing.assert_allclose(info["input"], action_to_input(np.array([1.0, -1.0, 0.0, 1.0]), env.limits))
     np.testing.assert_allclose(env.last_action, [1.0, -1.0, 0.0, 1.0])
 
 
@@ -162,9 +156,7 @@ def test_reset_options_apply_for_one_episode():
     env = UAVPayloadEnv()
     x0 = np.zeros(16)
     x0[:3] = [1.0, 2.0, -3.0]
-    obs, info = env.reset(
-        seed=0, options={"initial_state": x0, "params": {"m_p": 0.7}, "wind": "none"}
-    )
+    obs, info = env.reset(seed=0, options={"initial_state": x0, "params": {"m_p": 0.7}, "wind": "none"})
     np.testing.assert_array_equal(info["state"], x0)
     assert env.params.m_p == 0.7
     np.testing.assert_array_equal(info["wind"], 0.0)

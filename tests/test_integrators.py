@@ -32,9 +32,7 @@ def forced_model(t, x):
             0.02,
         ]
     )
-    d = np.concatenate(
-        [0.5 * np.array([np.cos(t), np.sin(t), 0.2]), 0.1 * np.array([1.0, -0.5, 0.0])]
-    )
+    d = np.concatenate([0.5 * np.array([np.cos(t), np.sin(t), 0.2]), 0.1 * np.array([1.0, -0.5, 0.0])])
     return dyn.state_derivative(t, x, u, d, P)
 
 
@@ -51,9 +49,7 @@ def test_observed_order_five_against_dop853():
     x0[3:8] = [0.1, -0.2, 0.3, 0.2, -0.1]
     x0[8:16] = [0.5, -0.3, 0.1, 0.4, 0.2, -0.3, 0.6, -0.4]
     t_final = 2.0
-    ref = solve_ivp(forced_model, (0, t_final), x0, method="DOP853", rtol=1e-13, atol=1e-13).y[
-        :, -1
-    ]
+    ref = solve_ivp(forced_model, (0, t_final), x0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
     steps = np.array([0.02, 0.01, 0.005])
     errors = []
     for h in steps:

@@ -76,9 +76,7 @@ def test_sinusoidal_disturbance_lags_as_the_transfer_function_predicts():
     d_hat = err + np.outer(np.sin(omega * ts), d)
     G = np.linalg.solve(1j * omega * np.eye(6) - obs.F, -obs.F @ d)  # response to e^{j omega t} d
     tail = ts > 12.0
-    expected = np.imag(
-        np.outer(np.exp(1j * omega * ts[tail]), G)
-    )  # response to sin = Im(e^{j w t})
+    expected = np.imag(np.outer(np.exp(1j * omega * ts[tail]), G))  # response to sin = Im(e^{j w t})
     np.testing.assert_allclose(d_hat[tail], expected, atol=1e-4)
     gain = abs(G[channel])
     assert 0.9 < gain < 1.1  # the observer passes 1 rad/s with little attenuation

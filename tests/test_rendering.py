@@ -134,9 +134,7 @@ def test_invalid_mode_raises_and_lists_modes():
         Renderer("ansi")
 
 
-@pytest.mark.parametrize(
-    "kwargs", [{"width": 0}, {"height": -1}, {"arm_length": 0.0}, {"view_radius": -1.0}]
-)
+@pytest.mark.parametrize("kwargs", [{"width": 0}, {"height": -1}, {"arm_length": 0.0}, {"view_radius": -1.0}])
 def test_invalid_sizes_raise(kwargs):
     with pytest.raises(ValueError):
         Renderer("rgb_array", **kwargs)

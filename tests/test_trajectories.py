@@ -42,9 +42,7 @@ JOIN_TOL = DERIVATIVE_BOUND * 2 * JOIN_OFFSET
 def _trajectories() -> dict[str, Trajectory]:
     return {
         "paper": paper_mission(),
-        "mission": WaypointMission(
-            [(1.0, -1.0, 0.5), (2.0, 1.0, -1.0), (2.0, 1.0, -3.0)], [3.0, 2.5], hold_time=1.0
-        ),
+        "mission": WaypointMission([(1.0, -1.0, 0.5), (2.0, 1.0, -1.0), (2.0, 1.0, -3.0)], [3.0, 2.5], hold_time=1.0),
         "hover": Hover((1.0, 2.0, -3.0), duration=5.0),
         "circle": Circle(),
         "circle_offset": Circle(radius=1.5, period=6.0, center=(1.0, 2.0), altitude=-3.0),
@@ -178,9 +176,7 @@ def test_paper_mission_numbers_and_bounds() -> None:
     lengths = np.linalg.norm(np.diff(mission.waypoints, axis=0), axis=1)
     times = mission.segment_times
     np.testing.assert_allclose(peak_speed, np.max(15 / 8 * lengths / times), rtol=1e-6)
-    np.testing.assert_allclose(
-        peak_acceleration, np.max(10 / math.sqrt(3) * lengths / times**2), rtol=1e-6
-    )
+    np.testing.assert_allclose(peak_acceleration, np.max(10 / math.sqrt(3) * lengths / times**2), rtol=1e-6)
 
 
 def test_hover_holds_position() -> None:

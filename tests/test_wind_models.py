@@ -102,9 +102,7 @@ def test_sum_resets_components_in_order_with_the_same_rng():
 
 def test_gust_profile_matches_hand_computed_one_minus_cosine():
     # V_m = 4 m/s toward +j, onset 3 s, duration 2 s: v = 2 (1 - cos(pi (t - 3))).
-    model = DiscreteGust(
-        amplitude_range=4.0, onset_range=3.0, duration_range=2.0, direction_range_deg=90.0
-    )
+    model = DiscreteGust(amplitude_range=4.0, onset_range=3.0, duration_range=2.0, direction_range_deg=90.0)
     model.reset(np.random.default_rng(0), 0.01)
     hand = {
         0.0: 0.0,
@@ -171,9 +169,7 @@ def test_low_altitude_model_hand_values():
     np.testing.assert_allclose(sigmas[2], 0.1 * 7.71667, rtol=1e-5)
     np.testing.assert_allclose(sigmas[0], 0.771667 / denominator**0.4, rtol=1e-5)
     # Below 10 ft the model is evaluated at 10 ft.
-    assert np.array_equal(
-        low_altitude_turbulence(1.0, 5.0)[1], low_altitude_turbulence(3.048, 5.0)[1]
-    )
+    assert np.array_equal(low_altitude_turbulence(1.0, 5.0)[1], low_altitude_turbulence(3.048, 5.0)[1])
     with pytest.raises(ValueError, match="altitude_m"):
         low_altitude_turbulence(400.0, 5.0)
 
@@ -291,9 +287,7 @@ def test_dryden_sample_statistics(dt):
     ratios = wind.std(axis=0) / STAT_SIGMAS
     np.testing.assert_allclose(ratios, 1.0, atol=std_tolerance)
     # Mean: zero within 4 standard errors, sigma sqrt(2 tau / T) for an exponential correlation.
-    np.testing.assert_allclose(
-        wind.mean(axis=0), 0.0, atol=4.0 * math.sqrt(2 * tau_u / STAT_DURATION)
-    )
+    np.testing.assert_allclose(wind.mean(axis=0), 0.0, atol=4.0 * math.sqrt(2 * tau_u / STAT_DURATION))
 
     # Autocorrelation of u: exp(-V s / L_u). Bartlett's formula bounds the standard error of the
     # sample autocorrelation of an exponentially correlated process by sqrt(tau / T) = 1.1 %;
@@ -372,9 +366,7 @@ def test_preset_values():
 def test_make_wind_forms():
     model = ConstantWind()
     assert make_wind(model) is model
-    total = make_wind(
-        {"type": "sum", "components": ["paper", {"type": "constant", "velocity": [1, 0, 0]}]}
-    )
+    total = make_wind({"type": "sum", "components": ["paper", {"type": "constant", "velocity": [1, 0, 0]}]})
     assert np.array_equal(run(total, 0, 0.01, 1)[0, 0], [3.0, 1.0, 0.0])
     dryden = make_wind({"type": "dryden", "altitude_m": 10, "wind_speed_20ft": 5.0})
     assert dryden.reference_airspeed == 1.0  # no mean wind, no airspeed: the floor

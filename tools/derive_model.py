@@ -30,9 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGET = ROOT / "uav_payload_env" / "_generated_model.py"
 
 # Parameter order matches UAVParams.as_array().
-m, Ixx, Iyy, Izz, g, mp, l, Cdv, Cdp = sp.symbols(
-    "m I_xx I_yy I_zz g m_p l C_d_v C_d_p", positive=True
-)
+m, Ixx, Iyy, Izz, g, mp, l, Cdv, Cdp = sp.symbols("m I_xx I_yy I_zz g m_p l C_d_v C_d_p", positive=True)
 PARAMS = (m, Ixx, Iyy, Izz, g, mp, l, Cdv, Cdp)
 
 x, y, z, phi, th, psi, al, be = sp.symbols("x y z phi theta psi alpha beta", real=True)
@@ -61,11 +59,7 @@ def body_rates() -> sp.Matrix:
     """omega_B from Euler rates: the sum of Eq. 4, evaluated with the rotation matrices."""
     T_th = sp.Matrix([[c(th), 0, -s(th)], [0, 1, 0], [s(th), 0, c(th)]])
     T_phi = sp.Matrix([[1, 0, 0], [0, c(phi), s(phi)], [0, -s(phi), c(phi)]])
-    return (
-        T_phi * T_th * sp.Matrix([0, 0, qd[5]])
-        + T_phi * sp.Matrix([0, qd[4], 0])
-        + sp.Matrix([qd[3], 0, 0])
-    )
+    return T_phi * T_th * sp.Matrix([0, 0, qd[5]]) + T_phi * sp.Matrix([0, qd[4], 0]) + sp.Matrix([qd[3], 0, 0])
 
 
 def derive() -> dict[str, sp.Matrix]:
@@ -115,12 +109,8 @@ def printed_matrices() -> dict[str, sp.Matrix]:
     )
     c44 = 0
     c45 = sph * cph * (Iyy - Izz) * thd + sph**2 * cth * (Iyy - Izz) * psid
-    c46 = (
-        sph * cph * cth**2 * (Izz - Iyy) * psid + cph**2 * cth * (Izz - Iyy) * thd - Ixx * cth * thd
-    )
-    c54 = Izz * psid * cth + (Iyy - Ixx) * (
-        -thd * sth * cph + psid * cth * cph**2 - psid * cth * sph**2
-    )
+    c46 = sph * cph * cth**2 * (Izz - Iyy) * psid + cph**2 * cth * (Izz - Iyy) * thd - Ixx * cth * thd
+    c54 = Izz * psid * cth + (Iyy - Ixx) * (-thd * sth * cph + psid * cth * cph**2 - psid * cth * sph**2)
     c55 = -(Iyy - Ixx) * sph * cph * phid
     c56 = psid * sth * cth * (-Izz + Iyy * sph**2 + Ixx * cph**2)
     c64 = -(Ixx * thd * cth - (Iyy - Ixx) * (psid * cth**2 * sph * cph))
@@ -129,11 +119,7 @@ def printed_matrices() -> dict[str, sp.Matrix]:
         - (Iyy - Ixx) * (thd * sth * cph * sph + phid * cth * sph**2)
         - (Iyy + Ixx) * (psid * sth * cth * cph**2 - phid * cth * cph**2)
     )
-    c66 = (
-        Izz * thd * sth * cth
-        - (Iyy + Ixx) * (thd * sth * cth * sph**2)
-        + (Iyy - Ixx) * phid * cth**2 * sph * cph
-    )
+    c66 = Izz * thd * sth * cth - (Iyy + Ixx) * (thd * sth * cth * sph**2) + (Iyy - Ixx) * phid * cth**2 * sph * cph
     C = sp.zeros(8, 8)
     C[0, 6] = mp * l * (-ca * sb * ad - sa * cb * bd)
     C[0, 7] = mp * l * (-sa * cb * ad - sa * sb * bd)
@@ -186,18 +172,9 @@ def errata(derived: dict[str, sp.Matrix]) -> list[str]:
 def _emit(name: str, args: list[str], exprs: list[sp.Expr], doc: str) -> str:
     subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), optimizations="basic")
     body = [f"def {name}({', '.join(args)}, out):", f'    """{doc}"""']
-    body.append(
-        "    "
-        + ", ".join(str(s_) for s_ in q)
-        + " = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]"
-    )
+    body.append("    " + ", ".join(str(s_) for s_ in q) + " = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]")
     if "qd" in args:
-        body.append(
-            "    "
-            + ", ".join(str(s_) for s_ in qd)
-            + " = "
-            + ", ".join(f"qd[{i}]" for i in range(8))
-        )
+        body.append("    " + ", ".join(str(s_) for s_ in qd) + " = " + ", ".join(f"qd[{i}]" for i in range(8)))
     if "u" in args:
         body.append("    U1, U2, U3, U4 = u[0], u[1], u[2], u[3]")
     if "d" in args:
@@ -248,15 +225,9 @@ def generate(derived: dict[str, sp.Matrix]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument(
-        "--check", action="store_true", help="fail if the generated module is out of date"
-    )
-    parser.add_argument(
-        "--no-errata", action="store_true", help="skip the comparison with the printed matrices"
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="fail if the generated module is out of date")
+    parser.add_argument("--no-errata", action="store_true", help="skip the comparison with the printed matrices")
     args = parser.parse_args(argv)
     derived = derive()
     code = generate(derived)

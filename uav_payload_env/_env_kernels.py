@@ -73,9 +73,7 @@ def _observation(x, ref, last_action, scale, obs):
 
 
 @numba.njit(**_JIT)
-def post_step_into(
-    x, ref, last_action, hover_action, wind, p, weights, bounds, non_finite, scale, obs, dist, terms
-):
+def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, non_finite, scale, obs, dist, terms):
     """Observation, drag, termination and reward after a step, for one environment.
 
     Args:
@@ -110,9 +108,7 @@ def post_step_into(
 
 
 @numba.njit(parallel=False, **_JIT)
-def post_step_batch(
-    X, R, A, hover_action, W, P, weights, bounds, status, scale, OBS, DIST, TERMS, reasons, errors
-):
+def post_step_batch(X, R, A, hover_action, W, P, weights, bounds, status, scale, OBS, DIST, TERMS, reasons, errors):
     """`post_step_into` for each row (N environments)."""
     for i in range(X.shape[0]):
         reasons[i], errors[i] = post_step_into(

@@ -36,9 +36,9 @@ class ActuatorLimits:
 
     def __post_init__(self) -> None:
         values = (self.thrust_min, self.thrust_max)
-        if not all(
-            isinstance(v, (int, float, np.number)) and math.isfinite(v) for v in values
-        ) or not (0 < self.thrust_min < self.thrust_max):
+        if not all(isinstance(v, (int, float, np.number)) and math.isfinite(v) for v in values) or not (
+            0 < self.thrust_min < self.thrust_max
+        ):
             raise ValueError(
                 "ActuatorLimits needs 0 < thrust_min < thrust_max < inf, "
                 f"got thrust_min={self.thrust_min!r}, thrust_max={self.thrust_max!r}"
@@ -46,13 +46,9 @@ class ActuatorLimits:
         try:
             torque = tuple(float(v) for v in self.torque_max)
         except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"ActuatorLimits.torque_max must be three numbers, got {self.torque_max!r}"
-            ) from exc
+            raise ValueError(f"ActuatorLimits.torque_max must be three numbers, got {self.torque_max!r}") from exc
         if len(torque) != 3 or not all(0 < v < math.inf for v in torque):
-            raise ValueError(
-                f"ActuatorLimits.torque_max must be three positive numbers, got {self.torque_max!r}"
-            )
+            raise ValueError(f"ActuatorLimits.torque_max must be three positive numbers, got {self.torque_max!r}")
         object.__setattr__(self, "thrust_min", float(self.thrust_min))
         object.__setattr__(self, "thrust_max", float(self.thrust_max))
         object.__setattr__(self, "torque_max", torque)
@@ -60,9 +56,7 @@ class ActuatorLimits:
     @property
     def lower(self) -> np.ndarray:
         """Lower bounds of (U1, U2, U3, U4)."""
-        return np.array(
-            [-self.thrust_max, -self.torque_max[0], -self.torque_max[1], -self.torque_max[2]]
-        )
+        return np.array([-self.thrust_max, -self.torque_max[0], -self.torque_max[1], -self.torque_max[2]])
 
     @property
     def upper(self) -> np.ndarray:

@@ -98,9 +98,7 @@ def bias_vector(q: np.ndarray, qd: np.ndarray, params: UAVParams) -> np.ndarray:
     return out
 
 
-def generalized_forces(
-    q: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams
-) -> np.ndarray:
+def generalized_forces(q: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams) -> np.ndarray:
     """Q = B(q) u + E(q) d (Eqs. 11-12), shape (8,).
 
     Args:
@@ -132,9 +130,7 @@ def disturbance_matrix(q: np.ndarray, params: UAVParams) -> np.ndarray:
     return np.column_stack([generalized_forces(q, zeros_u, e, params) for e in np.eye(6)])
 
 
-def accelerations(
-    q: np.ndarray, qd: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams
-) -> np.ndarray:
+def accelerations(q: np.ndarray, qd: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams) -> np.ndarray:
     """q_ddot solving M(q) q_ddot + C(q, qd) qd + G(q) = B(q) u + E(q) d (Eq. 13), shape (8,)."""
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
@@ -142,9 +138,7 @@ def accelerations(
     return np.linalg.solve(mass_matrix(q, params), rhs)
 
 
-def state_derivative(
-    t: float, x: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams
-) -> np.ndarray:
+def state_derivative(t: float, x: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVParams) -> np.ndarray:
     """First-order form of Eq. 14: x = (q, qd), returns (qd, q_ddot), shape (16,).
 
     ``t`` is unused by the autonomous model; it is kept so that the signature is the usual

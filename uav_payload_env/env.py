@@ -15,7 +15,14 @@ from ._compiled import STATUS_OK, WORK_SHAPE, step_single
 from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
 from .dynamics import payload_position
-from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation
+from .observation import (
+    OBS_BOUND,
+    OBS_DIM,
+    OBS_SCALE,
+    PREVIEW_TIMES,
+    build_observation,
+    fill_preview,
+)
 from .params import UAVParams
 from .randomization import DomainRandomization
 from .trajectories import make_trajectory
@@ -55,12 +62,8 @@ class RewardWeights:
             ("termination", termination),
         ):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(
-                    f"reward weight {name} must be a finite number >= 0, got {value!r}"
-                )
-        self.tracking, self.swing, self.effort, self.termination = map(
-            float, (tracking, swing, effort, termination)
-        )
+                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
+        self.tracking, self.swing, self.effort, self.termination = map(float, (tracking, swing, effort, termination))
 
     def to_dict(self) -> dict:
         return dict(
@@ -77,6 +80,17 @@ _REASONS = tuple(TerminationReason[name] for name in REASON_CODES)
 OBS_SCALE_ARRAY = np.array(OBS_SCALE)
 
 
+def preview_steps(ctrl_dt: float) -> tuple[int, ...]:
+    """Control steps ahead of each preview time (observation entries 29-34)."""
+    return tuple(round(t / ctrl_dt) for t in PREVIEW_TIMES)
+
+
+def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
+    """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon."""
+    n = math.ceil((trajectory.duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
+    return trajectory.evaluate(np.arange(n) * ctrl_dt)
+
+
 def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_model):
     """Draw what an episode starts from, in a fixed order (same seed, same episode).
 
@@ -90,12 +104,8 @@ def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_
     options = {} if options is None else dict(options)
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
-        raise ValueError(
-            f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}"
-        )
-    trajectory = (
-        make_trajectory(options["trajectory"]) if "trajectory" in options else env.trajectory
-    )
+        raise ValueError(f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}")
+    trajectory = make_trajectory(options["trajectory"]) if "trajectory" in options else env.trajectory
     wind = make_wind(options["wind"]) if "wind" in options else wind_model
     params = env.nominal_params
     if env.randomization is not None:
@@ -106,21 +116,14 @@ def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_
     if "initial_state" in options:
         x0 = np.array(options["initial_state"], dtype=np.float64)
         if x0.shape != (16,) or not np.all(np.isfinite(x0)):
-            raise ValueError(
-                f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}"
-            )
-        if (
-            max(abs(x0[6]), abs(x0[7])) >= env.max_swing
-            or max(abs(x0[3]), abs(x0[4])) >= env.max_tilt
-        ):
+            raise ValueError(f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}")
+        if max(abs(x0[6]), abs(x0[7])) >= env.max_swing or max(abs(x0[3]), abs(x0[4])) >= env.max_tilt:
             raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
     else:
         x0 = np.zeros(16)
         x0[:3] = start[0]
         if env.initial_noise > 0:
-            scale = (
-                np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * env.initial_noise
-            )
+            scale = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * env.initial_noise
             x0 += rng.uniform(-1.0, 1.0, 16) * scale
     wind.reset(rng, env.sim_dt)
     return params, trajectory, wind, x0
@@ -219,11 +222,7 @@ class UAVPayloadEnv(gym.Env):
         n_sub = round(ctrl_dt / sim_dt)
         if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
             raise ValueError(f"ctrl_dt={ctrl_dt} must be a whole multiple of sim_dt={sim_dt}")
-        if not (
-            isinstance(initial_noise, (int, float))
-            and math.isfinite(initial_noise)
-            and initial_noise >= 0
-        ):
+        if not (isinstance(initial_noise, (int, float)) and math.isfinite(initial_noise) and initial_noise >= 0):
             raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
         if not (0 < max_tilt < math.pi / 2):
             raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {max_tilt!r}")
@@ -232,9 +231,7 @@ class UAVPayloadEnv(gym.Env):
         if not (math.isfinite(max_position_error) and max_position_error > 0):
             raise ValueError(f"max_position_error must be positive, got {max_position_error!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.ctrl_dt, self.sim_dt, self.n_substeps = float(ctrl_dt), float(sim_dt), n_sub
         self.nominal_params = self._make_params(params, UAVParams())
         self.trajectory = make_trajectory(trajectory)
@@ -253,9 +250,7 @@ class UAVPayloadEnv(gym.Env):
         self.render_mode = render_mode
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
         self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
-        self.hover_action = input_to_action(
-            np.array([self.nominal_params.hover_thrust, 0, 0, 0]), self.limits
-        )
+        self.hover_action = input_to_action(np.array([self.nominal_params.hover_thrust, 0, 0, 0]), self.limits)
         self._renderer = None
         self._trail: list[np.ndarray] = []
         self._episode_wind = self.wind_model
@@ -278,6 +273,7 @@ class UAVPayloadEnv(gym.Env):
         self._wind_cache = None
         self._ctrl_step = 0
         self._ref_grid = np.zeros((0, 3, 3))
+        self._preview_steps = preview_steps(self.ctrl_dt)
         self._work = np.empty(WORK_SHAPE)
         self._x_next = np.empty(16)
 
@@ -290,9 +286,7 @@ class UAVPayloadEnv(gym.Env):
         if isinstance(spec, Mapping):
             unknown = set(spec) - set(base.to_dict())
             if unknown:
-                raise ValueError(
-                    f"unknown parameter names {sorted(unknown)}; available: {sorted(base.to_dict())}"
-                )
+                raise ValueError(f"unknown parameter names {sorted(unknown)}; available: {sorted(base.to_dict())}")
             return base.replace(**spec)
         raise ValueError(f"params must be UAVParams, a dict of overrides or None, got {spec!r}")
 
@@ -314,16 +308,13 @@ class UAVPayloadEnv(gym.Env):
         self._ctrl_step = 0
         self.time = 0.0
         # The reference on the control grid t_k = k ctrl_dt, evaluated once per episode.
-        n_grid = math.ceil(trajectory.duration / self.ctrl_dt) + 2
-        self._ref_grid = trajectory.evaluate(np.arange(n_grid) * self.ctrl_dt)
+        self._ref_grid = reference_grid(trajectory, self.ctrl_dt)
         self.reference = self._reference_at(0)
         self.state = x0
         self.wind_velocity = self._wind_at(0, x0)
         if getattr(wind, "time_invariant", False):
             self._wind_cache = self.wind_velocity
-        self.disturbance = disturbance_forces(
-            x0[:8], x0[8:], self.wind_velocity[0], self.wind_velocity[1], params
-        )
+        self.disturbance = disturbance_forces(x0[:8], x0[8:], self.wind_velocity[0], self.wind_velocity[1], params)
         self.last_action = self.hover_action.copy()
         self.last_input = action_to_input(self.last_action, self.limits)
         self._needs_reset = False
@@ -378,6 +369,12 @@ class UAVPayloadEnv(gym.Env):
             self.disturbance,
             terms,
         )
+        fill_preview(
+            obs,
+            x[:3],
+            self._preview(self._ctrl_step),
+            self.time / self._episode_trajectory.duration,
+        )
         reason = _REASONS[code]
         terminated = code != 0
         self._needs_reset = terminated
@@ -391,9 +388,7 @@ class UAVPayloadEnv(gym.Env):
 
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn(
-                "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
-            )
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
         if self._renderer is None:
             from .rendering import Renderer
@@ -415,6 +410,10 @@ class UAVPayloadEnv(gym.Env):
             self._renderer = None
 
     # ------------------------------------------------------------------ helpers
+    def _preview(self, k: int) -> np.ndarray:
+        """r_d at the PREVIEW_TIMES after step k, (2, 3) [m]."""
+        return np.stack([self._reference_at(k + p)[0] for p in self._preview_steps])
+
     def _reference_at(self, k: int) -> np.ndarray:
         if k < len(self._ref_grid):
             return self._ref_grid[k]
@@ -425,16 +424,18 @@ class UAVPayloadEnv(gym.Env):
         if self._wind_cache is not None:
             return self._wind_cache
         points = np.stack([x[:3], payload_position(x[:8], self.params)])
-        return np.asarray(
-            self._episode_wind.sample(sim_step * self.sim_dt, points), dtype=np.float64
-        )
+        return np.asarray(self._episode_wind.sample(sim_step * self.sim_dt, points), dtype=np.float64)
 
     def _observation(self) -> np.ndarray:
-        return build_observation(self.state, self.reference, self.last_action)
+        return build_observation(
+            self.state,
+            self.reference,
+            self.last_action,
+            self._preview(self._ctrl_step),
+            self.time / self._episode_trajectory.duration,
+        )
 
-    def _info(
-        self, reason: TerminationReason, terms: dict | None, error: float | None = None
-    ) -> dict:
+    def _info(self, reason: TerminationReason, terms: dict | None, error: float | None = None) -> dict:
         if error is None:
             error = float(np.linalg.norm(self.reference[0] - self.state[:3]))
         return {

@@ -31,9 +31,7 @@ DP5_A = np.array(
 DP5_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 
 
-def rk5_step(
-    f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float
-) -> np.ndarray:
+def rk5_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float) -> np.ndarray:
     """Advance x' = f(t, x) by one step h with the fifth-order Dormand-Prince formula.
 
     Args:

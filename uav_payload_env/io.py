@@ -41,9 +41,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def prepare_output_dir(
-    out: str | os.PathLike, files: Iterable[str], overwrite: bool = False
-) -> Path:
+def prepare_output_dir(out: str | os.PathLike, files: Iterable[str], overwrite: bool = False) -> Path:
     """Create `out`; refuse (FileExistsError) if any of `files` already exists there, unless `overwrite`."""
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -267,10 +267,7 @@ class MetricAccumulator:
             self._t0 = time
         else:
             if error.shape != self._error_shape:
-                raise ValueError(
-                    f"e must keep the shape of the first sample {self._error_shape}, "
-                    f"got {error.shape}"
-                )
+                raise ValueError(f"e must keep the shape of the first sample {self._error_shape}, got {error.shape}")
             if not time > self._last_t:
                 raise ValueError(f"t must be strictly increasing, got {time} after {self._last_t}")
             dt = time - self._last_t
@@ -337,9 +334,7 @@ class BatchMetricAccumulator:
         n_new, n_old = norms[m], self.last_norm[m]
         self.sums[m, 0] += dt * (n_new + n_old) / 2.0
         self.sums[m, 1] += dt * (n_new**2 + n_old**2) / 2.0
-        self.sums[m, 2] += (
-            dt * ((t[m] - self.t0[m]) * n_new + (self.last_t[m] - self.t0[m]) * n_old) / 2.0
-        )
+        self.sums[m, 2] += dt * ((t[m] - self.t0[m]) * n_new + (self.last_t[m] - self.t0[m]) * n_old) / 2.0
         self.last_t[m] = t[m]
         self.last_norm[m] = n_new
         self.max_norm[m] = np.maximum(self.max_norm[m], n_new)
@@ -349,9 +344,7 @@ class BatchMetricAccumulator:
         """Arrays (n,) keyed by METRIC_NAMES (rows with fewer than 2 samples give 0)."""
         duration = self.last_t - self.t0
         with np.errstate(invalid="ignore", divide="ignore"):
-            rmse = np.where(
-                duration > 0, np.sqrt(self.sums[:, 1] / np.where(duration > 0, duration, 1.0)), 0.0
-            )
+            rmse = np.where(duration > 0, np.sqrt(self.sums[:, 1] / np.where(duration > 0, duration, 1.0)), 0.0)
         return {
             "iae": self.sums[:, 0].copy(),
             "ise": self.sums[:, 1].copy(),

@@ -16,6 +16,11 @@ action, so the observer-based baselines can act from the observation alone.
 | 19-21 | position | r | m | 10 |
 | 22-24 | velocity | r_dot | m/s | 2 |
 | 25-28 | last_action | action applied in the previous step (hover at reset) | 1 | 1 |
+| 29-34 | ref_preview | r_d(t + 0.5 s) - r and r_d(t + 1 s) - r (the mission ahead) | m | 1 |
+| 35 | progress | t / mission duration | 1 | 1 |
+
+The preview and the progress let a value function (and a policy) know what the mission will ask
+next; the baselines do not use them.
 """
 
 from __future__ import annotations
@@ -23,11 +28,14 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "N_CORE",
     "OBS_BOUND",
-    "OBS_FIELDS",
     "OBS_DIM",
+    "OBS_FIELDS",
     "OBS_SCALE",
+    "PREVIEW_TIMES",
     "build_observation",
+    "fill_preview",
     "observation_to_state",
 ]
 
@@ -46,19 +54,41 @@ OBS_FIELDS: dict[str, tuple[int, int, float]] = {
     "position": (19, 22, 10.0),
     "velocity": (22, 25, 2.0),
     "last_action": (25, 29, 1.0),
+    "ref_preview": (29, 35, 1.0),
+    "progress": (35, 36, 1.0),
 }
-OBS_DIM = 29
+OBS_DIM = 36
+N_CORE = 29  # entries filled by the compiled step kernels; the rest by `fill_preview`
+PREVIEW_TIMES = (0.5, 1.0)  # [s] ahead of t
 OBS_SCALE = np.ones(OBS_DIM)
 for _start, _stop, _scale in OBS_FIELDS.values():
     OBS_SCALE[_start:_stop] = _scale
 OBS_SCALE.setflags(write=False)
 
 
+def fill_preview(obs: np.ndarray, position: np.ndarray, preview: np.ndarray, progress) -> None:
+    """Write the preview entries (29-35) into float32 obs (..., 36) in place.
+
+    Args:
+        position: r (..., 3) [m]; preview: r_d at the PREVIEW_TIMES ahead (..., 2, 3) [m];
+        progress: t / duration (...,).
+    """
+    rel = np.asarray(preview, dtype=np.float64) - np.asarray(position, dtype=np.float64)[..., None, :]
+    obs[..., 29:35] = np.clip(rel, -OBS_BOUND, OBS_BOUND).reshape(rel.shape[:-2] + (6,))
+    obs[..., 35] = np.clip(np.asarray(progress, dtype=np.float64), 0.0, OBS_BOUND)
+
+
 def build_observation(
-    state: np.ndarray, reference: np.ndarray, last_action: np.ndarray, out=None
+    state: np.ndarray,
+    reference: np.ndarray,
+    last_action: np.ndarray,
+    preview: np.ndarray | None = None,
+    progress=None,
+    out=None,
 ) -> np.ndarray:
-    """Observation for one environment (state (16,), reference (3, 3), last_action (4,)) or a batch
-    (state (n, 16), reference (n, 3, 3), last_action (n, 4)); returns float32 (..., 29)."""
+    """Observation for one environment (state (16,), reference (3, 3), last_action (4,), preview
+    (2, 3), progress ()) or a batch (leading axis n); returns float32 (..., 36). Without a
+    preview its entries are zero."""
     state = np.asarray(state, dtype=np.float64)
     reference = np.asarray(reference, dtype=np.float64)
     raw = np.empty(state.shape[:-1] + (OBS_DIM,))
@@ -72,12 +102,15 @@ def build_observation(
     raw[..., 19:22] = state[..., 0:3]
     raw[..., 22:25] = state[..., 8:11]
     raw[..., 25:29] = last_action
+    raw[..., 29:] = 0.0
     raw /= OBS_SCALE
     np.clip(raw, -OBS_BOUND, OBS_BOUND, out=raw)
-    if out is None:
-        return raw.astype(np.float32)
-    out[...] = raw
-    return out
+    obs = raw.astype(np.float32) if out is None else out
+    if out is not None:
+        out[...] = raw
+    if preview is not None:
+        fill_preview(obs, state[..., 0:3], preview, progress)
+    return obs
 
 
 def observation_to_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -87,9 +120,7 @@ def observation_to_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     """
     obs = np.asarray(obs, dtype=np.float64)
     if obs.shape[-1] != OBS_DIM:
-        raise ValueError(
-            f"observation must have {OBS_DIM} entries in its last axis, got shape {obs.shape}"
-        )
+        raise ValueError(f"observation must have {OBS_DIM} entries in its last axis, got shape {obs.shape}")
     raw = obs * OBS_SCALE
     state = np.empty(raw.shape[:-1] + (16,))
     state[..., 0:3] = raw[..., 19:22]

@@ -45,9 +45,7 @@ class UAVParams:
     def __post_init__(self) -> None:
         for name in self._POSITIVE + self._NON_NEGATIVE:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(
-                value, (int, float, np.floating, np.integer)
-            ):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise ValueError(f"UAVParams.{name} must be a real number, got {value!r}")
             value = float(value)
             if not math.isfinite(value):
@@ -58,11 +56,7 @@ class UAVParams:
                 raise ValueError(f"UAVParams.{name} must be >= 0, got {value!r}")
             object.__setattr__(self, name, value)
         # The rotational block of M(q) is W^T J W; J must be a physical inertia tensor.
-        if (
-            self.I_xx + self.I_yy < self.I_zz
-            or self.I_yy + self.I_zz < self.I_xx
-            or self.I_xx + self.I_zz < self.I_yy
-        ):
+        if self.I_xx + self.I_yy < self.I_zz or self.I_yy + self.I_zz < self.I_xx or self.I_xx + self.I_zz < self.I_yy:
             raise ValueError(
                 "UAVParams inertias violate the triangle inequality of a rigid body: "
                 f"I_xx={self.I_xx}, I_yy={self.I_yy}, I_zz={self.I_zz}"
@@ -70,9 +64,7 @@ class UAVParams:
         try:
             wind = tuple(float(w) for w in self.wind)
         except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"UAVParams.wind must be three real numbers, got {self.wind!r}"
-            ) from exc
+            raise ValueError(f"UAVParams.wind must be three real numbers, got {self.wind!r}") from exc
         if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
             raise ValueError(f"UAVParams.wind must be three finite numbers, got {self.wind!r}")
         object.__setattr__(self, "wind", wind)

@@ -36,13 +36,9 @@ class DomainRandomization:
             try:
                 low, high = (float(v) for v in value)
             except (TypeError, ValueError) as exc:
-                raise ValueError(
-                    f"DomainRandomization.{f.name} must be (low, high) or None, got {value!r}"
-                ) from exc
+                raise ValueError(f"DomainRandomization.{f.name} must be (low, high) or None, got {value!r}") from exc
             if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
-                raise ValueError(
-                    f"DomainRandomization.{f.name} needs 0 < low <= high, got {value!r}"
-                )
+                raise ValueError(f"DomainRandomization.{f.name} needs 0 < low <= high, got {value!r}")
             object.__setattr__(self, f.name, (low, high))
 
     @classmethod
@@ -58,13 +54,9 @@ class DomainRandomization:
             names = {f.name for f in fields(cls)}
             unknown = set(spec) - names
             if unknown:
-                raise ValueError(
-                    f"unknown randomization keys {sorted(unknown)}; available: {sorted(names)}"
-                )
+                raise ValueError(f"unknown randomization keys {sorted(unknown)}; available: {sorted(names)}")
             return cls(**{name: spec.get(name) for name in names})
-        raise ValueError(
-            f"randomize must be None, True, a dict of ranges or DomainRandomization, got {spec!r}"
-        )
+        raise ValueError(f"randomize must be None, True, a dict of ranges or DomainRandomization, got {spec!r}")
 
     def sample(self, rng: np.random.Generator, base: UAVParams) -> UAVParams:
         """Draw one parameter set (in a fixed field order, so the same seed gives the same set)."""

@@ -40,12 +40,19 @@ ENV_IDS: dict[str, tuple[dict, float, str]] = {
     "UAVPayloadRandomized-v0": (
         {
             "trajectory": "paper",
-            "wind": {"type": "sum", "components": ["random_constant", "gusts", "dryden_light"]},
+            "wind": {
+                "type": "sum",
+                "components": [
+                    {"type": "random_constant", "speed_range": [0.0, 5.0]},
+                    {"type": "discrete_gust", "amplitude_range": [1.0, 3.0]},
+                    "dryden_light",
+                ],
+            },
             "randomize": True,
             "initial_noise": 0.2,
         },
         20.0,
-        "training task: paper mission, random wind + gusts + turbulence, randomized payload, rod, masses and drag",
+        "training task: paper mission, random wind 0-5 m/s + 1-3 m/s gust + light turbulence, randomized payload, rod, masses and drag",
     ),
 }
 

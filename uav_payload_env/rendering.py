@@ -79,9 +79,7 @@ class Renderer:
         if int(width) <= 0 or int(height) <= 0:
             raise ValueError(f"width and height must be positive, got {width}x{height}")
         if not arm_length > 0.0 or not view_radius > 0.0:
-            raise ValueError(
-                f"arm_length and view_radius must be > 0, got {arm_length} and {view_radius}"
-            )
+            raise ValueError(f"arm_length and view_radius must be > 0, got {arm_length} and {view_radius}")
         self.mode = mode
         self.width = int(width)
         self.height = int(height)
@@ -123,26 +121,18 @@ class Renderer:
         self._ax = ax
         nothing = ([], [], [])
         self._trail_line = ax.plot(*nothing, color="tab:gray", lw=1.0, alpha=0.7)[0]
-        self._reference_marker = ax.plot(
-            *nothing, marker="x", color="tab:green", ms=10, mew=2.5, ls=""
-        )[0]
+        self._reference_marker = ax.plot(*nothing, marker="x", color="tab:green", ms=10, mew=2.5, ls="")[0]
         self._rod_line = ax.plot(*nothing, color="saddlebrown", lw=1.5)[0]
         self._arm_lines = ax.plot(*nothing, color="black", lw=3.0)[0]
         # Front rotors (positive body-i side) red, rear rotors blue, so heading is visible.
         self._front_rotor_lines = ax.plot(*nothing, color="tab:red", lw=2.0)[0]
         self._rear_rotor_lines = ax.plot(*nothing, color="tab:blue", lw=2.0)[0]
         # Shadow of the UAV, rod and payload on the floor of the view: a depth cue.
-        self._shadow_line = ax.plot(*nothing, color="black", alpha=0.25, lw=1.5, marker="o", ms=4)[
-            0
-        ]
-        self._payload_marker = ax.plot(
-            *nothing, marker="o", color="tab:orange", mec="black", ms=11, ls=""
-        )[0]
+        self._shadow_line = ax.plot(*nothing, color="black", alpha=0.25, lw=1.5, marker="o", ms=4)[0]
+        self._payload_marker = ax.plot(*nothing, marker="o", color="tab:orange", mec="black", ms=11, ls="")[0]
         self._wind_quiver = None
         self._wind_label = ax.text(0.0, 0.0, 0.0, "", color="teal", fontsize=9, ha="center")
-        self._title = figure.text(
-            0.01, 0.99, "", va="top", ha="left", fontsize=9, family="monospace"
-        )
+        self._title = figure.text(0.01, 0.99, "", va="top", ha="left", fontsize=9, family="monospace")
 
         # Rotor circles in body (i, j) coordinates, relative to each rotor centre.
         angles = np.linspace(0.0, 2.0 * math.pi, _ROTOR_CIRCLE_POINTS)
@@ -266,9 +256,7 @@ class Renderer:
         outside = np.any(np.abs(points - centre) > self.view_radius, axis=1)
         return np.where(outside[:, None], np.nan, points)
 
-    def _rotor_circles(
-        self, uav: np.ndarray, rotors_ij: np.ndarray, body_ij: np.ndarray
-    ) -> np.ndarray:
+    def _rotor_circles(self, uav: np.ndarray, rotors_ij: np.ndarray, body_ij: np.ndarray) -> np.ndarray:
         """NaN-separated rotor circles in the body (i, j) plane, plot coordinates, shape (n, 3)."""
         circles = (rotors_ij[:, None, :] + self._circle_ij[None]) @ body_ij + uav
         gaps = np.full((len(rotors_ij), 1, 3), np.nan)
@@ -287,9 +275,7 @@ class Renderer:
         if self._wind_quiver is not None:
             self._wind_quiver.remove()
         # A 3-D quiver cannot update its vectors in place; replacing it costs about a millisecond.
-        self._wind_quiver = self._ax.quiver(
-            *tail, *arrow, color="tab:cyan", lw=2.0, arrow_length_ratio=0.25
-        )
+        self._wind_quiver = self._ax.quiver(*tail, *arrow, color="tab:cyan", lw=2.0, arrow_length_ratio=0.25)
         self._wind_label.set_position_3d(midpoint + np.array([0.0, 0.0, 0.1 * self.view_radius]))
         self._wind_label.set_text(f" wind {speed:.1f} m/s")
 

@@ -91,9 +91,7 @@ def _as_times(t: float | np.ndarray) -> tuple[np.ndarray, bool]:
     return np.atleast_1d(times), times.ndim == 0
 
 
-def _stack(
-    position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, scalar: bool
-) -> np.ndarray:
+def _stack(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, scalar: bool) -> np.ndarray:
     """Stack (n, 3) position, velocity, acceleration into (n, 3, 3), or (3, 3) if scalar."""
     out = np.stack([position, velocity, acceleration], axis=1)
     return out[0] if scalar else out
@@ -202,9 +200,7 @@ class WaypointMission:
         times, scalar = _as_times(t)
         # Leg index for each time; times outside [0, t_end] map to the first or last leg, where
         # the clipped tau in _min_jerk gives the rest point.
-        leg = np.clip(
-            np.searchsorted(self._knots, times, side="right") - 1, 0, len(self._knots) - 2
-        )
+        leg = np.clip(np.searchsorted(self._knots, times, side="right") - 1, 0, len(self._knots) - 2)
         duration = self._segment_times[leg]
         s, ds, dds = _min_jerk((times - self._knots[leg]) / duration)
         start = self._waypoints[leg]
@@ -237,9 +233,7 @@ def paper_mission() -> WaypointMission:
     then a ``PAPER_MISSION_HOLD_TIME`` hover at the final position (8, 4, -4) m. Peak speed
     1.68 m/s, peak acceleration 1.03 m/s^2 (see the constants' comment).
     """
-    return WaypointMission(
-        PAPER_MISSION_WAYPOINTS, PAPER_MISSION_SEGMENT_TIMES, hold_time=PAPER_MISSION_HOLD_TIME
-    )
+    return WaypointMission(PAPER_MISSION_WAYPOINTS, PAPER_MISSION_SEGMENT_TIMES, hold_time=PAPER_MISSION_HOLD_TIME)
 
 
 class Hover:
@@ -253,9 +247,7 @@ class Hover:
         ValueError: if position is not a finite 3-vector or duration is not positive.
     """
 
-    def __init__(
-        self, position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), duration: float = 10.0
-    ) -> None:
+    def __init__(self, position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), duration: float = 10.0) -> None:
         self._position = _vector(position, 3, "position")
         self.duration = _positive(duration, "duration")
 
@@ -279,9 +271,7 @@ class Hover:
         return f"Hover(position={self._position.tolist()}, duration={self.duration})"
 
 
-def _ramped_phase(
-    times: np.ndarray, rate: float, ramp_time: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _ramped_phase(times: np.ndarray, rate: float, ramp_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phase s(t) [rad] whose rate rises smoothly from 0 to ``rate`` over ``ramp_time``.
 
     s_dot(t) = rate * S(t / ramp_time) with the quintic smoothstep S (zero slope and curvature at

@@ -22,7 +22,6 @@ episode, the episode metrics `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swi
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -34,9 +33,16 @@ from ._compiled import step_batch
 from ._env_kernels import REASON_CODES, post_step_batch
 from .actuators import action_to_input
 from .dynamics import payload_position
-from .env import OBS_SCALE_ARRAY, REWARD_TERMS, UAVPayloadEnv, sample_episode
+from .env import (
+    OBS_SCALE_ARRAY,
+    REWARD_TERMS,
+    UAVPayloadEnv,
+    preview_steps,
+    reference_grid,
+    sample_episode,
+)
 from .metrics import BatchMetricAccumulator
-from .observation import OBS_DIM, build_observation
+from .observation import OBS_DIM, build_observation, fill_preview
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
 
@@ -74,28 +80,24 @@ class UAVPayloadVectorEnv(VectorEnv):
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **env_kwargs,
     ) -> None:
-        if (
-            isinstance(num_envs, bool)
-            or not isinstance(num_envs, (int, np.integer))
-            or num_envs < 1
-        ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None and (
             not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
         ):
-            raise ValueError(
-                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
-            )
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
         if env_kwargs.get("render_mode") is not None:
-            raise ValueError(
-                "the vector env does not render; use a single UAVPayloadEnv for videos"
-            )
+            raise ValueError("the vector env does not render; use a single UAVPayloadEnv for videos")
         env_kwargs.pop("render_mode", None)
-        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        names = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+        if isinstance(autoreset_mode, str) and autoreset_mode.lower() in names:
+            autoreset_mode = names[autoreset_mode.lower()]
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}") from None
         if self.autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(
-                f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}"
-            )
+            raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}")
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         template = UAVPayloadEnv(**env_kwargs)  # validates every argument
         self.template = template
@@ -129,9 +131,10 @@ class UAVPayloadVectorEnv(VectorEnv):
         self._sim_step = np.zeros(n, dtype=np.int64)
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
         self._trajectories = [template.trajectory] * n
-        # The reference on the control grid t_k = k ctrl_dt, shared by all envs on the default trajectory.
-        n_grid = math.ceil(self.trajectory.duration / self.ctrl_dt) + 2
-        self._shared_grid = self.trajectory.evaluate(np.arange(n_grid) * self.ctrl_dt)
+        # The reference on the control grid t_k = k ctrl_dt, shared by the envs on the default trajectory.
+        self._shared_grid = reference_grid(self.trajectory, self.ctrl_dt)
+        self._preview_steps = preview_steps(self.ctrl_dt)
+        self._durations = np.full(n, self.trajectory.duration)
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
         self._metrics = BatchMetricAccumulator(n)
@@ -150,21 +153,15 @@ class UAVPayloadVectorEnv(VectorEnv):
     def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(seed)
-        params, trajectory, wind, x0 = sample_episode(
-            self, self._rngs[i], options, self._wind_models[i]
-        )
+        params, trajectory, wind, x0 = sample_episode(self, self._rngs[i], options, self._wind_models[i])
         self.params[i] = params
         self._P[i] = params.as_array()
         self._trajectories[i] = trajectory
         self._episode_winds[i] = wind
-        if trajectory is self.trajectory:
-            grid = self._shared_grid
-        else:
-            grid = trajectory.evaluate(
-                np.arange(math.ceil(trajectory.duration / self.ctrl_dt) + 2) * self.ctrl_dt
-            )
+        grid = self._shared_grid if trajectory is self.trajectory else reference_grid(trajectory, self.ctrl_dt)
         self._grids[i] = grid
         self._on_shared_grid[i] = trajectory is self.trajectory
+        self._durations[i] = trajectory.duration
         self._ctrl_step[i] = 0
         self._sim_step[i] = 0
         self.states[i] = x0
@@ -172,9 +169,7 @@ class UAVPayloadVectorEnv(VectorEnv):
         self.winds[i] = self._sample(i, 0, x0)
         self._invariant[i] = bool(getattr(wind, "time_invariant", False))
         self._wind_sampler.refresh(i, wind)  # after step 0: the sampler continues from step 1
-        self.disturbances[i] = disturbance_forces(
-            x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params
-        )
+        self.disturbances[i] = disturbance_forces(x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params)
         self.last_actions[i] = self.hover_action
         self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
         self._max_swing_seen[i] = np.max(np.abs(x0[6:8]))
@@ -186,9 +181,26 @@ class UAVPayloadVectorEnv(VectorEnv):
 
     def _sample(self, i: int, sim_step: int, x: np.ndarray) -> np.ndarray:
         points = np.stack([x[:3], payload_position(x[:8], self.params[i])])
-        return np.asarray(
-            self._episode_winds[i].sample(sim_step * self.sim_dt, points), dtype=np.float64
-        )
+        return np.asarray(self._episode_winds[i].sample(sim_step * self.sim_dt, points), dtype=np.float64)
+
+    def _observe(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        """Preview entries of the observations of `rows` (obs rows already hold the core entries)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == 0:
+            return
+        k = self._ctrl_step[rows]
+        preview = np.empty((rows.size, len(self._preview_steps), 3))
+        grid = self._shared_grid
+        shared = self._on_shared_grid[rows]
+        for j, p in enumerate(self._preview_steps):
+            index = k + p
+            ok = shared & (index < grid.shape[0])
+            preview[ok, j] = grid[index[ok], 0]
+            for r in np.flatnonzero(~ok):
+                preview[r, j] = self._reference(rows[r], k[r] + p)[0]
+        block = obs[rows]
+        fill_preview(block, self.states[rows, :3], preview, k * self.ctrl_dt / self._durations[rows])
+        obs[rows] = block
 
     def _reference(self, i: int, k: int) -> np.ndarray:
         grid = self._grids[i]
@@ -210,15 +222,14 @@ class UAVPayloadVectorEnv(VectorEnv):
         options = dict(options or {})
         mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
-            raise ValueError(
-                f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}"
-            )
+            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
         seeds = self._seeds(seed)
         for i in np.flatnonzero(mask):
             self._reset_one(i, seeds[i], options or None)
         self._autoreset[mask] = False
         self._start_metrics(mask)
         obs = build_observation(self.states, self.references, self.last_actions)
+        self._observe(np.arange(self.num_envs), obs)
         return obs, self._infos(np.zeros(self.num_envs, dtype=np.int64), None, mask)
 
     def _start_metrics(self, mask: np.ndarray) -> None:
@@ -244,9 +255,7 @@ class UAVPayloadVectorEnv(VectorEnv):
                 rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
             )
             W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
-        step_batch(
-            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status
-        )
+        step_batch(self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status)
         X = self.states
         X[active] = self._X_next[active]
         self._sim_step[active] += self.n_substeps
@@ -266,6 +275,7 @@ class UAVPayloadVectorEnv(VectorEnv):
             X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self._weights,
             self._bounds, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons, self._errors,
         )  # fmt: skip
+        self._observe(np.flatnonzero(active), obs)
         reasons = np.where(active, self._reasons, 0)
         terms[resetting] = 0.0
         rewards = terms.sum(axis=1)
@@ -276,9 +286,7 @@ class UAVPayloadVectorEnv(VectorEnv):
         # Episode metrics of the active rows.
         t = self._ctrl_step * self.ctrl_dt
         self._metrics.update(active, t, self._errors)
-        self._max_swing_seen[active] = np.maximum(
-            self._max_swing_seen[active], np.max(np.abs(X[active, 6:8]), axis=1)
-        )
+        self._max_swing_seen[active] = np.maximum(self._max_swing_seen[active], np.max(np.abs(X[active, 6:8]), axis=1))
         self._effort[active] += np.sum((a[active] - self.hover_action) ** 2, axis=1) * self.ctrl_dt
         done = terminated | truncated
         infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
@@ -292,6 +300,7 @@ class UAVPayloadVectorEnv(VectorEnv):
             obs[resetting] = build_observation(
                 self.states[resetting], self.references[resetting], self.last_actions[resetting]
             )
+            self._observe(np.flatnonzero(resetting), obs)
             for key in (
                 "time",
                 "state",
@@ -306,16 +315,13 @@ class UAVPayloadVectorEnv(VectorEnv):
             if done.any():
                 infos["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
                 infos["_final_obs"] = done.copy()
-                infos["final_info"] = {
-                    k: v.copy() for k, v in infos.items() if not k.startswith("final")
-                }
+                infos["final_info"] = {k: v.copy() for k, v in infos.items() if not k.startswith("final")}
                 infos["_final_info"] = done.copy()
                 for i in np.flatnonzero(done):
                     self._reset_one(i, None, None)
                 self._start_metrics(done)
-                obs[done] = build_observation(
-                    self.states[done], self.references[done], self.last_actions[done]
-                )
+                obs[done] = build_observation(self.states[done], self.references[done], self.last_actions[done])
+                self._observe(np.flatnonzero(done), obs)
             self._autoreset[:] = False
         else:
             self._autoreset = done

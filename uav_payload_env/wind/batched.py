@@ -92,8 +92,7 @@ class BatchedWindSampler:
             else:
                 self._per_leaf.append({})
         self.known = all(
-            k in ("ConstantWind", "RandomConstantWind", "DiscreteGust", "DrydenTurbulence")
-            for k in self._kinds
+            k in ("ConstantWind", "RandomConstantWind", "DiscreteGust", "DrydenTurbulence") for k in self._kinds
         )
         self._batched = np.zeros(self.n, dtype=bool)
 
@@ -123,9 +122,7 @@ class BatchedWindSampler:
                 self._dt = leaf.dt
         self._batched[i] = True
 
-    def sample(
-        self, rows: np.ndarray, first_step: np.ndarray, n: int, dt: float, points
-    ) -> np.ndarray:
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n: int, dt: float, points) -> np.ndarray:
         """Winds (len(rows), n, 3) at steps first_step[r] ... first_step[r] + n - 1 of each row.
 
         Advances the stochastic models by n steps. `points(i)` gives the (2, 3) positions of row i
@@ -150,9 +147,7 @@ class BatchedWindSampler:
                 part = np.broadcast_to(store["velocity"][rows][:, None, :], (rows.size, n, 3))
             elif kind == "DiscreteGust":
                 t = (first_step[:, None] + np.arange(n)[None, :]) * self._dt_of_gust()
-                phase = (t[:, :, None] - store["onsets"][rows][:, None, :]) / store["durations"][
-                    rows
-                ][:, None, :]
+                phase = (t[:, :, None] - store["onsets"][rows][:, None, :]) / store["durations"][rows][:, None, :]
                 active = (phase >= 0.0) & (phase <= 1.0)
                 amp = store["amplitudes"][rows][:, None, :]
                 speeds = np.where(active, 0.5 * amp * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)

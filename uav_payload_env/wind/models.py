@@ -358,9 +358,7 @@ class DiscreteGust:
 # ---------------------------------------------------------------------------------------------
 
 
-def low_altitude_turbulence(
-    altitude_m: float, wind_speed_20ft: float
-) -> tuple[np.ndarray, np.ndarray]:
+def low_altitude_turbulence(altitude_m: float, wind_speed_20ft: float) -> tuple[np.ndarray, np.ndarray]:
     """Dryden intensities and scale lengths of the MIL-HDBK-1797 low-altitude model.
 
     With h in feet (10 ft <= h <= 1000 ft) and W_20 the wind speed at 20 ft:
@@ -444,9 +442,7 @@ def dryden_state_space(
     return A, B, C
 
 
-def van_loan_discretize(
-    A: np.ndarray, noise_covariance: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
+def van_loan_discretize(A: np.ndarray, noise_covariance: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact discretisation of dx/dt = A x + white noise of intensity Q_c (Van Loan 1978).
 
     With h = dt / 2^m and F = expm([[-A, Q_c], [0, A^T]] h) = [[., F_12], [0, F_22]]:
@@ -609,13 +605,9 @@ class DrydenTurbulence:
         self.min_airspeed = _positive("min_airspeed", min_airspeed)
         self.mean_wind = _vector3("mean_wind", mean_wind)
 
-        convection_speed = (
-            float(np.linalg.norm(self.mean_wind)) if self.airspeed is None else self.airspeed
-        )
+        convection_speed = float(np.linalg.norm(self.mean_wind)) if self.airspeed is None else self.airspeed
         self.reference_airspeed = max(convection_speed, self.min_airspeed)
-        self.A, self.B, self.C = dryden_state_space(
-            self.sigmas, self.scale_lengths, self.reference_airspeed
-        )
+        self.A, self.B, self.C = dryden_state_space(self.sigmas, self.scale_lengths, self.reference_airspeed)
         horizontal = math.hypot(self.mean_wind[0], self.mean_wind[1])
         u_axis = (
             np.array([self.mean_wind[0] / horizontal, self.mean_wind[1] / horizontal, 0.0])
@@ -802,9 +794,7 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
     """
     if isinstance(spec, str):
         if spec not in WIND_PRESETS:
-            raise ValueError(
-                f"unknown wind preset {spec!r}; available presets: {sorted(WIND_PRESETS)}"
-            )
+            raise ValueError(f"unknown wind preset {spec!r}; available presets: {sorted(WIND_PRESETS)}")
         return make_wind(copy.deepcopy(WIND_PRESETS[spec]))
     if isinstance(spec, Mapping):
         kwargs = {key: value for key, value in spec.items() if key not in ("type", "derived")}
@@ -812,14 +802,10 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
         if kind == "sum":
             components = kwargs.pop("components", None)
             if kwargs or not isinstance(components, Sequence) or isinstance(components, str):
-                raise ValueError(
-                    f"a sum spec must be {{'type': 'sum', 'components': [...]}}, got {spec!r}"
-                )
+                raise ValueError(f"a sum spec must be {{'type': 'sum', 'components': [...]}}, got {spec!r}")
             return SumWind(*(make_wind(component) for component in components))
         if kind not in _WIND_TYPES:
-            raise ValueError(
-                f"unknown wind type {kind!r}; available types: {sorted([*_WIND_TYPES, 'sum'])}"
-            )
+            raise ValueError(f"unknown wind type {kind!r}; available types: {sorted([*_WIND_TYPES, 'sum'])}")
         try:
             return _WIND_TYPES[kind](**kwargs)
         except TypeError as error:
@@ -827,6 +813,5 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
     if isinstance(spec, WindModel):
         return spec
     raise ValueError(
-        f"spec must be a WindModel, a spec dict or a preset name among {sorted(WIND_PRESETS)}, "
-        f"got {spec!r}"
+        f"spec must be a WindModel, a spec dict or a preset name among {sorted(WIND_PRESETS)}, got {spec!r}"
     )

@@ -1,0 +1,110 @@
+"""PPO set up for residual learning, and the evaluation used by train.py and benchmark.py.
+
+The defaults (`DEFAULT_PPO`) come from the tuning runs recorded in docs/training.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["DEFAULT_PPO", "PPOConfig", "evaluate_episodes", "make_ppo"]
+
+
+@dataclass
+class PPOConfig:
+    """Hyperparameters of stable-baselines3 PPO for a residual (or from-scratch) policy.
+
+    A residual starts as the baseline: `ortho_init` gives the action layer a 0.01 gain, so the
+    initial mean residual is ~0, and `log_std_init` well below 0 keeps the exploration noise small
+    (exp(-1.6) = 0.2 action units, 2% of the authority at residual_scale 0.1).
+    """
+
+    n_envs: int = 16
+    n_steps: int = 256
+    batch_size: int = 1024
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = 0.05
+    log_std_init: float = -1.6
+    net_arch: list[int] = field(default_factory=lambda: [64, 64])
+    norm_reward: bool = True
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+DEFAULT_PPO = PPOConfig()
+
+
+def make_ppo(venv, config: PPOConfig, seed: int, tensorboard_log: str | None = None):
+    """A PPO model on `venv` (already wrapped in VecNormalize) with `config`."""
+    from stable_baselines3 import PPO
+
+    return PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        learning_rate=config.learning_rate,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm,
+        target_kl=config.target_kl,
+        policy_kwargs={
+            "net_arch": {"pi": list(config.net_arch), "vf": list(config.net_arch)},
+            "log_std_init": config.log_std_init,
+            "ortho_init": True,
+        },
+        seed=seed,
+        device="cpu",
+        tensorboard_log=tensorboard_log,
+        verbose=0,
+    )
+
+
+def evaluate_episodes(venv, act, seeds, max_steps: int | None = None) -> list[dict]:
+    """Run one episode per seed on an `agents.vec_env.SB3VectorEnv` with len(seeds) environments.
+
+    Args:
+        venv: SB3VectorEnv (its residual base, if any, is part of what is evaluated).
+        act: function obs (n, d) -> actions (n, 4) (deterministic policy, or zeros for the base).
+        seeds: one seed per environment (episode i runs with seeds[i]).
+        max_steps: safety bound on the number of steps (default: 10x the time limit).
+
+    Returns:
+        For each seed, the episode's metrics (the keys of `TrackingMetrics`), with `seed`,
+        `return` and `length`.
+    """
+    n = venv.num_envs
+    if len(seeds) != n:
+        raise ValueError(f"need {n} seeds, got {len(seeds)}")
+    venv._seeds = [int(s) for s in seeds]
+    obs = venv.reset()
+    finished = np.zeros(n, dtype=bool)
+    results: list[dict | None] = [None] * n
+    limit = max_steps or 10 * (venv.venv.max_episode_steps or 10_000)
+    for _ in range(limit):
+        obs, _, dones, infos = venv.step(act(obs))
+        for i in np.flatnonzero(dones & ~finished):
+            info = infos[i]
+            record = {k: v for k, v in info.items() if isinstance(v, float)}
+            record.update(seed=int(seeds[i]), termination_code=info["termination_code"])
+            record["return"] = info["episode"]["r"]
+            record["length"] = info["episode"]["l"]
+            results[i] = record
+            finished[i] = True
+        if finished.all():
+            return results
+    raise RuntimeError(f"evaluation did not finish within {limit} steps")

@@ -1,0 +1,152 @@
+"""The native vector env: Gymnasium conformance, equality with N single envs, SB3 adapter, PPO."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import uav_payload_env  # noqa: F401
+from uav_payload_env.vector_env import UAVPayloadVectorEnv
+
+
+def make_vec(env_id="UAVPayloadRandomized-v0", n=4, **kwargs):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_make_vec_returns_the_native_vector_env():
+    envs = make_vec()
+    assert isinstance(envs.unwrapped, UAVPayloadVectorEnv)
+    assert envs.observation_space.shape == (4, 36) and envs.action_space.shape == (4, 4)
+    assert envs.unwrapped.max_episode_steps == 2000  # the registered time limit
+
+
+@pytest.mark.parametrize("env_id", ["UAVPayloadRandomized-v0", "UAVPayloadTurbulence-v0", "UAVPayloadHover-v0"])
+def test_same_trajectories_as_single_envs_bit_for_bit(env_id):
+    """Env i of the vector env seeded s equals a single env seeded s + i, including autoresets
+    (NEXT_STEP: the step after an episode ends resets it, with reward 0)."""
+    n, seed = 3, 21
+    venv = make_vec(env_id, n, max_episode_steps=150)
+    singles = [gym.make(env_id, max_episode_steps=150) for _ in range(n)]
+    obs, _ = venv.reset(seed=seed)
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(env.reset(seed=seed + i)[0], obs[i])
+    rng = np.random.default_rng(0)
+    hover = venv.unwrapped.hover_action
+    done = [False] * n
+    ends = 0
+    for _ in range(400):
+        actions = (hover + rng.uniform(-0.3, 0.3, (n, 4))).astype(np.float32)
+        obs, rewards, term, trunc, infos = venv.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:
+                o, r = env.reset()[0], 0.0
+                done[i] = False
+            else:
+                o, r, te, tr, info = env.step(actions[i])
+                assert (te, tr) == (term[i], trunc[i])
+                np.testing.assert_array_equal(info["state"], infos["state"][i])
+                done[i] = te or tr
+                ends += done[i]
+            np.testing.assert_array_equal(o, obs[i])
+            assert r == rewards[i]
+    assert ends >= 3  # autoresets were exercised
+
+
+def test_gymnasium_vector_checks():
+    from gymnasium.utils.env_checker import data_equivalence
+
+    envs = make_vec(n=2)
+    obs1, info1 = envs.reset(seed=5)
+    obs2, info2 = envs.reset(seed=5)
+    assert data_equivalence(obs1, obs2)
+    assert envs.observation_space.contains(obs1)
+    actions = envs.action_space.sample()
+    obs, rewards, term, trunc, infos = envs.step(actions)
+    assert envs.observation_space.contains(obs)
+    assert rewards.shape == (2,) and rewards.dtype == np.float64
+    assert term.dtype == bool and trunc.dtype == bool
+    assert infos["state"].shape == (2, 16) and infos["_state"].all()
+
+
+def test_same_step_autoreset_returns_final_observation():
+    envs = UAVPayloadVectorEnv(num_envs=2, max_episode_steps=5, autoreset_mode="same_step")
+    assert envs.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    envs.reset(seed=0)
+    hover = np.tile(envs.hover_action, (2, 1))
+    for _ in range(4):
+        _, _, _, trunc, infos = envs.step(hover)
+        assert not trunc.any()
+    obs, _, _, trunc, infos = envs.step(hover)
+    assert trunc.all() and infos["_final_obs"].all()
+    assert infos["final_info"]["episode_time"][0] == pytest.approx(0.05)
+    np.testing.assert_array_equal(envs.states[:, 8:], 0.0)  # reset at once, at rest
+    assert not np.array_equal(obs, infos["final_obs"])
+
+
+def test_episode_metrics_equal_offline_metrics():
+    from uav_payload_env.metrics import tracking_metrics
+
+    envs = UAVPayloadVectorEnv(num_envs=2, max_episode_steps=120)
+    envs.reset(seed=1)
+    times, errors = [[0.0], [0.0]], [[envs.references[i, 0] - envs.states[i, :3]] for i in range(2)]
+    actions = np.tile(envs.hover_action, (2, 1)) + 0.01
+    for _ in range(120):
+        _, _, term, trunc, infos = envs.step(actions)
+        for i in range(2):
+            times[i].append(infos["time"][i])
+            errors[i].append(infos["reference"][i, 0] - infos["state"][i, :3])
+    assert trunc.all()
+    for i in range(2):
+        offline = tracking_metrics(np.array(times[i]), np.array(errors[i]))
+        for key, value in offline.items():
+            assert infos[key][i] == pytest.approx(value, rel=1e-12)
+
+
+def test_bad_actions_and_arguments():
+    envs = UAVPayloadVectorEnv(num_envs=2)
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        envs.step(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="finite"):
+        envs.step(np.array([[0, 0, 0, 0], [np.nan, 0, 0, 0]]))
+    with pytest.raises(ValueError, match="num_envs"):
+        UAVPayloadVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="seed"):
+        envs.reset(seed=[1, 2, 3])
+
+
+def test_sb3_adapter_residual_zero_equals_baseline_and_ppo_trains():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import evaluate_episodes
+    from agents.vec_env import make_sb3_vec_env
+    from baselines.policy import BaselinePolicy
+
+    # Zero residual through the batched adapter == the DOBC policy on single envs.
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", env_kwargs={"max_episode_steps": 200})
+    episodes = evaluate_episodes(venv, lambda o: np.zeros((o.shape[0], 4), np.float32), [3, 4])
+    for seed, episode in zip([3, 4], episodes, strict=True):
+        from uav_payload_env.wrappers import TrackingMetrics
+
+        env = TrackingMetrics(gym.make("UAVPayload-v0", max_episode_steps=200))
+        policy = BaselinePolicy("dobc", env)
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            action, _ = policy.predict(obs)
+            obs, _, term, trunc, info = env.step(action)
+            done = term or trunc
+        assert episode["iae"] == pytest.approx(info["iae"], rel=1e-9)
+    # A few hundred PPO steps on the adapter.
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 4, base="dobc", seed=0)
+    model = PPO(
+        "MlpPolicy",
+        VecNormalize(venv),
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
+        policy_kwargs={"net_arch": [8]},
+    )
+    model.learn(256)
+    assert model.num_timesteps >= 256

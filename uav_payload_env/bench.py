@@ -1,0 +1,224 @@
+"""Speed benchmark: prints the figures and writes them as JSON.
+
+    python -m uav_payload_env.bench [--out bench.json] [--quick]
+
+Medians over repeated timings, on this machine:
+- RK5 steps/s: the NumPy reference (`simulation.plant_step`) against the compiled kernel;
+- `env.step` through `gym.make("UAVPayload-v0")` at the default 10 ms control period, with random
+  actions and with the DOBC policy in the loop, and the real-time factor;
+- the native vector env for N = 1, 16, 256, 1024, 4096 (env steps/s and RK5 steps/s), and the
+  bare compiled `step_batch` at the same N;
+- PPO (stable-baselines3) training throughput on this env against a trivial constant-time env with
+  the same spaces and PPO settings, so the share of training time spent in the simulator is known.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+VECTOR_SIZES = (1, 16, 256, 1024, 4096)
+
+
+def _median_rate(run, units: float, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return units / float(np.median(times))
+
+
+def bench_env(steps: int, repeats: int) -> dict:
+    import gymnasium as gym
+
+    import uav_payload_env  # noqa: F401
+    from baselines.policy import BaselinePolicy
+
+    env = gym.make("UAVPayload-v0")
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 4)).astype(np.float32)
+    actions[:, 0] = env.unwrapped.hover_action[0] + 0.05 * actions[:, 0]
+    actions[:, 1:] *= 0.02
+
+    def random_actions():
+        env.reset(seed=0)
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+
+    policy = BaselinePolicy("dobc", env)
+
+    def dobc():
+        obs, _ = env.reset(seed=0)
+        policy.reset(1)
+        for _ in range(steps):
+            a, _ = policy.predict(obs)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                obs, _ = env.reset()
+                policy.reset(1)
+
+    random_actions()  # warm up
+    rate_random = _median_rate(random_actions, steps, repeats)
+    rate_dobc = _median_rate(dobc, steps, repeats)
+    ctrl_dt = env.unwrapped.ctrl_dt
+    return {
+        "env_steps_per_s_random": rate_random,
+        "env_steps_per_s_dobc": rate_dobc,
+        "real_time_factor_random": rate_random * ctrl_dt,
+        "real_time_factor_dobc": rate_dobc * ctrl_dt,
+        "ctrl_dt": ctrl_dt,
+    }
+
+
+def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
+    import gymnasium as gym
+
+    import uav_payload_env  # noqa: F401
+
+    out = {}
+    for n in sizes:
+        envs = gym.make_vec("UAVPayload-v0", num_envs=n, vectorization_mode="vector_entry_point")
+        envs.reset(seed=0)
+        hover = np.tile(envs.unwrapped.hover_action.astype(np.float32), (n, 1))
+        calls = max(10, total_steps // n)
+        for _ in range(3):
+            envs.step(hover)
+
+        def run(envs=envs, hover=hover, calls=calls):
+            for _ in range(calls):
+                envs.step(hover)
+
+        rate = _median_rate(run, calls * n, repeats)
+        out[n] = {"env_steps_per_s": rate, "rk5_steps_per_s": rate * envs.unwrapped.n_substeps}
+        envs.close()
+    return out
+
+
+def bench_ppo(timesteps: int, repeats: int) -> dict:
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.vec_env import make_sb3_vec_env
+
+    torch.set_num_threads(1)
+
+    class Trivial(gym.Env):
+        """Same spaces and episode length, no simulation: the cost of PPO itself."""
+
+        observation_space = gym.spaces.Box(-100, 100, (29,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (4,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            self.k = 0
+            return np.zeros(29, np.float32), {}
+
+        def step(self, action):
+            self.k += 1
+            return np.zeros(29, np.float32), 0.0, False, self.k >= 2000, {}
+
+    def rate(make):
+        def run():
+            venv = make()
+            model = PPO("MlpPolicy", venv, n_steps=256, batch_size=1024, n_epochs=10, device="cpu", seed=0)
+            model.learn(timesteps)
+            venv.close()
+
+        return _median_rate(run, timesteps, repeats)
+
+    ours = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base=None, seed=0))
+    ours_residual = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base="dobc", seed=0))
+    trivial = rate(lambda: make_vec_env(Trivial, n_envs=16))
+    return {
+        "ppo_steps_per_s_uav_env": ours,
+        "ppo_steps_per_s_uav_env_dobc_residual": ours_residual,
+        "ppo_steps_per_s_trivial_env": trivial,
+        "ratio_uav_to_trivial": ours / trivial,
+        "ratio_dobc_residual_to_trivial": ours_residual / trivial,
+        "simulator_share_of_training_time": max(0.0, 1.0 - ours / trivial),
+        "settings": {
+            "n_envs": 16,
+            "n_steps": 256,
+            "batch_size": 1024,
+            "n_epochs": 10,
+            "timesteps": timesteps,
+        },
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m uav_payload_env.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (for tests)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        parser.error(f"{args.out} exists; pass --overwrite to replace it")
+    import numba
+
+    from uav_payload_env import _compiled
+    from uav_payload_env.bench_kernels import benchmark_rk5
+    from uav_payload_env.io import atomic_write_text
+
+    repeats = 2 if args.quick else 5
+    compile_s = _compiled.warmup()
+    kernels = benchmark_rk5(
+        n_steps=2000 if args.quick else 20000,
+        n_reference_steps=200 if args.quick else 1000,
+        batch_sizes=(1, 16) if args.quick else VECTOR_SIZES,
+        repeats=repeats,
+    )
+    result = {
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "numba_threads": numba.get_num_threads(),
+        },
+        "first_call_compile_s_this_process": compile_s,
+        "rk5": {
+            "reference_numpy_steps_per_s": kernels["reference_plant_step"],
+            "compiled_steps_per_s": kernels["compiled_rk5"],
+            "compiled_one_call_per_step_steps_per_s": kernels["compiled_rk5_python_loop"],
+            "ratio": kernels["compiled_rk5"] / kernels["reference_plant_step"],
+            "step_batch_rk5_steps_per_s": kernels["batch"],
+        },
+        "env": bench_env(500 if args.quick else 10000, repeats),
+        "vector_env": bench_vector(2000 if args.quick else 200_000, repeats, (1, 16) if args.quick else VECTOR_SIZES),
+        "ppo": bench_ppo(2048 if args.quick else 32768, 1 if args.quick else 3),
+    }
+    atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
+    r, e, p = result["rk5"], result["env"], result["ppo"]
+    print(
+        f"RK5 steps/s: reference {r['reference_numpy_steps_per_s']:,.0f}, compiled {r['compiled_steps_per_s']:,.0f} (x{r['ratio']:.0f})"
+    )
+    print(
+        f"gym.make('UAVPayload-v0').step: {e['env_steps_per_s_random']:,.0f}/s random actions "
+        f"({e['real_time_factor_random']:.0f}x real time), {e['env_steps_per_s_dobc']:,.0f}/s with DOBC "
+        f"({e['real_time_factor_dobc']:.0f}x)"
+    )
+    for n, v in result["vector_env"].items():
+        print(
+            f"vector env N={n:>5}: {v['env_steps_per_s']:>12,.0f} env steps/s, {v['rk5_steps_per_s']:>12,.0f} RK5 steps/s"
+        )
+    print(
+        f"PPO: {p['ppo_steps_per_s_uav_env']:,.0f} steps/s on this env, {p['ppo_steps_per_s_trivial_env']:,.0f} on a "
+        f"trivial env (ratio {p['ratio_uav_to_trivial']:.2f}); DOBC residual {p['ppo_steps_per_s_uav_env_dobc_residual']:,.0f} "
+        f"(ratio {p['ratio_dobc_residual_to_trivial']:.2f})"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
