@@ -1,4 +1,4 @@
-"""Train a PPO residual policy on top of a baseline controller (or PPO from scratch).
+"""Train a residual policy (SAC or PPO) on top of a baseline controller, or a policy from scratch.
 
     python train.py --base dobc --env UAVPayloadRandomized-v0 --timesteps 3000000 --seed 0 --out runs/dobc_s0
 
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 3_000_000}
 EVAL_SEED_BASE = 1_000_000  # evaluation seeds; training seeds are < EVAL_SEED_BASE (disjoint)
 MAX_TRAIN_SEED = 100_000
 ARTEFACTS = ("model.zip", "vecnormalize.npz", "config.json", "eval.csv")
@@ -34,7 +35,7 @@ EVAL_FIELDS = ("timesteps", "wall_time_s", "iae", "ise", "itae", "rmse", "failed
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python train.py",
-        description="Train a PPO residual over a baseline (dobc, reference) or PPO from scratch (none).",
+        description="Train a residual policy (SAC or PPO) over a baseline (dobc, reference), or from scratch (none).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
@@ -43,8 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="dobc",
         help="baseline under the residual",
     )
+    p.add_argument("--algo", choices=("sac", "ppo"), default="sac", help="RL algorithm (docs/training.md: why SAC)")
     p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered environment id to train on")
-    p.add_argument("--timesteps", type=int, default=3_000_000, help="total environment steps")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="total environment steps (default: 300,000 for sac, 3,000,000 for ppo; with --resume: the run's own total)",
+    )
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
     p.add_argument("--out", type=Path, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: PPO config)")
@@ -61,9 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment")
     p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size")
     p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64")
-    p.add_argument("--eval-freq", type=int, default=250_000, help="evaluate every this many steps")
+    p.add_argument("--eval-freq", type=int, default=50_000, help="evaluate every this many steps")
     p.add_argument("--eval-episodes", type=int, default=16, help="held-out evaluation episodes (seeds)")
-    p.add_argument("--checkpoint-freq", type=int, default=250_000, help="checkpoint every this many steps")
+    p.add_argument("--checkpoint-freq", type=int, default=50_000, help="checkpoint every this many steps")
     p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps runs reproducible)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -80,7 +87,7 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         parser.error(f"--env {args.env!r} is not registered; available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")
     positive = ("timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "threads")
     for name in positive:
-        if getattr(args, name) <= 0:
+        if getattr(args, name) is not None and getattr(args, name) <= 0:
             parser.error(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
     for name in ("n_envs", "n_steps", "batch_size", "max_episode_steps"):
         value = getattr(args, name)
@@ -105,12 +112,16 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--resume and --overwrite exclude each other")
 
 
-def ppo_config(args):
+def algo_config(args):
+    """The algorithm's hyperparameters: its defaults, with the command line's overrides."""
     from agents.ppo import PPOConfig
+    from agents.sac import SACConfig
 
-    config = PPOConfig()
-    if args.smoke:
+    config = PPOConfig() if args.algo == "ppo" else SACConfig()
+    if args.smoke and args.algo == "ppo":
         config.n_envs, config.n_steps, config.batch_size, config.n_epochs = 2, 64, 64, 2
+    if args.smoke and args.algo == "sac":
+        config.n_envs, config.batch_size, config.learning_starts, config.buffer_size = 2, 32, 64, 10_000
     if args.n_envs is not None:
         config.n_envs = args.n_envs
     if args.n_steps is not None:
@@ -232,9 +243,10 @@ class Trainer:
     def build(self, resume_state: dict | None) -> None:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from agents.model_io import load_ppo
+        from agents.model_io import load_model
         from agents.normalization import apply_stats, load_stats
         from agents.ppo import make_ppo
+        from agents.sac import make_sac
 
         args, config = self.args, self.config
         train_env = make_envs(args, config, config.n_envs, args.seed * config.n_envs)
@@ -253,10 +265,18 @@ class Trainer:
         except ImportError:
             tb = None
         if resume_state is None:
-            self.model = make_ppo(self.venv, config, seed=args.seed, tensorboard_log=tb)
+            make = make_ppo if args.algo == "ppo" else make_sac
+            self.model = make(self.venv, config, seed=args.seed, tensorboard_log=tb)
             return
         ckpt = self.ckpt_dir / resume_state["model"]
-        self.model = load_ppo(ckpt, env=self.venv, learning_rate=config.learning_rate, clip_range=config.clip_range)
+        self.model = load_model(
+            ckpt,
+            args.algo,
+            env=self.venv,
+            learning_rate=config.learning_rate,
+            clip_range=getattr(config, "clip_range", None),
+            train_freq=getattr(config, "train_freq", 1),
+        )
         self.model.tensorboard_log = tb
         apply_stats(
             self.venv,
@@ -358,11 +378,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.smoke:
-        args.timesteps = min(args.timesteps, 512)
+        args.timesteps = min(args.timesteps or 512, 512) if not args.resume else args.timesteps
         args.eval_freq = min(args.eval_freq, 256)
         args.checkpoint_freq = min(args.checkpoint_freq, 256)
         args.eval_episodes = min(args.eval_episodes, 2)
         args.max_episode_steps = args.max_episode_steps or 100
+    if args.timesteps is None and not args.resume:
+        args.timesteps = DEFAULT_TIMESTEPS[args.algo]
     check_args(parser, args)
     import torch
 
@@ -379,21 +401,23 @@ def main(argv: list[str] | None = None) -> int:
         if not state_path.exists():
             parser.error(f"--resume: {state_path} does not exist (no checkpoint to resume from)")
         saved = json.loads((out / "config.json").read_text())
-        for key in ("base", "env", "seed", "obs_extras", "residual_scale"):
+        for key in ("algo", "base", "env", "seed", "obs_extras", "residual_scale"):
             if saved["args"][key] != getattr(args, key):
                 parser.error(f"--resume: --{key.replace('_', '-')} differs from the run's ({saved['args'][key]!r})")
         resume_state = json.loads(state_path.read_text())
-        args.timesteps = max(args.timesteps, saved["args"]["timesteps"])
+        if args.timesteps is None:
+            args.timesteps = saved["args"]["timesteps"]
     elif existing and not args.overwrite:
         parser.error(f"{out} already holds a run ({', '.join(existing)}); pass --resume to continue it or --overwrite")
     out.mkdir(parents=True, exist_ok=True)
-    config = ppo_config(args)
+    config = algo_config(args)
     trainer = Trainer(args, config, out)
     trainer.build(resume_state)
     record = {
         "command": " ".join(["python train.py", *(argv if argv is not None else sys.argv[1:])]),
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "ppo": config.to_dict(),
+        "algo": args.algo,
+        "hyperparameters": config.to_dict(),
         "residual": residual_kwargs(args),
         "seeds": {
             "training_envs": [args.seed * config.n_envs + i for i in range(config.n_envs)],

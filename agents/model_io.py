@@ -18,7 +18,7 @@ import json
 import zipfile
 from pathlib import Path
 
-__all__ = ["ModelLoadError", "load_ppo"]
+__all__ = ["ModelLoadError", "load_model", "load_ppo"]
 
 
 class ModelLoadError(ValueError):
@@ -26,8 +26,9 @@ class ModelLoadError(ValueError):
 
 
 _REPLACEABLE = {"policy_class", "observation_space", "action_space", "lr_schedule", "clip_range", "clip_range_vf",
-                "rollout_buffer_class", "rollout_buffer_kwargs", "_last_obs", "_last_episode_starts",
-                "_last_original_obs", "ep_info_buffer", "ep_success_buffer"}  # fmt: skip
+                "rollout_buffer_class", "rollout_buffer_kwargs", "replay_buffer_class", "replay_buffer_kwargs",
+                "action_noise", "train_freq", "_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
+                "ep_success_buffer"}  # fmt: skip
 
 
 def _read_data(path: Path) -> dict:
@@ -55,26 +56,40 @@ def _read_data(path: Path) -> dict:
         raise ModelLoadError(f"{path} is not a readable model file ({type(exc).__name__}: {exc})") from None
 
 
-def load_ppo(
+def load_ppo(path, env=None, observation_space=None, action_space=None, **kwargs):
+    """`load_model` for PPO."""
+    return load_model(path, "ppo", env, observation_space, action_space, **kwargs)
+
+
+def load_model(
     path,
+    algo: str = "ppo",
     env=None,
     observation_space=None,
     action_space=None,
     device: str = "cpu",
     learning_rate=None,
     clip_range=None,
+    train_freq: int = 1,
 ):
-    """Load a PPO model from `path` without unpickling; raises ModelLoadError.
+    """Load a PPO or SAC model from `path` without unpickling; raises ModelLoadError.
 
     Args:
-        path: the .zip written by `PPO.save`.
+        path: the .zip written by `PPO.save` or `SAC.save`.
+        algo: "ppo" or "sac".
         env: optional environment (its spaces are used and checked).
         observation_space, action_space: the spaces to use when `env` is None.
         learning_rate, clip_range: constants for the schedules (to resume training); default: the
             plain values stored in the file, else SB3's defaults.
+        train_freq: SAC's update period in steps (to resume training).
     """
-    from stable_baselines3 import PPO
+    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+    from stable_baselines3.sac.policies import SACPolicy
+
+    if algo not in ("ppo", "sac"):
+        raise ModelLoadError(f"unknown algorithm {algo!r}; available: ppo, sac")
 
     path = Path(path)
     data = _read_data(path)
@@ -98,7 +113,7 @@ def load_ppo(
     if clip_range is None:
         clip_range = 0.2
     custom = {
-        "policy_class": ActorCriticPolicy,
+        "policy_class": ActorCriticPolicy if algo == "ppo" else SACPolicy,
         "observation_space": observation_space,
         "action_space": action_space,
         "lr_schedule": lambda _: float(learning_rate),
@@ -106,14 +121,29 @@ def load_ppo(
         "clip_range_vf": None,
         "rollout_buffer_class": None,
         "rollout_buffer_kwargs": {},
+        "replay_buffer_class": None,
+        "replay_buffer_kwargs": {},
+        "action_noise": None,
+        "train_freq": TrainFreq(int(train_freq), TrainFrequencyUnit.STEP),
         "_last_obs": None,
         "_last_episode_starts": None,
         "_last_original_obs": None,
     }
     try:
-        model = PPO.load(path, env=env, device=device, custom_objects=custom)
-    except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise ModelLoadError(f"{path} could not be loaded as a PPO model ({type(exc).__name__}: {exc})") from None
+        model = (PPO if algo == "ppo" else SAC).load(path, env=env, device=device, custom_objects=custom)
+    except (
+        ValueError,
+        KeyError,
+        RuntimeError,
+        TypeError,
+        AttributeError,
+        zipfile.BadZipFile,
+        OSError,
+        EOFError,
+    ) as exc:
+        raise ModelLoadError(
+            f"{path} could not be loaded as a {algo.upper()} model ({type(exc).__name__}: {exc})"
+        ) from None
     obs_shape = model.policy.observation_space.shape
     if obs_shape != observation_space.shape:
         raise ModelLoadError(

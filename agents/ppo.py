@@ -22,8 +22,8 @@ class PPOConfig:
     """
 
     n_envs: int = 16
-    n_steps: int = 256
-    batch_size: int = 1024
+    n_steps: int = 512
+    batch_size: int = 2048
     n_epochs: int = 10
     learning_rate: float = 3e-4
     gamma: float = 0.99

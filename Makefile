@@ -1,0 +1,28 @@
+# Convenience targets; each is one command of the README.
+PY := .venv/bin/python
+
+.PHONY: setup test test-all lint reproduce bench benchmark train
+
+setup:
+	bash scripts/setup_env.sh
+
+test: setup
+	$(PY) -m pytest -m "not slow" -q
+
+test-all: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	.venv/bin/ruff check . && .venv/bin/ruff format --check .
+
+reproduce: setup
+	$(PY) -m baselines.reproduce_paper --out results/paper --overwrite
+
+bench: setup
+	$(PY) -m uav_payload_env.bench --out results/bench.json --overwrite
+
+benchmark: setup
+	$(PY) benchmark.py --out results/benchmark
+
+train: setup
+	$(PY) train.py --base dobc --seed 0 --out runs/residual_dobc
