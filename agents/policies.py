@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model_io import ModelLoadError, load_ppo
+from .model_io import ModelLoadError, load_model
 from .normalization import load_stats
 
 __all__ = ["PolicySpec", "TrainedPolicy", "baseline_policy", "load_trained_policy"]
@@ -45,7 +45,7 @@ def baseline_policy(name: str, kind: str) -> PolicySpec:
 
 
 class TrainedPolicy:
-    """A PPO model plus its observation normalization, as a deterministic act(obs) function."""
+    """A PPO or SAC model plus its observation normalization, as a deterministic act(obs) function."""
 
     def __init__(self, model, stats: dict) -> None:
         self.model = model
@@ -71,6 +71,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         config = json.loads(config_path.read_text())
         args = config["args"]
         base = None if args["base"] == "none" else args["base"]
+        algo = args.get("algo", "ppo")
         residual = config.get("residual", {})
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ModelLoadError(f"{config_path} is not a valid run record ({type(exc).__name__}: {exc})") from None
@@ -79,7 +80,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
     dim = stats["obs_mean"].shape[0]
     obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
     act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-    model = load_ppo(run_dir / f"{prefix}model.zip", observation_space=obs_space, action_space=act_space)
+    model = load_model(run_dir / f"{prefix}model.zip", algo, observation_space=obs_space, action_space=act_space)
     label = name or (f"residual-{args['base']}" if base else "ppo-scratch")
     return PolicySpec(
         name=label,

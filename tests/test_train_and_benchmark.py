@@ -65,9 +65,9 @@ def test_saved_model_acts_identically_after_loading(smoke_run):
     again = load_trained_policy(smoke_run, best=False)
     obs = np.random.default_rng(0).normal(size=(16, spec.act.mean.shape[0])).astype(np.float32)
     np.testing.assert_array_equal(spec.act(obs), again.act(obs))
-    from stable_baselines3 import PPO
+    from stable_baselines3 import SAC
 
-    trusted = PPO.load(smoke_run / "model.zip", device="cpu")  # SB3's own loader (the file is ours)
+    trusted = SAC.load(smoke_run / "model.zip", device="cpu")  # SB3's own loader (the file is ours)
     normalized = np.clip((obs - spec.act.mean) / spec.act.std, -spec.act.clip, spec.act.clip)
     np.testing.assert_array_equal(trusted.predict(normalized, deterministic=True)[0], spec.act(obs))
     assert isinstance(spec.act.model.observation_space, gym.spaces.Box)
@@ -105,7 +105,8 @@ def test_benchmark_tables_are_recomputed_from_the_episode_file(smoke_run, tmp_pa
             assert float(row[f"{key}_ci95"]) == pytest.approx(benchmark.ci95(values), rel=1e-5, abs=1e-12)
         dobc = next(r for r in summary if r["scenario"] == row["scenario"] and r["policy"] == "DOBC")
         expected = 100 * (float(row["iae_mean"]) - float(dobc["iae_mean"])) / float(dobc["iae_mean"])
-        assert float(row["iae_vs_dobc_pct"]) == pytest.approx(expected, rel=1e-4, abs=1e-6)
+        # Means are written with 6 significant digits: the percentage is good to ~1e-4 (absolute).
+        assert float(row["iae_vs_dobc_pct"]) == pytest.approx(expected, rel=1e-4, abs=2e-4)
     # Same seeds for every policy.
     seeds = {
         p: [e["seed"] for e in episodes if e["policy"] == p and e["scenario"] == "paper"] for p in ("DOBC", "Reference")

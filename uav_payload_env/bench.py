@@ -89,7 +89,7 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         envs = gym.make_vec("UAVPayload-v0", num_envs=n, vectorization_mode="vector_entry_point")
         envs.reset(seed=0)
         hover = np.tile(envs.unwrapped.hover_action.astype(np.float32), (n, 1))
-        calls = max(10, total_steps // n)
+        calls = max(20, total_steps // n)
         for _ in range(3):
             envs.step(hover)
 
@@ -194,7 +194,9 @@ def main(argv: list[str] | None = None) -> int:
             "step_batch_rk5_steps_per_s": kernels["batch"],
         },
         "env": bench_env(500 if args.quick else 10000, repeats),
-        "vector_env": bench_vector(2000 if args.quick else 200_000, repeats, (1, 16) if args.quick else VECTOR_SIZES),
+        "vector_env": bench_vector(
+            2000 if args.quick else 100_000, min(repeats, 3), (1, 16) if args.quick else VECTOR_SIZES
+        ),
         "ppo": bench_ppo(2048 if args.quick else 32768, 1 if args.quick else 3),
     }
     atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
