@@ -45,20 +45,11 @@ from .metrics import BatchMetricAccumulator
 from .observation import OBS_DIM, build_observation, fill_preview
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
+from .wrappers import EPISODE_METRIC_KEYS
 
 __all__ = ["REASON_CODES", "UAVPayloadVectorEnv"]
 
-EPISODE_KEYS = (
-    "iae",
-    "ise",
-    "itae",
-    "rmse",
-    "max_error",
-    "max_swing_deg",
-    "control_effort",
-    "episode_time",
-    "failed",
-)
+EPISODE_KEYS = EPISODE_METRIC_KEYS  # the episode metrics, the same keys as the TrackingMetrics wrapper
 
 
 class UAVPayloadVectorEnv(VectorEnv):
