@@ -368,7 +368,7 @@ def plot_trajectories(out: Path, scenario: str, traces: dict) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
-    first = next(iter(traces.values()))
+    first = max(traces.values(), key=lambda tr: len(tr["t"]))  # a failed episode ends early
     ax1.plot(first["ref"][:, 0], first["ref"][:, 1], "c--", lw=2, label="reference")
     for i, (name, tr) in enumerate(traces.items()):
         ax1.plot(tr["x"][:, 0], tr["x"][:, 1], color=f"C{i}", label=name)

@@ -1,6 +1,10 @@
-"""Train a residual policy (SAC or PPO) on top of a baseline controller, or a policy from scratch.
+"""Train a residual policy (PPO or SAC) on top of a baseline controller, or a policy from scratch.
 
-    python train.py --base dobc --env UAVPayloadRandomized-v0 --timesteps 3000000 --seed 0 --out runs/dobc_s0
+    python train.py --base dobc --seed 0 --out runs/dobc_s0
+
+With a baseline and PPO (the default), the policy is warm-started (`agents.warmstart`): its mean
+is behaviour-cloned from a PD residual prior (--prior-kp, --prior-kd) and its value function is
+fitted with the actor frozen (--critic-warmup steps) before PPO fine-tunes both.
 
 Writes into --out: model.zip (final policy), vecnormalize.npz (its observation statistics),
 best_model.zip and best_vecnormalize.npz (best mean IAE on the held-out evaluation seeds),
@@ -25,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 3_000_000}
+DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
 EVAL_SEED_BASE = 1_000_000  # evaluation seeds; training seeds are < EVAL_SEED_BASE (disjoint)
 MAX_TRAIN_SEED = 100_000
 ARTEFACTS = ("model.zip", "vecnormalize.npz", "config.json", "eval.csv")
@@ -35,7 +39,7 @@ EVAL_FIELDS = ("timesteps", "wall_time_s", "iae", "ise", "itae", "rmse", "failed
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python train.py",
-        description="Train a residual policy (SAC or PPO) over a baseline (dobc, reference), or from scratch (none).",
+        description="Train a residual policy (PPO or SAC) over a baseline (dobc, reference), or from scratch (none).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
@@ -44,13 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="dobc",
         help="baseline under the residual",
     )
-    p.add_argument("--algo", choices=("sac", "ppo"), default="sac", help="RL algorithm (docs/training.md: why SAC)")
+    p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
     p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered environment id to train on")
     p.add_argument(
         "--timesteps",
         type=int,
         default=None,
-        help="total environment steps (default: 300,000 for sac, 3,000,000 for ppo; with --resume: the run's own total)",
+        help="total environment steps, critic warm-up included (default: 1,000,000 for ppo, 300,000 for sac; "
+        "with --resume: the run's own total)",
     )
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
     p.add_argument("--out", type=Path, required=True, help="run directory")
@@ -62,7 +67,18 @@ def build_parser() -> argparse.ArgumentParser:
         default="none",
         help="append the observer's d_hat and/or the base command to the observation",
     )
-    p.add_argument("--learning-rate", type=float, default=None, help="PPO learning rate (default: config)")
+    p.add_argument(
+        "--warm-start",
+        choices=("pd", "none"),
+        default=None,
+        help="pd: behaviour-clone the PD residual prior, then warm up the critic (default: pd for a PPO "
+        "residual, none otherwise)",
+    )
+    p.add_argument("--prior-kp", type=float, default=1.5, help="PD prior: action units per m of position error")
+    p.add_argument("--prior-kd", type=float, default=1.5, help="PD prior: action units per m/s of velocity error")
+    p.add_argument("--bc-steps", type=int, default=128_000, help="environment steps of prior rollouts to clone")
+    p.add_argument("--critic-warmup", type=int, default=100_000, help="steps with the actor frozen after cloning")
+    p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default: config)")
     p.add_argument("--log-std-init", type=float, default=None, help="initial log std of the policy")
     p.add_argument("--gamma", type=float, default=None, help="discount factor (default: config)")
     p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment")
@@ -110,6 +126,18 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--net-arch must be positive layer sizes, got {args.net_arch!r}")
     if args.resume and args.overwrite:
         parser.error("--resume and --overwrite exclude each other")
+    if args.warm_start is None:
+        args.warm_start = "pd" if args.algo == "ppo" and args.base != "none" else "none"
+    if args.warm_start == "pd" and (args.algo != "ppo" or args.base == "none"):
+        parser.error("--warm-start pd needs --algo ppo and a baseline (--base dobc or reference)")
+    for name in ("prior_kp", "prior_kd"):
+        value = getattr(args, name)
+        if not math.isfinite(value) or value < 0:
+            parser.error(f"--{name.replace('_', '-')} must be finite and >= 0, got {value}")
+    if args.bc_steps <= 0:
+        parser.error(f"--bc-steps must be positive, got {args.bc_steps}")
+    if args.critic_warmup < 0:
+        parser.error(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
 
 
 def algo_config(args):
@@ -117,7 +145,9 @@ def algo_config(args):
     from agents.ppo import PPOConfig
     from agents.sac import SACConfig
 
-    config = PPOConfig() if args.algo == "ppo" else SACConfig()
+    config = SACConfig()
+    if args.algo == "ppo":
+        config = PPOConfig() if args.base != "none" else PPOConfig.from_scratch()
     if args.smoke and args.algo == "ppo":
         config.n_envs, config.n_steps, config.batch_size, config.n_epochs = 2, 64, 64, 2
     if args.smoke and args.algo == "sac":
@@ -210,7 +240,7 @@ def plot_learning_curve(path: Path, rows: list[dict], baseline_iae: float | None
 
     fig, ax = plt.subplots(figsize=(7, 4))
     steps = [r["timesteps"] for r in rows]
-    ax.plot(steps, [r["iae"] for r in rows], "o-", label="PPO policy, mean IAE on held-out seeds")
+    ax.plot(steps, [r["iae"] for r in rows], "o-", label="policy, mean IAE on held-out seeds")
     if baseline_iae is not None:
         ax.axhline(baseline_iae, color="k", ls="--", label="baseline alone (zero residual)")
     ax.set_xlabel("environment steps")
@@ -287,13 +317,31 @@ class Trainer:
         self.baseline_iae = resume_state["baseline_iae"]
         self.elapsed_before = resume_state["wall_time_s"]
 
+    def warm_start(self) -> dict:
+        """Behaviour-clone the PD prior into the fresh model (agents.warmstart); returns the record."""
+        from agents.warmstart import PDResidualPrior, behaviour_clone
+
+        prior = PDResidualPrior(self.args.prior_kp, self.args.prior_kd)
+        prior_metrics = self.evaluate(act=prior)
+        start = time.time()
+        result = behaviour_clone(self.model, self.venv, prior, rollout_steps=self.args.bc_steps)
+        result.update(prior=prior.to_dict(), prior_alone=prior_metrics, wall_time_s=round(time.time() - start, 1))
+        print(
+            f"[warm start] PD prior alone: mean IAE {prior_metrics['iae']:.3f}; cloned from {result['samples']:,d} "
+            f"samples (MSE {result['mse_last_epoch']:.2e}) in {result['wall_time_s']} s",
+            flush=True,
+        )
+        return result
+
     def wall_time(self) -> float:
         return self.elapsed_before + time.time() - self.start
 
-    def evaluate(self, zero_residual: bool = False) -> dict:
+    def evaluate(self, zero_residual: bool = False, act=None) -> dict:
         from agents.ppo import evaluate_episodes
 
-        if zero_residual:
+        if act is not None:
+            pass
+        elif zero_residual:
 
             def act(obs):
                 return np.zeros((obs.shape[0], 4), dtype=np.float32)
@@ -383,6 +431,8 @@ def main(argv: list[str] | None = None) -> int:
         args.checkpoint_freq = min(args.checkpoint_freq, 256)
         args.eval_episodes = min(args.eval_episodes, 2)
         args.max_episode_steps = args.max_episode_steps or 100
+        args.bc_steps = min(args.bc_steps, 256)
+        args.critic_warmup = min(args.critic_warmup, 128)
     if args.timesteps is None and not args.resume:
         args.timesteps = DEFAULT_TIMESTEPS[args.algo]
     check_args(parser, args)
@@ -401,8 +451,18 @@ def main(argv: list[str] | None = None) -> int:
         if not state_path.exists():
             parser.error(f"--resume: {state_path} does not exist (no checkpoint to resume from)")
         saved = json.loads((out / "config.json").read_text())
-        for key in ("algo", "base", "env", "seed", "obs_extras", "residual_scale"):
-            if saved["args"][key] != getattr(args, key):
+        for key in (
+            "algo",
+            "base",
+            "env",
+            "seed",
+            "obs_extras",
+            "residual_scale",
+            "warm_start",
+            "prior_kp",
+            "prior_kd",
+        ):
+            if key in saved["args"] and saved["args"][key] != getattr(args, key):
                 parser.error(f"--resume: --{key.replace('_', '-')} differs from the run's ({saved['args'][key]!r})")
         resume_state = json.loads(state_path.read_text())
         if args.timesteps is None:
@@ -427,6 +487,8 @@ def main(argv: list[str] | None = None) -> int:
         "versions": versions(),
         "platform": platform.platform(),
     }
+    if resume_state is not None and "warm_start" in saved:
+        record["warm_start"] = saved["warm_start"]
     write_json(out / "config.json", record)
     if resume_state is None:
         if args.base != "none":
@@ -435,13 +497,23 @@ def main(argv: list[str] | None = None) -> int:
                 f"[eval] baseline {args.base} alone: mean IAE {trainer.baseline_iae:.3f}",
                 flush=True,
             )
-        trainer.record_evaluation()  # the untrained policy, at step 0
+        if args.warm_start == "pd":
+            record["warm_start"] = trainer.warm_start()
+            write_json(out / "config.json", record)
+        trainer.record_evaluation()  # the policy before any RL update, at step 0
+    if args.warm_start == "pd":
+        from agents.warmstart import warm_up_critic
+
+        frozen = min(args.critic_warmup, args.timesteps) - trainer.model.num_timesteps
+        if frozen > 0:
+            print(f"[warm start] fitting the value function for {frozen:,d} steps, actor frozen", flush=True)
+            warm_up_critic(trainer.model, frozen, callback=make_callback(trainer), progress_bar=not args.no_progress)
     remaining = args.timesteps - trainer.model.num_timesteps
     if remaining > 0:
         trainer.model.learn(
             total_timesteps=remaining,
             callback=make_callback(trainer),
-            reset_num_timesteps=resume_state is None,
+            reset_num_timesteps=resume_state is None and args.warm_start != "pd",
             progress_bar=not args.no_progress,
         )
     if not trainer.rows or trainer.rows[-1]["timesteps"] != trainer.model.num_timesteps:

@@ -14,28 +14,36 @@ __all__ = ["DEFAULT_PPO", "PPOConfig", "evaluate_episodes", "make_ppo"]
 
 @dataclass
 class PPOConfig:
-    """Hyperparameters of stable-baselines3 PPO for a residual (or from-scratch) policy.
+    """Hyperparameters of stable-baselines3 PPO for a residual policy (`from_scratch()`: without one).
 
-    A residual starts as the baseline: `ortho_init` gives the action layer a 0.01 gain, so the
-    initial mean residual is ~0, and `log_std_init` well below 0 keeps the exploration noise small
-    (exp(-1.6) = 0.2 action units, 2% of the authority at residual_scale 0.1).
+    The defaults fine-tune a warm-started residual (`agents.warmstart`): a small learning rate and
+    target KL, and little exploration noise (exp(-2.5) = 0.08 action units, 0.8% of the authority
+    at residual_scale 0.1). With larger steps (learning rate 1e-4, log std -1) PPO moved the cloned
+    policy away from its start and lowered the return on held-out episodes in every run of
+    docs/training.md. `ortho_init` gives the action layer a 0.01 gain, so without a warm start the
+    initial mean residual is ~0.
     """
 
     n_envs: int = 16
     n_steps: int = 512
     batch_size: int = 2048
     n_epochs: int = 10
-    learning_rate: float = 3e-4
+    learning_rate: float = 3e-5
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    target_kl: float | None = 0.05
-    log_std_init: float = -1.6
+    target_kl: float | None = 0.02
+    log_std_init: float = -2.5
     net_arch: list[int] = field(default_factory=lambda: [64, 64])
     norm_reward: bool = True
+
+    @classmethod
+    def from_scratch(cls) -> PPOConfig:
+        """Settings for a policy that commands the UAV directly (no baseline to stay close to)."""
+        return cls(learning_rate=3e-4, target_kl=0.05, log_std_init=-0.5)
 
     def to_dict(self) -> dict:
         return asdict(self)

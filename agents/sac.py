@@ -1,9 +1,10 @@
 """SAC (stable-baselines3) for residual learning: the off-policy alternative to `agents.ppo`.
 
-Recorded in docs/training.md: on this task PPO's on-policy gradient is too noisy to find the
-small, sustained corrections a residual needs within a budget of minutes (its policy drifted away
-from the baseline in every configuration we tried), while SAC's critic learns the effect of the
-action directly and improves on the baseline within a few hundred thousand steps.
+Recorded in docs/training.md: started at a zero residual, SAC improved the Reference controller on
+the paper mission and DOBC on the deterministic and turbulent paper mission within 40k steps, then
+collapsed as its entropy coefficient decayed; on the randomized training task it only degraded
+DOBC. train.py's default is PPO with a warm start (`agents.warmstart`); SAC stays available with
+`--algo sac`, started at a zero residual.
 """
 
 from __future__ import annotations

@@ -46,6 +46,41 @@ def test_smoke_run_writes_every_artefact(smoke_run):
     assert all(np.isfinite(float(r["iae"])) for r in rows)
 
 
+def test_smoke_run_is_warm_started_and_records_it(smoke_run):
+    config = json.loads((smoke_run / "config.json").read_text())
+    assert config["algo"] == "ppo" and config["args"]["warm_start"] == "pd"
+    record = config["warm_start"]
+    assert record["samples"] == 256 and record["mse_last_epoch"] < record["mse_first_epoch"]
+    assert record["prior"] == {"kp": 1.5, "kd": 1.5} and np.isfinite(record["prior_alone"]["iae"])
+
+
+def _policy_parameters(run_dir):
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run_dir / "model.zip", device="cpu")
+    return {k: v.numpy() for k, v in model.policy.state_dict().items()}
+
+
+def test_same_command_and_seed_give_the_same_model(smoke_run, tmp_path):
+    """Reproducibility: torch single-threaded, every stream seeded; another seed gives another model."""
+    again, other = tmp_path / "again", tmp_path / "other"
+    assert train.main(["--smoke", "--out", str(again), "--no-progress"]) == 0
+    assert train.main(["--smoke", "--out", str(other), "--no-progress", "--seed", "1"]) == 0
+    first, second, third = (_policy_parameters(d) for d in (smoke_run, again, other))
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert any(not np.array_equal(first[k], third[k]) for k in first)
+
+
+@pytest.mark.parametrize("algo", ["sac"])
+def test_other_algorithm_smoke_run(tmp_path, algo):
+    out = tmp_path / algo
+    assert train.main(["--smoke", "--algo", algo, "--out", str(out), "--no-progress"]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["args"]["warm_start"] == "none" and "warm_start" not in config
+    assert (out / "model.zip").is_file()
+
+
 def test_refuses_to_overwrite_and_resumes(smoke_run, tmp_path):
     with pytest.raises(SystemExit) as exc:
         train.main(["--smoke", "--out", str(smoke_run), "--no-progress"])
@@ -65,9 +100,9 @@ def test_saved_model_acts_identically_after_loading(smoke_run):
     again = load_trained_policy(smoke_run, best=False)
     obs = np.random.default_rng(0).normal(size=(16, spec.act.mean.shape[0])).astype(np.float32)
     np.testing.assert_array_equal(spec.act(obs), again.act(obs))
-    from stable_baselines3 import SAC
+    from stable_baselines3 import PPO
 
-    trusted = SAC.load(smoke_run / "model.zip", device="cpu")  # SB3's own loader (the file is ours)
+    trusted = PPO.load(smoke_run / "model.zip", device="cpu")  # SB3's own loader (the file is ours)
     normalized = np.clip((obs - spec.act.mean) / spec.act.std, -spec.act.clip, spec.act.clip)
     np.testing.assert_array_equal(trusted.predict(normalized, deterministic=True)[0], spec.act(obs))
     assert isinstance(spec.act.model.observation_space, gym.spaces.Box)
@@ -75,7 +110,18 @@ def test_saved_model_acts_identically_after_loading(smoke_run):
 
 @pytest.mark.parametrize(
     "args",
-    [["--timesteps", "0"], ["--seed", "-1"], ["--env", "Nope-v0"], ["--residual-scale", "2"], ["--net-arch", "a,b"]],
+    [
+        ["--timesteps", "0"],
+        ["--seed", "-1"],
+        ["--env", "Nope-v0"],
+        ["--residual-scale", "2"],
+        ["--net-arch", "a,b"],
+        ["--prior-kp", "nan"],
+        ["--bc-steps", "0"],
+        ["--critic-warmup", "-1"],
+        ["--warm-start", "pd", "--algo", "sac"],
+        ["--warm-start", "pd", "--base", "none"],
+    ],
 )
 def test_train_rejects_bad_arguments(tmp_path, args, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -128,7 +174,8 @@ def test_killed_training_resumes_from_its_checkpoint(tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, str(ROOT / "train.py"), "--out", str(out), "--no-progress", "--n-envs", "2",
            "--n-steps", "64", "--batch-size", "64", "--eval-episodes", "2", "--max-episode-steps", "100",
-           "--checkpoint-freq", "128", "--eval-freq", "100000", "--timesteps", "100000"]  # fmt: skip
+           "--checkpoint-freq", "128", "--eval-freq", "100000", "--timesteps", "100000",
+           "--bc-steps", "512", "--critic-warmup", "256"]  # fmt: skip
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"}
     )
@@ -144,7 +191,8 @@ def test_killed_training_resumes_from_its_checkpoint(tmp_path):
     assert (out / "checkpoints" / saved["model"]).is_file()
     resume = cmd[:2] + ["--out", str(out), "--no-progress", "--resume", "--timesteps", str(saved["timesteps"] + 256),
                         "--n-envs", "2", "--n-steps", "64", "--batch-size", "64", "--eval-episodes", "2",
-                        "--max-episode-steps", "100", "--checkpoint-freq", "128", "--eval-freq", "100000"]  # fmt: skip
+                        "--max-episode-steps", "100", "--checkpoint-freq", "128", "--eval-freq", "100000",
+                        "--bc-steps", "512", "--critic-warmup", "256"]  # fmt: skip
     result = subprocess.run(
         resume, capture_output=True, text=True, cwd=ROOT, timeout=300, env={**os.environ, "MPLBACKEND": "Agg"}
     )
