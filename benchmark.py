@@ -202,24 +202,22 @@ def run_block(scenario: str, spec, seeds: list[int], max_steps: int | None, trac
             return np.zeros((obs.shape[0], 4), dtype=np.float32)
         return spec.act(obs)
 
-    records = evaluate_episodes(venv, act, seeds)
+    rows: list[tuple] = []
+    open_episode = [bool(trace)]
+
+    def record_first(env, dones) -> None:  # the first episode (env 0), while it runs
+        if not open_episode[0]:
+            return
+        if dones is not None and dones[0]:
+            open_episode[0] = False
+            return
+        inner = env.venv
+        t = 0.0 if dones is None else float(inner._ctrl_step[0] * inner.ctrl_dt)
+        rows.append((t, inner.states[0].copy(), inner.references[0, 0].copy()))
+
+    records = evaluate_episodes(venv, act, seeds, on_step=record_first if trace else None)
     trajectory = None
     if trace:
-        one = make_sb3_vec_env(env_id, 1, base=spec.base, env_kwargs=env_kwargs, **spec.residual)
-        one._seeds = [seeds[0]]
-        obs = one.reset()
-        rows = [(0.0, one.venv.states[0].copy(), one.venv.references[0, 0].copy())]
-        for _ in range(100_000):
-            obs, _, dones, infos = one.step(act(obs))
-            if dones[0]:
-                break
-            rows.append(
-                (
-                    float(one.venv._ctrl_step[0] * one.venv.ctrl_dt),
-                    one.venv.states[0].copy(),
-                    one.venv.references[0, 0].copy(),
-                )
-            )
         trajectory = {
             "t": np.array([r[0] for r in rows]),
             "x": np.array([r[1] for r in rows]),

@@ -82,7 +82,7 @@ def make_ppo(venv, config: PPOConfig, seed: int, tensorboard_log: str | None = N
     )
 
 
-def evaluate_episodes(venv, act, seeds, max_steps: int | None = None) -> list[dict]:
+def evaluate_episodes(venv, act, seeds, max_steps: int | None = None, on_step=None) -> list[dict]:
     """Run one episode per seed on an `agents.vec_env.SB3VectorEnv` with len(seeds) environments.
 
     Args:
@@ -90,6 +90,8 @@ def evaluate_episodes(venv, act, seeds, max_steps: int | None = None) -> list[di
         act: function obs (n, d) -> actions (n, 4) (deterministic policy, or zeros for the base).
         seeds: one seed per environment (episode i runs with seeds[i]).
         max_steps: safety bound on the number of steps (default: 10x the time limit).
+        on_step: optional function (venv, dones) called after the reset (dones None) and after
+            every step, for example to record a trajectory.
 
     Returns:
         For each seed, the episode's metrics (the keys of `TrackingMetrics`), with `seed`,
@@ -100,11 +102,15 @@ def evaluate_episodes(venv, act, seeds, max_steps: int | None = None) -> list[di
         raise ValueError(f"need {n} seeds, got {len(seeds)}")
     venv._seeds = [int(s) for s in seeds]
     obs = venv.reset()
+    if on_step is not None:
+        on_step(venv, None)
     finished = np.zeros(n, dtype=bool)
     results: list[dict | None] = [None] * n
     limit = max_steps or 10 * (venv.venv.max_episode_steps or 10_000)
     for _ in range(limit):
         obs, _, dones, infos = venv.step(act(obs))
+        if on_step is not None:
+            on_step(venv, dones)
         for i in np.flatnonzero(dones & ~finished):
             info = infos[i]
             record = {k: v for k, v in info.items() if isinstance(v, float)}
