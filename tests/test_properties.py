@@ -18,7 +18,7 @@ from baselines.controllers import ReferenceController
 from uav_payload_env.env import UAVPayloadEnv
 from uav_payload_env.metrics import tracking_metrics
 from uav_payload_env.params import UAVParams
-from uav_payload_env.wind.models import make_wind
+from uav_payload_env.wind.models import MIN_SCALE_LENGTH, make_wind
 
 
 def COMMON(n):  # noqa: N802
@@ -130,7 +130,7 @@ def test_wind_settings(velocity, sigma, length):
         wind = make_wind(spec)
     except ValueError as exc:
         assert "sigma" in str(exc) or "scale_length" in str(exc)
-        assert not (sigma >= 0 and length > 0)
+        assert not (sigma >= 0 and length >= MIN_SCALE_LENGTH)
     else:
         wind.reset(rng, 0.002)
         for k in range(5):

@@ -440,3 +440,15 @@ def test_invalid_reset_and_sample_calls():
         model.sample(0.02, POINTS)
     with pytest.raises(RuntimeError, match="reset"):
         RandomConstantWind().sample(0.0, POINTS)
+
+
+@pytest.mark.parametrize("length", [5e-324, 1e-300, 0.0099])
+def test_dryden_rejects_scale_lengths_too_short_to_discretize(length):
+    """Found by hypothesis: a subnormal L gave V / L = inf and an OverflowError in the discretization."""
+    from uav_payload_env.wind.models import MIN_SCALE_LENGTH, make_wind
+
+    with pytest.raises(ValueError, match="scale_lengths"):
+        make_wind({"type": "dryden", "sigmas": [1.0] * 3, "scale_lengths": [length] * 3, "airspeed": 5.0})
+    wind = make_wind({"type": "dryden", "sigmas": [1.0] * 3, "scale_lengths": [MIN_SCALE_LENGTH] * 3, "airspeed": 5.0})
+    wind.reset(np.random.default_rng(0), 0.002)
+    assert np.all(np.isfinite([wind.sample(k * 0.002, np.zeros((2, 3))) for k in range(100)]))

@@ -27,6 +27,7 @@ import scipy.linalg
 
 __all__ = [
     "KNOT",
+    "MIN_SCALE_LENGTH",
     "WIND_PRESETS",
     "ConstantWind",
     "DiscreteGust",
@@ -45,6 +46,9 @@ FOOT = 0.3048  # m per foot (exact)
 
 # MIL-HDBK-1797 low-altitude model is stated for 10 ft <= h <= 1000 ft.
 _LOW_ALTITUDE_MIN_FT = 10.0
+# Shortest accepted Dryden scale length [m]: far below the low-altitude model's 3 m floor, and it keeps
+# V / L finite (a subnormal L made the forming filter's poles infinite).
+MIN_SCALE_LENGTH = 0.01
 _LOW_ALTITUDE_MAX_FT = 1000.0
 
 # White-noise intensity driving the forming filters: with E[n(t) n(t')] = pi delta(t - t') the
@@ -537,7 +541,7 @@ class DrydenTurbulence:
 
     Args:
         sigmas: (sigma_u, sigma_v, sigma_w) intensities, each >= 0 [m/s].
-        scale_lengths: (L_u, L_v, L_w), each > 0 [m].
+        scale_lengths: (L_u, L_v, L_w), each >= MIN_SCALE_LENGTH = 0.01 [m].
         altitude_m: height above ground for the low-altitude model [m].
         wind_speed_20ft: W_20, mean wind speed at 20 ft for the low-altitude model [m/s].
         airspeed: reference airspeed V before the floor, >= 0 [m/s]; default |mean_wind|.
@@ -587,8 +591,8 @@ class DrydenTurbulence:
             if np.any(self.sigmas < 0.0):
                 raise ValueError(f"sigmas must be >= 0, got {sigmas!r}")
             self.scale_lengths = _vector3("scale_lengths", scale_lengths)
-            if np.any(self.scale_lengths <= 0.0):
-                raise ValueError(f"scale_lengths must be > 0, got {scale_lengths!r}")
+            if np.any(self.scale_lengths < MIN_SCALE_LENGTH):
+                raise ValueError(f"scale_lengths must be >= {MIN_SCALE_LENGTH} m, got {scale_lengths!r}")
         else:
             if altitude_m is None or wind_speed_20ft is None:
                 raise ValueError(
