@@ -232,7 +232,9 @@ def write_eval_csv(path: Path, rows: list[dict]) -> None:
     atomic_write_text(path, out.getvalue())
 
 
-def plot_learning_curve(path: Path, rows: list[dict], baseline_iae: float | None, title: str) -> None:
+def plot_learning_curve(
+    path: Path, rows: list[dict], baseline_iae: float | None, title: str, prior_iae: float | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -243,6 +245,8 @@ def plot_learning_curve(path: Path, rows: list[dict], baseline_iae: float | None
     ax.plot(steps, [r["iae"] for r in rows], "o-", label="policy, mean IAE on held-out seeds")
     if baseline_iae is not None:
         ax.axhline(baseline_iae, color="k", ls="--", label="baseline alone (zero residual)")
+    if prior_iae is not None:
+        ax.axhline(prior_iae, color="C2", ls=":", label="baseline + PD prior (the warm start's target)")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("mean IAE [m s]")
     ax.set_title(title)
@@ -526,6 +530,7 @@ def main(argv: list[str] | None = None) -> int:
         trainer.rows,
         trainer.baseline_iae,
         f"{args.base} residual on {args.env}, seed {args.seed}" if args.base != "none" else f"PPO on {args.env}",
+        prior_iae=record.get("warm_start", {}).get("prior_alone", {}).get("iae"),
     )
     record["wall_time_s"] = round(trainer.wall_time(), 1)
     record["final"] = trainer.rows[-1]
