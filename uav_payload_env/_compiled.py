@@ -36,6 +36,8 @@ from .state import N_Q, N_STATE
 __all__ = [
     "STATUS_NON_FINITE",
     "STATUS_OK",
+    "STATUS_SWING",
+    "STATUS_TILT",
     "WORK_SHAPE",
     "CompiledPlant",
     "accelerations_into",
@@ -52,6 +54,10 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 STATUS_OK = 0
 STATUS_NON_FINITE = 1
+# A substep would leave the tilt or swing bound: the integration stops at the last state within it,
+# so no state past the bound is ever integrated from (the coordinates are singular at 90 deg).
+STATUS_TILT = 2
+STATUS_SWING = 3
 
 # Rows of the RK5 work array: 0-5 the stage derivatives k_i, 6 the stage state, 7 the drag d
 # (first 6 entries), 8 the candidate state of a substep (kept apart so a non-finite one is dropped).
@@ -228,8 +234,21 @@ def _all_finite(x):
 
 
 @numba.njit(**_JIT)
-def _integrate(x, u, winds, p, h, n_substeps, work, out):
-    """n_substeps RK5 steps from x into out; stops at the first non-finite state (status 1)."""
+def _substep_status(x, max_tilt, max_swing):
+    """Status of a candidate substep state: non-finite first, then tilt, then swing."""
+    if not _all_finite(x):
+        return STATUS_NON_FINITE
+    if max(abs(x[3]), abs(x[4])) > max_tilt:
+        return STATUS_TILT
+    if max(abs(x[6]), abs(x[7])) > max_swing:
+        return STATUS_SWING
+    return STATUS_OK
+
+
+@numba.njit(**_JIT)
+def _integrate(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing):
+    """n_substeps RK5 steps from x into out; stops before the first substep state that is not
+    finite (status 1), tilts past max_tilt (status 2) or swings past max_swing (status 3) [rad]."""
     for j in range(N_STATE):
         out[j] = x[j]
     if not _all_finite(out):
@@ -237,26 +256,30 @@ def _integrate(x, u, winds, p, h, n_substeps, work, out):
     candidate = work[_CANDIDATE]
     for s in range(n_substeps):
         rk5_plant_step(out, u, winds[s, 0], winds[s, 1], p, h, work, candidate)
-        if not _all_finite(candidate):
-            return STATUS_NON_FINITE
+        status = _substep_status(candidate, max_tilt, max_swing)
+        if status != STATUS_OK:
+            return status
         for j in range(N_STATE):
             out[j] = candidate[j]
     return STATUS_OK
 
 
 @numba.njit(**_JIT)
-def step_single(x, u, winds, p, h, n_substeps, work, out):
+def step_single(x, u, winds, p, h, n_substeps, work, out, max_tilt=math.inf, max_swing=math.inf):
     """One environment over n_substeps RK5 steps of h with u held and a wind per substep.
 
     Args:
         x: state (16,); u: (4,) [N, N m].
         winds: air velocity at (UAV, payload) for each substep, shape (n_substeps, 2, 3) [m/s].
         p: ``UAVParams.as_array()`` (9,); h: step [s]; work: ``WORK_SHAPE`` scratch.
-        out: receives the final state (16,); may be x. On a non-finite state it holds the last
-            finite one (x itself if x is not finite).
+        out: receives the final state (16,); may be x. When a substep fails (below) it holds the
+            last substep state that passed (x itself if x is not finite).
+        max_tilt, max_swing: bounds on max(|phi|, |theta|) and max(|alpha|, |beta|) [rad],
+            checked at every substep (default: none).
 
     Returns:
-        ``STATUS_OK`` (0) or ``STATUS_NON_FINITE`` (1).
+        ``STATUS_OK`` (0), or the first failure: ``STATUS_NON_FINITE`` (1), ``STATUS_TILT`` (2),
+        ``STATUS_SWING`` (3).
     """
     if x.shape[0] != N_STATE or out.shape[0] != N_STATE or u.shape[0] != 4 or p.shape[0] != 9:
         raise ValueError("step_single: x and out must be (16,), u (4,), p (9,)")
@@ -264,11 +287,11 @@ def step_single(x, u, winds, p, h, n_substeps, work, out):
         raise ValueError("step_single: winds must have shape (n_substeps, 2, 3)")
     if work.shape[0] != WORK_SHAPE[0] or work.shape[1] != WORK_SHAPE[1]:
         raise ValueError("step_single: work must have shape WORK_SHAPE")
-    return _integrate(x, u, winds, p, h, n_substeps, work, out)
+    return _integrate(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing)
 
 
 @numba.njit(parallel=True, **_JIT)
-def step_batch(X, U, W, P, h, n_substeps, out, status):
+def step_batch(X, U, W, P, h, n_substeps, out, status, max_tilt=math.inf, max_swing=math.inf):
     """N environments over n_substeps RK5 steps of h each, in parallel over environments.
 
     Each environment gives the same bits as ``step_single`` with its rows.
@@ -279,7 +302,8 @@ def step_batch(X, U, W, P, h, n_substeps, out, status):
         P: parameters per environment, rows of ``UAVParams.as_array()``, (N, 9).
         h: step [s]; n_substeps: RK5 steps per call.
         out: receives the states (N, 16); may be X.
-        status: receives per environment ``STATUS_OK`` or ``STATUS_NON_FINITE``, int8 (N,).
+        status: receives per environment the status of ``step_single``, int8 (N,).
+        max_tilt, max_swing: bounds checked at every substep, as in ``step_single`` [rad].
 
     Pass C-contiguous float64 arrays (``warmup`` compiles that signature); another layout, such as
     a ``np.broadcast_to`` view, compiles a new specialization on first use (seconds).
@@ -294,13 +318,13 @@ def step_batch(X, U, W, P, h, n_substeps, out, status):
     if status.shape[0] != n:
         raise ValueError("step_batch: status must have shape (N,)")
     if n == 1:  # no thread launch: a parallel region costs ~3 us, and ms when a core is busy
-        status[0] = _integrate(X[0], U[0], W[0], P[0], h, n_substeps, np.empty(WORK_SHAPE), out[0])
+        status[0] = _integrate(X[0], U[0], W[0], P[0], h, n_substeps, np.empty(WORK_SHAPE), out[0], max_tilt, max_swing)
         return
     n_chunks = min(n, _BATCH_CHUNKS)
     for c in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, out[i])
+            status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, out[i], max_tilt, max_swing)
 
 
 class CompiledPlant:
@@ -345,7 +369,8 @@ def warmup() -> float:
     work = np.empty(WORK_SHAPE)
     out = np.empty(N_STATE)
     rk5_plant_step(x, u, wind, wind, p, 0.002, work, out)
-    step_single(x, u, np.zeros((1, 2, 3)), p, 0.002, 1, work, out)
+    bounds = (math.radians(60.0), math.radians(75.0))  # the environments pass their bounds
+    step_single(x, u, np.zeros((1, 2, 3)), p, 0.002, 1, work, out, *bounds)
     step_batch(
         x[None],
         u[None],
@@ -355,5 +380,6 @@ def warmup() -> float:
         1,
         np.empty((1, N_STATE)),
         np.empty(1, dtype=np.int8),
+        *bounds,
     )
     return time.perf_counter() - start

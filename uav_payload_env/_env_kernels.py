@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from ._compiled import drag_into
+from ._compiled import STATUS_NON_FINITE, STATUS_SWING, STATUS_TILT, drag_into
 from .observation import OBS_BOUND, OBS_SCALE
 
 __all__ = [
@@ -73,13 +73,14 @@ def _observation(x, ref, last_action, scale, obs):
 
 
 @numba.njit(**_JIT)
-def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, non_finite, scale, obs, dist, terms):
+def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, status, scale, obs, dist, terms):
     """Observation, drag, termination and reward after a step, for one environment.
 
     Args:
         x (16,), ref (3, 3), last_action (4,), hover_action (4,), wind (2, 3) at the UAV and the
         payload, p (9,), weights (tracking, swing, effort, termination), bounds (max_tilt,
-        max_swing, max_position_error), non_finite: the integration failed.
+        max_swing, max_position_error), status: of the integration (``_compiled.step_single``,
+        which checks the tilt and swing bounds at every substep).
         Outputs: obs (29,) float32, dist (6,), terms (4,) reward terms.
 
     Returns:
@@ -89,11 +90,11 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
     drag_into(x[:8], x[8:], wind[0], wind[1], p, dist)
     error = math.sqrt((ref[0, 0] - x[0]) ** 2 + (ref[0, 1] - x[1]) ** 2 + (ref[0, 2] - x[2]) ** 2)
     reason = 0
-    if non_finite:
+    if status == STATUS_NON_FINITE:
         reason = 4
-    elif max(abs(x[3]), abs(x[4])) > bounds[0]:
+    elif status == STATUS_TILT:
         reason = 1
-    elif max(abs(x[6]), abs(x[7])) > bounds[1]:
+    elif status == STATUS_SWING:
         reason = 2
     elif error > bounds[2]:
         reason = 3
@@ -120,7 +121,7 @@ def post_step_batch(X, R, A, hover_action, W, P, weights, bounds, status, scale,
             P[i],
             weights,
             bounds,
-            status[i] != 0,
+            status[i],
             scale,
             OBS[i],
             DIST[i],

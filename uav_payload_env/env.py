@@ -11,7 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._compiled import STATUS_OK, WORK_SHAPE, step_single
+from ._compiled import WORK_SHAPE, step_single
 from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
 from .dynamics import payload_position
@@ -172,9 +172,12 @@ class UAVPayloadEnv(gym.Env):
     ## Episode End
     Terminated (with `info["termination_reason"]`, a `TerminationReason`): |phi| or |theta| >
     `max_tilt`; |alpha| or |beta| > `max_swing` (default 75 deg, before M(q) becomes
-    ill-conditioned at 90 deg); ||r_d - r|| > `max_position_error`; a non-finite state (the last
-    finite state is kept, so observations stay finite). Truncated by the registered time limit at
-    the end of the mission.
+    ill-conditioned at 90 deg); ||r_d - r|| > `max_position_error`; a non-finite state. The tilt,
+    swing and finiteness bounds are checked at every RK5 substep: the integration stops before the
+    first substep state that breaks one, and the episode ends on the last state within all of them
+    (so no state past 90 deg is ever integrated from, and observations stay finite). The position
+    error is checked at the control instants. Truncated by the registered time limit at the end of
+    the mission.
 
     ## Arguments
     ```python
@@ -341,6 +344,8 @@ class UAVPayloadEnv(gym.Env):
             self.n_substeps,
             self._work,
             self._x_next,
+            self.max_tilt,
+            self.max_swing,
         )
         self._sim_step += self.n_substeps
         self._ctrl_step += 1
@@ -363,7 +368,7 @@ class UAVPayloadEnv(gym.Env):
             self._params_array,
             self._weights_array,
             self._bounds,
-            status != STATUS_OK,
+            status,
             OBS_SCALE_ARRAY,
             obs,
             self.disturbance,

@@ -95,7 +95,8 @@ def simulate(
         sim_dt: integration step [s]; ctrl_dt must be a whole multiple of it.
         x0: initial state (16,), default rest at the trajectory's start.
         seed: seed of the generator handed to the wind model.
-        max_swing: the run stops if |alpha| or |beta| exceeds it (coordinate singularity at 90 deg).
+        max_swing: the run stops at the first RK5 step where |alpha| or |beta| exceeds it
+            (coordinate singularity at 90 deg); the state past it is not logged.
     """
     params = params or UAVParams()
     t_final = trajectory.duration if t_final is None else float(t_final)
@@ -134,11 +135,14 @@ def simulate(
                 w = wind.sample(step * sim_dt, np.stack([x[:3], payload_position(x[:8], params)]))
             x = plant_step(x, u, w[0], w[1], params, sim_dt)
             step += 1
-        if not np.all(np.isfinite(x)):
-            status = "non-finite state"
-            break
-        if max(abs(x[6]), abs(x[7])) > max_swing:
-            status = "payload swing limit"
+            # Checked at every substep, so no state past the bound is integrated from.
+            if not np.all(np.isfinite(x)):
+                status = "non-finite state"
+                break
+            if max(abs(x[6]), abs(x[7])) > max_swing:
+                status = "payload swing limit"
+                break
+        if status != "completed":
             break
     arrays = {k: np.array(v) for k, v in log.items()}
     return SimulationResult(**arrays, status=status)

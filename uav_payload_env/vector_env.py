@@ -246,7 +246,10 @@ class UAVPayloadVectorEnv(VectorEnv):
                 rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
             )
             W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
-        step_batch(self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status)
+        step_batch(
+            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
+            self.max_tilt, self.max_swing,
+        )  # fmt: skip
         X = self.states
         X[active] = self._X_next[active]
         self._sim_step[active] += self.n_substeps
