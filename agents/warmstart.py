@@ -22,11 +22,12 @@ supported; the clone is of the mean, the std stays at `log_std_init`.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["PDResidualPrior", "behaviour_clone", "warm_up_critic"]
+__all__ = ["PDResidualPrior", "actor_parameters", "behaviour_clone", "frozen_actor", "warm_up_critic"]
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,8 @@ class PDResidualPrior:
         return asdict(self)
 
 
-def _actor_parameters(policy) -> list:
+def actor_parameters(policy) -> list:
+    """The parameters of the policy mean (latent actor layers and the action layer)."""
     return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
 
 
@@ -109,7 +111,7 @@ def behaviour_clone(
     inputs = torch.as_tensor(venv.normalize_obs(raw_obs), dtype=torch.float32)
     targets = torch.as_tensor(np.concatenate(actions), dtype=torch.float32)
     policy = model.policy
-    optimizer = torch.optim.Adam(_actor_parameters(policy), lr=learning_rate)
+    optimizer = torch.optim.Adam(actor_parameters(policy), lr=learning_rate)
     n = len(inputs)
     losses = []
     for _ in range(epochs):
@@ -126,15 +128,22 @@ def behaviour_clone(
     return {"samples": int(n), "mse_first_epoch": losses[0], "mse_last_epoch": losses[-1]}
 
 
+@contextmanager
+def frozen_actor(policy):
+    """Within the block, the actor (mean network and log std) of PPO `policy` gets no gradient."""
+    frozen = [*actor_parameters(policy), policy.log_std]
+    for p in frozen:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in frozen:
+            p.requires_grad_(True)
+
+
 def warm_up_critic(model, timesteps: int, callback=None, progress_bar: bool = False) -> None:
     """Run `model.learn(timesteps)` with the actor (mean network and log std) frozen."""
     if timesteps <= 0:
         return
-    frozen = [*_actor_parameters(model.policy), model.policy.log_std]
-    for p in frozen:
-        p.requires_grad_(False)
-    try:
+    with frozen_actor(model.policy):
         model.learn(timesteps, callback=callback, reset_num_timesteps=False, progress_bar=progress_bar)
-    finally:
-        for p in frozen:
-            p.requires_grad_(True)

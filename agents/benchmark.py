@@ -1,0 +1,331 @@
+"""Score the baselines and the learned residuals on the same episodes (IAE, ISE, ITAE, ...).
+
+    python benchmark.py --out results/benchmark          # from a checkout
+    python -m agents.benchmark --out results/benchmark   # from an installed package (or uav-benchmark)
+
+Policies: Reference and DOBC with the hand-chosen gains, Reference-tuned and DOBC-tuned with the
+gains of `baselines/tuned/` (`python -m baselines.tune`), DOBC-oracle (the tuned DOBC fed the true
+disturbance: an upper bound, not realizable), the residual policies (the shipped models under
+agents/pretrained, or --residual-dobc / --residual-reference run directories), and PPO from
+scratch with --scratch. Scenarios: `uav_payload_env.scenarios.SCENARIOS`. Every policy flies the
+same episodes (seeds BENCH_SEED_BASE + i: the same winds, payloads and initial states).
+
+Results are kept per (scenario, policy) block in --out/blocks/, each with the fingerprint of every
+input that changes it (scenario and environment definition, seeds, episode length, the policy's
+base, residual settings, model, statistics and gains files, the package's source code and the
+library versions). A rerun reuses the blocks whose fingerprint matches, computes the missing
+ones, and keeps the blocks of other scenarios or policies; a block whose inputs changed is
+recomputed only with --overwrite. From the blocks of this configuration it writes episodes.csv
+(one row per episode), summary.csv, summary.md (mean +- 95% CI, failure rate with its Wilson
+interval, rank, change against Reference, DOBC and DOBC-tuned), metrics_<scenario>.png,
+trajectory_<scenario>.png and run.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import platform
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+PRETRAINED = Path(__file__).resolve().parent / "pretrained"
+BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
+                     ("DOBC-tuned", "dobc-tuned"), ("DOBC-oracle", "dobc-oracle"))  # fmt: skip
+NOT_REALIZABLE = {"DOBC-oracle"}
+EPISODE_FIELDS = ("scenario", "policy", "episode", "seed", "iae", "iae_mission", "ise", "itae", "rmse",
+                  "max_swing_deg", "control_effort", "failed", "return", "max_error", "episode_time",
+                  "termination_code")  # fmt: skip
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from uav_payload_env.scenarios import SCENARIOS
+
+    p = argparse.ArgumentParser(
+        prog="python benchmark.py",
+        description="Benchmark the baselines and learned residual policies on the same episodes.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--episodes", type=int, default=20, help="episodes per scenario (same seeds for every policy)")
+    p.add_argument(
+        "--scenarios", default="all", help="comma-separated scenario names, or 'all': " + ", ".join(SCENARIOS)
+    )
+    p.add_argument("--baselines", default="all",
+                   help="comma-separated baseline labels, or 'all': " + ", ".join(n for n, _ in BASELINE_POLICIES))  # fmt: skip
+    p.add_argument("--residual-dobc", type=Path, default=PRETRAINED / "residual_dobc",
+                   help="run dir of the residual over DOBC ('' to skip)")  # fmt: skip
+    p.add_argument("--residual-reference", type=Path, default=PRETRAINED / "residual_reference",
+                   help="run dir of the residual over Reference ('' to skip)")  # fmt: skip
+    p.add_argument("--scratch", type=Path, default=None, help="run dir of a PPO policy trained from scratch (optional)")
+    p.add_argument("--max-episode-steps", type=int, default=None, help="shorten episodes (tests)")
+    p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    return p
+
+
+def policies_from_args(args) -> list:
+    from agents.policies import baseline_policy, load_trained_policy
+
+    wanted = [n for n, _ in BASELINE_POLICIES] if args.baselines == "all" else args.baselines.split(",")
+    known = dict(BASELINE_POLICIES)
+    unknown = [n for n in wanted if n not in known]
+    if unknown:
+        raise ValueError(f"unknown baselines {unknown}; available: {', '.join(known)}")
+    specs = [baseline_policy(name, known[name]) for name in known if name in wanted]
+    for name, path in (("Residual-DOBC", args.residual_dobc), ("Residual-Reference", args.residual_reference)):
+        if path is not None and str(path) not in ("", "."):
+            specs.append(load_trained_policy(path, name=name))
+    if args.scratch is not None:
+        specs.append(load_trained_policy(args.scratch, name="PPO-scratch"))
+    return specs
+
+
+def policy_files(spec) -> list[Path]:
+    """Every file a policy's actions depend on: model, statistics, run record, gains file."""
+    files = []
+    if spec.source.endswith(".zip"):
+        model = Path(spec.source)
+        stats = {"model.zip": "vecnormalize.npz", "best_model.zip": "best_vecnormalize.npz"}.get(model.name)
+        files.append(model)
+        if stats:
+            files.append(model.with_name(stats))
+        for folder in (model.parent, model.parent.parent):
+            if (folder / "config.json").is_file():
+                files.append(folder / "config.json")
+                break
+    if spec.base and spec.base.endswith(("-tuned", "-oracle")):
+        from baselines.gains import tuned_gains_path
+
+        files.append(tuned_gains_path("reference" if spec.base.startswith("reference") else "dobc"))
+    return [f for f in files if f.is_file()]
+
+
+# Modules that format, train or tune but do not change what an episode of a given policy gives.
+_NOT_IN_EPISODES = {"benchmark.py", "report.py", "train.py", "training.py", "tune.py", "bench.py", "bench_kernels.py"}
+
+
+def code_digest() -> str:
+    """SHA-256 of the source of the packages that compute a result."""
+    import agents
+    import baselines
+    import uav_payload_env
+    from agents.evaluation import file_digest
+
+    sources = []
+    for package in (uav_payload_env, baselines, agents):
+        sources += sorted(Path(package.__file__).parent.rglob("*.py"))
+    return file_digest([p for p in sources if p.name not in _NOT_IN_EPISODES])
+
+
+def block_components(scenario: str, spec, seeds: list[int], max_steps, code: str) -> dict:
+    import gymnasium as gym
+    import numba
+    import stable_baselines3
+    import torch
+
+    from agents.evaluation import file_digest
+    from uav_payload_env.scenarios import SCENARIOS
+
+    scene = SCENARIOS[scenario]
+    registered = gym.spec(scene.env_id)
+    return {
+        "scenario": scene.to_dict(),
+        "registered": {"kwargs": registered.kwargs, "max_episode_steps": registered.max_episode_steps},
+        "seeds": [int(s) for s in seeds],
+        "max_episode_steps": max_steps,
+        "policy": {
+            "name": spec.name,
+            "base": spec.base,
+            "residual": spec.residual,
+            "files": file_digest(policy_files(spec)) if policy_files(spec) else None,
+        },  # fmt: skip
+        "code": code,
+        "libraries": {
+            "numpy": np.__version__,
+            "numba": numba.__version__,
+            "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "gymnasium": gym.__version__,
+        },  # fmt: skip
+    }
+
+
+def block_path(out: Path, scenario: str, policy: str) -> Path:
+    return out / "blocks" / scenario / f"{policy}.json"
+
+
+def read_block(path: Path) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        block = json.loads(path.read_text())
+        block["fingerprint"], block["episodes"]  # noqa: B018 (presence check)
+        return block
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+        return {"fingerprint": "corrupt", "components": {}, "episodes": []}
+
+
+def changed_inputs(old: dict, new: dict) -> list[str]:
+    return [k for k in new if old.get(k) != new[k]] or ["unknown"]
+
+
+def fmt_seconds(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 60} min {seconds % 60:02d} s" if seconds >= 60 else f"{seconds} s"
+
+
+def write_outputs(out: Path, rows: list[dict], table: list[dict]) -> None:
+    from agents.report import write_summary
+    from uav_payload_env.io import atomic_write_text
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=EPISODE_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "episodes.csv", buffer.getvalue())
+    write_summary(out, table, NOT_REALIZABLE)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from uav_payload_env.scenarios import BENCH_SEED_BASE, SCENARIOS
+
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.max_episode_steps is not None and args.max_episode_steps < 2:
+        parser.error(f"--max-episode-steps must be >= 2, got {args.max_episode_steps}")
+    scenarios = list(SCENARIOS) if args.scenarios == "all" else [s.strip() for s in args.scenarios.split(",")]
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        parser.error(f"unknown scenarios {unknown}; available: {', '.join(SCENARIOS)}")
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out} exists and is not a directory")
+    from agents.rundir import RunLock, RunLockedError, clean_temporary_files
+
+    try:  # before any work: an unwritable or busy --out is refused at once
+        lock = RunLock(out, "benchmark output")
+    except (RunLockedError, OSError) as exc:
+        parser.error(f"--out {out}: {exc}")
+    clean_temporary_files(out)
+    if (out / "episodes.csv").exists() and not (out / "blocks").is_dir() and not args.overwrite:
+        parser.error(f"{out} holds benchmark results in an older format (no blocks/); pass --overwrite "
+                     "to replace them or choose another --out")  # fmt: skip
+    from agents.model_io import ModelLoadError
+    from agents.normalization import NormalizationError
+
+    try:
+        specs = policies_from_args(args)
+    except (ModelLoadError, NormalizationError, ValueError) as exc:
+        parser.error(str(exc))
+    bad = [s.name for s in specs if not re.fullmatch(r"[A-Za-z0-9_.+-]+", s.name)]
+    if bad:
+        parser.error(f"policy names must be letters, digits and _.+- only: {bad}")
+    try:
+        return run(args, argv, out, scenarios, specs, BENCH_SEED_BASE, parser)
+    finally:
+        lock.release()
+
+
+def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
+    from agents.evaluation import run_block, stable_hash, summarize
+    from agents.model_io import ModelLoadError
+    from agents.report import plot_metrics, plot_trajectories
+    from uav_payload_env import __version__
+    from uav_payload_env.io import atomic_write_text
+    from uav_payload_env.scenarios import SCENARIOS
+
+    seeds = [seed_base + i for i in range(args.episodes)]
+    code = code_digest()
+    plan, conflicts = [], []
+    for scenario in scenarios:
+        for spec in specs:
+            components = block_components(scenario, spec, seeds, args.max_episode_steps, code)
+            key = stable_hash(components)
+            stored = read_block(block_path(out, scenario, spec.name))
+            if stored is not None and stored["fingerprint"] != key and not args.overwrite:
+                conflicts.append(
+                    f"{scenario}/{spec.name} ({', '.join(changed_inputs(stored['components'], components))})"
+                )
+            plan.append((scenario, spec, components, key, stored if stored and stored["fingerprint"] == key else None))
+    if conflicts:
+        parser.error(f"{out} holds results computed with other inputs for {len(conflicts)} blocks: "
+                     f"{'; '.join(conflicts[:4])}{' ...' if len(conflicts) > 4 else ''}. Pass --overwrite to "
+                     "recompute them, or choose another --out")  # fmt: skip
+    start = time.time()
+    traces: dict[str, dict] = {s: {} for s in scenarios}
+    computed, elapsed = 0, 0.0
+    to_compute = sum(1 for *_, stored in plan if stored is None)
+    rows: list[dict] = []
+    for index, (scenario, spec, components, key, stored) in enumerate(plan, start=1):
+        label = f"[{index:>2}/{len(plan)}] {scenario} / {spec.name}"
+        block_start = time.time()
+        try:
+            if stored is not None:
+                records = stored["episodes"]
+                trace = (
+                    run_block(scenario, spec, seeds[:1], args.max_episode_steps, trace=True)[1]
+                    if not args.no_plots
+                    else None
+                )
+                print(f"{label}: reused ({len(records)} episodes)", flush=True)
+            else:
+                records, trace = run_block(scenario, spec, seeds, args.max_episode_steps, trace=not args.no_plots)
+                block = {"scenario": scenario, "policy": spec.name, "fingerprint": key, "components": components,
+                         "episodes": records, "wall_time_s": round(time.time() - block_start, 2)}  # fmt: skip
+                atomic_write_text(block_path(out, scenario, spec.name), json.dumps(block, indent=1) + "\n")
+                computed += 1
+                elapsed += time.time() - block_start
+                eta = elapsed / computed * (to_compute - computed)
+                print(f"{label}: {len(records)} episodes in {time.time() - block_start:.1f} s "
+                      f"(time left ~{fmt_seconds(eta)})", flush=True)  # fmt: skip
+        except ModelLoadError as exc:
+            parser.error(str(exc))
+        rows += [{"scenario": scenario, "policy": spec.name, "episode": i, **rec} for i, rec in enumerate(records)]
+        if trace is not None:
+            traces[scenario][spec.name] = trace
+    current = {(s, spec.name) for s, spec, *_ in plan}
+    kept = sorted(str(p.relative_to(out / "blocks")) for p in (out / "blocks").rglob("*.json")
+                  if (p.parent.name, p.stem) not in current)  # fmt: skip
+    table = summarize(rows)
+    write_outputs(out, rows, table)
+    if not args.no_plots:
+        for scenario in scenarios:
+            plot_metrics(out, table, scenario)
+            if traces[scenario]:
+                plot_trajectories(out, scenario, traces[scenario])
+    record = {
+        "command": " ".join(["python benchmark.py", *argv]),
+        "seeds": seeds,
+        "scenarios": {s: SCENARIOS[s].to_dict() for s in scenarios},
+        "policies": [{"name": s.name, "base": s.base, "residual": s.residual, "source": s.source} for s in specs],
+        "blocks": {f"{s}/{spec.name}": key for s, spec, _, key, _ in plan},
+        "kept_blocks_not_in_this_summary": kept,
+        "computed_blocks": computed,
+        "wall_time_s": round(time.time() - start, 1),
+        "versions": {"uav_payload_env": __version__, "python": platform.python_version(), "numpy": np.__version__},
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "load_average_at_end": os.getloadavg(),
+    }
+    atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
+    print((out / "summary.md").read_text())
+    if kept:
+        print(f"kept {len(kept)} blocks of other scenarios or policies in {out}/blocks (not in this summary)")
+    print(f"wrote {out} in {record['wall_time_s']} s ({computed} blocks computed, {len(plan) - computed} reused)")
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    raise SystemExit(main())

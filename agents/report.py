@@ -1,0 +1,143 @@
+"""The benchmark's tables and figures, from the entries of `agents.evaluation.summarize`."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_metrics", "plot_trajectories", "write_summary"]
+
+_COLUMNS = (("iae", ".3f"), ("iae_mission", ".3f"), ("ise", ".3f"), ("itae", ".2f"), ("rmse", ".3f"),
+            ("max_swing_deg", ".1f"), ("control_effort", ".3f"), ("return", ".1f"))  # fmt: skip
+_CHANGES = ("iae_vs_reference_pct", "iae_vs_dobc_pct", "iae_vs_dobc_tuned_pct", "ise_vs_dobc_tuned_pct",
+            "itae_vs_dobc_tuned_pct")  # fmt: skip
+
+
+def _cell(entry: dict, key: str, fmt: str) -> str:
+    mean = entry.get(f"{key}_mean")
+    if mean is None:
+        return "n/a"
+    ci = entry.get(f"{key}_ci95", math.nan)
+    return f"{mean:{fmt}}" if not math.isfinite(ci) else f"{mean:{fmt}} +- {ci:{fmt}}"
+
+
+def _pct(value) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:+.1f}%"
+
+
+def write_summary(out: Path, table: list[dict], not_realizable: set[str] = frozenset()) -> None:
+    """summary.csv (every field of the entries) and summary.md (one table per scenario, by rank)."""
+    from uav_payload_env.io import atomic_write_text
+    from uav_payload_env.scenarios import SCENARIOS
+
+    fields = list(dict.fromkeys(k for entry in table for k in entry))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer.writeheader()
+    for entry in table:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in entry.items()})
+    atomic_write_text(out / "summary.csv", buffer.getvalue())
+    lines = [
+        "# Benchmark",
+        "",
+        "Mean +- 95% confidence interval over the episodes (Student t); failure rate with its Wilson 95%",
+        "interval. Rows are ranked by failure rate first, then by mission IAE (the IAE with a crashed",
+        "episode's remaining mission time charged at the position-error bound), so a policy that crashes",
+        "never ranks above one that flies the mission. Changes in % of the mean against Reference, DOBC and",
+        "DOBC-tuned on the same episodes."
+        + (" *: not realizable (uses the true disturbance)." if not_realizable else ""),
+        "",
+    ]
+    for scenario in dict.fromkeys(e["scenario"] for e in table):
+        description = SCENARIOS[scenario].description if scenario in SCENARIOS else ""
+        lines += [f"## {scenario}: {description}", ""]
+        lines += [
+            "| rank | policy | IAE [m s] | mission IAE [m s] | ISE [m^2 s] | ITAE [m s^2] | RMSE [m] | max swing [deg] "
+            "| effort [s] | return | failure rate [95% CI] | IAE vs Ref | IAE vs DOBC | IAE vs DOBC-tuned "
+            "| ISE vs DOBC-tuned | ITAE vs DOBC-tuned |",
+            "|---" * 16 + "|",
+        ]
+        for e in sorted((e for e in table if e["scenario"] == scenario), key=lambda e: e["rank"]):
+            name = e["policy"] + (" *" if e["policy"] in not_realizable else "")
+            cells = [str(e["rank"]), name] + [_cell(e, k, f) for k, f in _COLUMNS]
+            cells.append(f"{e['failed_mean']:.2f} [{e['failed_low']:.2f}, {e['failed_high']:.2f}]")
+            cells += [_pct(e.get(k)) for k in _CHANGES]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
+
+
+def plot_metrics(out: Path, table: list[dict], scenario: str) -> None:
+    """IAE and ISE (log scale, 95% CI), the IAE change against the tuned DOBC, and the failure rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uav_payload_env.scenarios import SCENARIOS
+
+    entries = sorted((e for e in table if e["scenario"] == scenario), key=lambda e: e["rank"])
+    names = [e["policy"] for e in entries]
+    x = np.arange(len(entries))
+    colors = [f"C{i % 10}" for i in range(len(entries))]
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
+    for ax, (key, label) in zip(axes[:2], (("iae", "IAE [m s] (log)"), ("ise", "ISE [m^2 s] (log)")), strict=True):
+        means = np.array([e[f"{key}_mean"] for e in entries])
+        half = np.nan_to_num(np.array([e[f"{key}_ci95"] for e in entries]))
+        low = np.minimum(half, means * 0.999)  # a log axis cannot draw below zero
+        ax.bar(x, means, yerr=[low, half], capsize=3, color=colors)
+        ax.set_yscale("log")
+        ax.set_title(label)
+    reference = "iae_vs_dobc_tuned_pct" if any(e["policy"] == "DOBC-tuned" for e in entries) else "iae_vs_dobc_pct"
+    change = np.nan_to_num([e.get(reference, math.nan) for e in entries])
+    axes[2].bar(x, change, color=colors)
+    axes[2].axhline(0.0, color="k", lw=0.8)
+    axes[2].set_title("IAE change vs " + ("DOBC-tuned" if reference.endswith("tuned_pct") else "DOBC") + " [%]")
+    failed = np.array([e["failed_mean"] for e in entries])
+    lows = np.array([e["failed_low"] for e in entries])
+    highs = np.array([e["failed_high"] for e in entries])
+    axes[3].bar(x, failed, yerr=[failed - lows, highs - failed], capsize=3, color=colors)
+    axes[3].set_ylim(0.0, 1.0)
+    axes[3].set_title("failure rate (Wilson 95% CI)")
+    for ax in axes:
+        ax.set_xticks(x, names, rotation=35, ha="right", fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(f"{scenario}: {SCENARIOS[scenario].description} (mean, 95% CI; ranked)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / f"metrics_{scenario}.png", dpi=100)
+    plt.close(fig)
+
+
+def plot_trajectories(out: Path, scenario: str, traces: dict) -> None:
+    """Top view of the first episode of every policy, and its position error over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uav_payload_env.scenarios import SCENARIOS
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    longest = max(traces.values(), key=lambda tr: len(tr["t"]))  # a failed episode ends early
+    ax1.plot(longest["ref"][:, 0], longest["ref"][:, 1], "c--", lw=2, label="reference")
+    for i, (name, tr) in enumerate(traces.items()):
+        ax1.plot(tr["x"][:, 0], tr["x"][:, 1], color=f"C{i % 10}", label=name)
+        ax2.plot(tr["t"], np.linalg.norm(tr["ref"] - tr["x"][:, :3], axis=1), color=f"C{i % 10}", label=name)
+    ax1.set_xlabel("x [m]")
+    ax1.set_ylabel("y [m]")
+    ax1.set_title("UAV path (top view)")
+    ax1.axis("equal")
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("||r_d - r|| [m]")
+    ax2.set_yscale("log")
+    ax2.set_title("position error, first episode")
+    ax2.grid(True, alpha=0.3)
+    fig.suptitle(f"{scenario}: {SCENARIOS[scenario].description}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / f"trajectory_{scenario}.png", dpi=100)
+    plt.close(fig)

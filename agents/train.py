@@ -1,0 +1,300 @@
+"""Train a residual policy (PPO or SAC) on top of a baseline controller, or a policy from scratch.
+
+    python train.py --base dobc --seed 0 --out runs/dobc_s0       # from a checkout
+    python -m agents.train --base dobc --seed 0 --out runs/dobc_s0  # from an installed package
+    uav-train --base dobc --seed 0 --out runs/dobc_s0               # the console script
+
+With a baseline and PPO (the default), the policy is warm-started (`agents.warmstart`): its mean
+is behaviour-cloned from a PD residual prior (--prior-kp, --prior-kd) and its value function is
+fitted with the actor frozen (--critic-warmup steps) before PPO fine-tunes both.
+
+The run directory is described in `agents.training`. An existing run is never overwritten without
+--overwrite. Ctrl-C (SIGINT) or SIGTERM stops the run at its last checkpoint and prints the
+command that resumes it; `--resume` continues with exactly the recorded settings (an explicit
+option that contradicts the record is refused). A run killed before its first checkpoint is
+started again from the beginning by the same command. See docs/training.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import platform
+import signal
+import sys
+from pathlib import Path
+
+DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
+MAX_TRAIN_SEED = 100_000
+BASES = ("dobc", "reference", "none")
+# Options that say how to run, not what is trained: not part of the run record's identity.
+OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python train.py",
+        description="Train a residual policy (PPO or SAC) over a baseline, or a policy from scratch (--base none).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--base", choices=BASES, default="dobc", help="baseline under the residual")
+    p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
+    p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered environment id to train on")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="total environment steps, rounded up to whole rollouts (default: 1,000,000 for ppo, 300,000 for sac)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
+    p.add_argument("--out", type=Path, required=True, help="run directory")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
+    p.add_argument("--residual-scale", type=float, default=0.1, help="residual authority, fraction per channel")
+    p.add_argument("--obs-extras", choices=("none", "dhat", "base", "both"), default="none",
+                   help="append the observer's d_hat and/or the base command to the observation")  # fmt: skip
+    p.add_argument("--warm-start", choices=("pd", "none"), default=None,
+                   help="pd: behaviour-clone the PD residual prior, then warm up the critic "
+                        "(default: pd for a PPO residual, none otherwise)")  # fmt: skip
+    p.add_argument("--prior-kp", type=float, default=1.5, help="PD prior: action units per m of position error")
+    p.add_argument("--prior-kd", type=float, default=1.5, help="PD prior: action units per m/s of velocity error")
+    p.add_argument("--bc-steps", type=int, default=128_000, help="environment steps of prior rollouts to clone")
+    p.add_argument("--critic-warmup", type=int, default=100_000, help="steps with the actor frozen after cloning")
+    p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default: config)")
+    p.add_argument("--log-std-init", type=float, default=None, help="initial log std of the policy")
+    p.add_argument("--gamma", type=float, default=None, help="discount factor (default: config)")
+    p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment")
+    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size")
+    p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64")
+    p.add_argument("--eval-freq", type=int, default=50_000,
+                   help="evaluate every this many steps (rounded to whole checkpoint chunks)")  # fmt: skip
+    p.add_argument("--eval-episodes", type=int, default=16, help="held-out evaluation episodes (seeds)")
+    p.add_argument("--checkpoint-freq", type=int, default=50_000,
+                   help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
+    p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps runs reproducible)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
+    p.add_argument("--smoke", action="store_true", help="tiny run for tests: seconds, every artefact")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:
+    """The destinations of the options given on the command line (not left at their defaults)."""
+    probe = copy.deepcopy(parser)
+    for action in probe._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(probe.parse_args(argv)))
+
+
+def apply_smoke(args) -> None:
+    args.timesteps = min(args.timesteps or 512, 512)
+    args.eval_freq = min(args.eval_freq, 256)
+    args.checkpoint_freq = min(args.checkpoint_freq, 256)
+    args.eval_episodes = min(args.eval_episodes, 2)
+    args.max_episode_steps = args.max_episode_steps or 100
+    args.bc_steps = min(args.bc_steps, 256)
+    args.critic_warmup = min(args.critic_warmup, 128)
+
+
+def check_args(parser: argparse.ArgumentParser, args) -> None:
+    import gymnasium as gym
+
+    import uav_payload_env
+
+    if args.env not in uav_payload_env.ENV_IDS:
+        if args.env in gym.registry:
+            parser.error(f"--env {args.env!r} is a Gymnasium environment but not one of this project's; "
+                         f"available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")  # fmt: skip
+        parser.error(f"--env {args.env!r} is not registered; available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")
+    for name in ("timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "threads", "n_envs", "n_steps",
+                 "batch_size", "max_episode_steps", "bc_steps"):  # fmt: skip
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            parser.error(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if args.n_envs is not None and args.n_envs > 4096:
+        parser.error(f"--n-envs must be at most 4096, got {args.n_envs}")
+    if not 0 <= args.seed < MAX_TRAIN_SEED:
+        parser.error(f"--seed must be in [0, {MAX_TRAIN_SEED}), got {args.seed}")
+    if not (0 < args.residual_scale <= 1) or not math.isfinite(args.residual_scale):
+        parser.error(f"--residual-scale must be in (0, 1], got {args.residual_scale}")
+    if args.learning_rate is not None and not (0 < args.learning_rate < 1):
+        parser.error(f"--learning-rate must be in (0, 1), got {args.learning_rate}")
+    if args.gamma is not None and not (0 < args.gamma < 1):
+        parser.error(f"--gamma must be in (0, 1), got {args.gamma}")
+    if args.log_std_init is not None and not math.isfinite(args.log_std_init):
+        parser.error(f"--log-std-init must be finite, got {args.log_std_init}")
+    if args.net_arch is not None:
+        try:
+            layers = [int(v) for v in args.net_arch.split(",")]
+        except ValueError:
+            parser.error(f"--net-arch must be comma-separated integers, got {args.net_arch!r}")
+        if not layers or any(v <= 0 for v in layers):
+            parser.error(f"--net-arch must be positive layer sizes, got {args.net_arch!r}")
+    if args.resume and args.overwrite:
+        parser.error("--resume and --overwrite exclude each other")
+    if args.warm_start is None:
+        args.warm_start = "pd" if args.algo == "ppo" and args.base != "none" else "none"
+    if args.warm_start == "pd" and (args.algo != "ppo" or args.base == "none"):
+        parser.error("--warm-start pd needs --algo ppo and a baseline (--base dobc or reference)")
+    for name in ("prior_kp", "prior_kd"):
+        value = getattr(args, name)
+        if not math.isfinite(value) or value < 0:
+            parser.error(f"--{name.replace('_', '-')} must be finite and >= 0, got {value}")
+    if args.critic_warmup < 0:
+        parser.error(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} exists and is not a directory")
+
+
+def algo_config(args):
+    """The algorithm's hyperparameters: its defaults, with the command line's overrides."""
+    from agents.ppo import PPOConfig
+    from agents.sac import SACConfig
+
+    config = SACConfig()
+    if args.algo == "ppo":
+        config = PPOConfig() if args.base != "none" else PPOConfig.from_scratch()
+    if args.smoke and args.algo == "ppo":
+        config.n_envs, config.n_steps, config.batch_size, config.n_epochs = 2, 64, 64, 2
+    if args.smoke and args.algo == "sac":
+        config.n_envs, config.batch_size, config.learning_starts, config.buffer_size = 2, 32, 64, 10_000
+    for name in ("n_envs", "n_steps", "batch_size", "learning_rate", "log_std_init", "gamma"):
+        if getattr(args, name) is not None:
+            setattr(config, name, getattr(args, name))
+    if args.net_arch is not None:
+        config.net_arch = [int(v) for v in args.net_arch.split(",")]
+    return config
+
+
+def config_from_record(record: dict):
+    from agents.ppo import PPOConfig
+    from agents.sac import SACConfig
+
+    cls = PPOConfig if record["args"]["algo"] == "ppo" else SACConfig
+    return cls(**record["hyperparameters"])
+
+
+def restore_args(parser, args, explicit: set[str], record: dict):
+    """The recorded arguments, with the operational options of this command; refuses contradictions."""
+    saved = record["args"]
+    for name in sorted(explicit - OPERATIONAL):
+        value = getattr(args, name)
+        value = str(value) if isinstance(value, Path) else value
+        if name in saved and saved[name] != value:
+            parser.error(f"--resume: --{name.replace('_', '-')} {value!r} contradicts the run's recorded "
+                         f"{saved[name]!r}; drop the option to resume with the recorded settings")  # fmt: skip
+    restored = argparse.Namespace(**{k: v for k, v in saved.items() if k not in OPERATIONAL})
+    for name in OPERATIONAL:
+        setattr(restored, name, getattr(args, name))
+    return restored
+
+
+def run_record(args, config, trainer, argv) -> dict:
+    from agents.training import versions
+
+    return {
+        "command": " ".join(["python train.py", *argv]),
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in OPERATIONAL},
+        "algo": args.algo,
+        "hyperparameters": config.to_dict(),
+        "residual": trainer.residual_kwargs(),
+        "schedule": trainer.schedule.to_dict(),
+        "seeds": {
+            "torch_and_sb3_construction": args.seed,
+            "chunks": "agents.training.chunk_seed(seed, k): random generators and training environments of chunk k",
+            "evaluation": trainer.eval_seeds,
+        },
+        "versions": versions(),
+        "platform": platform.platform(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    explicit = explicit_options(parser, argv)
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out} exists and is not a directory")
+    from agents.rundir import RunLock, RunLockedError, clean_temporary_files, recover_units
+    from agents.training import Trainer, TrainingInterrupted, read_checkpoint_state, remove_run, write_json
+
+    try:
+        lock = RunLock(out, "run directory")
+    except (RunLockedError, OSError) as exc:
+        parser.error(str(exc))
+    for folder in (out, out / "checkpoints"):
+        for line in recover_units(folder) + [f"removed {n}" for n in clean_temporary_files(folder)]:
+            print(f"[recover] {line}", flush=True)
+    record_path = out / "config.json"
+    try:
+        state = None if args.overwrite else read_checkpoint_state(out)
+        record = json.loads(record_path.read_text()) if record_path.exists() and not args.overwrite else None
+    except (ValueError, UnicodeDecodeError) as exc:
+        parser.error(f"{out}: {exc}")
+    if record is not None and not isinstance(record.get("args"), dict):
+        parser.error(f"{record_path} is not a train.py run record; rerun with --overwrite")
+    if args.resume:
+        if record is None:
+            parser.error(f"--resume: {out} holds no run record (config.json) to resume")
+        args = restore_args(parser, args, explicit, record)
+    elif state is not None:
+        parser.error(f"{out} already holds a run (checkpoint at step {state['timesteps']:,d}); "
+                     "pass --resume to continue it or --overwrite to replace it")  # fmt: skip
+    elif not args.overwrite and record is None and any((out / n).exists() for n in ("model.zip", "best_model.zip")):
+        parser.error(f"{out} holds model files of an unknown run; pass --overwrite to replace them")
+    else:
+        if args.smoke:
+            apply_smoke(args)
+        if args.timesteps is None:
+            args.timesteps = DEFAULT_TIMESTEPS[args.algo]
+    check_args(parser, args)
+    if state is None:
+        if record is not None:
+            print(f"{out} has no checkpoint yet: starting the run from the beginning", flush=True)
+        remove_run(out)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    config = config_from_record(record) if args.resume else algo_config(args)
+    trainer = Trainer(args, config, out)
+    if state is not None and state["timesteps"] >= trainer.schedule.total and (out / "result.json").exists():
+        print(f"{out} is complete ({state['timesteps']:,d} steps); nothing to do", flush=True)
+        return 0
+    resume_cmd = f"python train.py --resume --out {out}"
+
+    def request_stop(signum, _frame) -> None:
+        if trainer.stop_requested or not trainer.in_learn:
+            raise KeyboardInterrupt
+        trainer.stop_requested = True
+
+    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        trainer.build(state)
+        if state is None:
+            record = run_record(args, config, trainer, argv)
+            write_json(record_path, record)
+            trainer.start_fresh()
+        trainer.train(progress_bar=not args.no_progress)
+        result = trainer.finish(record)
+    except (TrainingInterrupted, KeyboardInterrupt):
+        if trainer.progress is not None:
+            trainer.progress.close()
+        saved = read_checkpoint_state(out)
+        if saved is None:
+            print("\ninterrupted before the first checkpoint; rerun the same command to start again", flush=True)
+        else:
+            print(f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {resume_cmd}", flush=True)
+        return 130
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        lock.release()
+    print(f"wrote {out}/model.zip after {result['timesteps']:,d} steps in {result['wall_time_s']} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    raise SystemExit(main())

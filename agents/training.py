@@ -1,0 +1,459 @@
+"""The training run behind train.py: environments, model, model selection, checkpoints, resume.
+
+A run is a sequence of chunks of `chunk_steps` environment steps (the checkpoint period rounded
+to whole PPO rollouts). Every chunk starts from a fully specified state: the policy and optimizer
+tensors and the normalization statistics of the previous chunk's end, the random generators
+seeded from (seed, chunk index), and the training environments reset with seeds drawn from the
+same pair. A checkpoint is written at every chunk end, so `--resume` starts where an uninterrupted
+run would be and continues exactly as it would have (PPO: bit for bit; SAC: its replay buffer is
+not checkpointed, so a resumed SAC run refills it).
+
+The run directory (see `RUN_FILES`):
+    config.json      the run record, written once when the run starts: every argument, the
+                     hyperparameters, the schedule, seeds, versions. Resume reads it, never rewrites it.
+    checkpoints/     ckpt_<steps>.zip, ckpt_<steps>_vecnormalize.npz and state.json (the commit
+                     point, written last) for --resume.
+    best/            model.zip, vecnormalize.npz and meta.json of the best evaluation, written as one
+                     unit (`agents.rundir.write_unit`): a kill never pairs a model with another
+                     step's statistics.
+    model.zip, vecnormalize.npz   the final policy and its statistics.
+    eval.csv, learning_curve.png, result.json (written when the run ends), tensorboard/.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from uav_payload_env.io import atomic_write_bytes, atomic_write_text
+from uav_payload_env.scenarios import EVAL_SEED_BASE, TRAIN_SEED_BASE
+
+from .evaluation import evaluate_episodes
+from .warmstart import frozen_actor
+
+__all__ = [
+    "EVAL_FIELDS",
+    "RUN_FILES",
+    "Schedule",
+    "Trainer",
+    "TrainingInterrupted",
+    "chunk_seed",
+    "read_checkpoint_state",
+    "remove_run",
+]
+
+EVAL_FIELDS = ("timesteps", "wall_time_s", "iae", "iae_mission", "ise", "itae", "rmse", "failed", "return",
+               "train_return", "train_episodes")  # fmt: skip
+RUN_FILES = ("config.json", "result.json", "model.zip", "vecnormalize.npz", "eval.csv", "learning_curve.png",
+             "best", "best_model.zip", "best_vecnormalize.npz", "checkpoints", "tensorboard", "warm_start.json")  # fmt: skip
+MAX_ENVS = 4096
+
+
+class TrainingInterrupted(Exception):
+    """SIGINT or SIGTERM arrived; the run stopped at its last checkpoint."""
+
+
+def chunk_seed(seed: int, chunk: int) -> int:
+    """The seed of chunk `chunk` of the run with `seed`: in [TRAIN_SEED_BASE, 2**32 - MAX_ENVS)."""
+    drawn = int(np.random.SeedSequence([int(seed), int(chunk)]).generate_state(1, dtype=np.uint32)[0])
+    return TRAIN_SEED_BASE + drawn % (2**31 - MAX_ENVS)
+
+
+class Schedule:
+    """When to evaluate and checkpoint, in whole rollouts.
+
+    Args:
+        rollout: environment steps per rollout (PPO: n_steps * n_envs; SAC: n_envs).
+        total, checkpoint_freq, eval_freq, critic_warmup: as on the command line, in steps.
+    """
+
+    def __init__(self, rollout: int, total: int, checkpoint_freq: int, eval_freq: int, critic_warmup: int) -> None:
+        self.rollout = int(rollout)
+        self.chunk_steps = max(1, round(checkpoint_freq / rollout)) * self.rollout
+        self.eval_every = max(1, round(eval_freq / self.chunk_steps))
+        self.total = int(math.ceil(total / self.rollout) * self.rollout)
+        self.critic_warmup = int(critic_warmup)
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.total / self.chunk_steps)
+
+    def chunk_bounds(self, k: int) -> tuple[int, int]:
+        return k * self.chunk_steps, min((k + 1) * self.chunk_steps, self.total)
+
+    def to_dict(self) -> dict:
+        return {
+            "rollout_steps": self.rollout,
+            "chunk_steps": self.chunk_steps,
+            "evaluate_every_chunks": self.eval_every,
+            "total_timesteps": self.total,
+            "critic_warmup_steps": self.critic_warmup,
+        }
+
+
+def read_checkpoint_state(run_dir: Path) -> dict | None:
+    """The checkpoint record of `run_dir`, None if there is none; ValueError if it is unusable."""
+    path = Path(run_dir) / "checkpoints" / "state.json"
+    if not path.exists():
+        return None
+    try:
+        state = json.loads(path.read_text())
+        for key in ("timesteps", "chunk", "model", "vecnormalize", "rows", "best_iae", "wall_time_s"):
+            state[key]  # noqa: B018 (presence check)
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path} is corrupt ({type(exc).__name__}: {exc}); rerun with --overwrite") from None
+    for key in ("model", "vecnormalize"):
+        name = state[key]
+        if not isinstance(name, str) or "/" in name or not (path.parent / name).is_file():
+            raise ValueError(f"{path} names a missing checkpoint file {name!r}; rerun with --overwrite")
+    return state
+
+
+def remove_run(run_dir: Path) -> None:
+    """Delete the files of a train.py run (and nothing else) from `run_dir`."""
+    for name in RUN_FILES:
+        path = Path(run_dir) / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+
+
+def write_json(path: Path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, default=str) + "\n")
+
+
+def model_bytes(model) -> bytes:
+    buffer = io.BytesIO()
+    model.save(buffer)
+    return buffer.getvalue()
+
+
+def versions() -> dict:
+    import gymnasium
+    import numba
+    import stable_baselines3
+    import torch
+
+    import uav_payload_env
+
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "uav_payload_env": uav_payload_env.__version__,
+    }
+
+
+def write_eval_csv(path: Path, rows: list[dict]) -> None:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=EVAL_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k, "") for k in EVAL_FIELDS})
+    atomic_write_text(path, out.getvalue())
+
+
+def plot_learning_curve(path: Path, rows: list[dict], baseline_iae, title: str, prior_iae=None) -> None:
+    """Mean IAE of the deterministic policy on the evaluation seeds, and the training return."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    steps = [r["timesteps"] for r in rows]
+    ax.plot(steps, [r["iae"] for r in rows], "o-", label="deterministic policy, held-out seeds")
+    if baseline_iae is not None:
+        ax.axhline(baseline_iae, color="k", ls="--", label="baseline alone (zero residual)")
+    if prior_iae is not None:
+        ax.axhline(prior_iae, color="C2", ls=":", label="baseline + PD prior (the warm start's target)")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean IAE [m s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax2.plot(steps, [r["return"] for r in rows], "o-", label="deterministic, held-out seeds")
+    train = [(r["timesteps"], r.get("train_return")) for r in rows if r.get("train_return") not in (None, "")]
+    if train:
+        ax2.plot(*zip(*train, strict=True), "s--", label="stochastic, training episodes of the chunk")
+    ax2.set_xlabel("environment steps")
+    ax2.set_ylabel("mean episode return")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+class Trainer:
+    """One run: environments, model, evaluation history, checkpoints.
+
+    Args:
+        args: the resolved arguments (`agents.train.build_parser`).
+        config: the algorithm's hyperparameters (`agents.ppo.PPOConfig` or `agents.sac.SACConfig`).
+        out: the run directory (locked by the caller).
+    """
+
+    def __init__(self, args, config, out: Path) -> None:
+        self.args, self.config, self.out = args, config, Path(out)
+        self.ckpt_dir = self.out / "checkpoints"
+        rollout = config.n_steps * config.n_envs if args.algo == "ppo" else config.n_envs
+        warmup = args.critic_warmup if args.warm_start == "pd" else 0
+        self.schedule = Schedule(rollout, args.timesteps, args.checkpoint_freq, args.eval_freq, warmup)
+        self.eval_seeds = [EVAL_SEED_BASE + i for i in range(args.eval_episodes)]
+        self.rows: list[dict] = []
+        self.best_iae = math.inf
+        self.baseline_iae: float | None = None
+        self.chunk = 0
+        self.elapsed_before = 0.0
+        self.start = time.time()
+        self.stop_requested = False
+        self.in_learn = False
+        self.progress = None
+        self._train_returns: list[float] = []
+
+    # -- set-up --------------------------------------------------------------------------------
+    def residual_kwargs(self) -> dict:
+        args = self.args
+        if args.base == "none":
+            return {}
+        return {
+            "residual_scale": args.residual_scale,
+            "include_d_hat": args.obs_extras in ("dhat", "both"),
+            "include_base_action": args.obs_extras in ("base", "both"),
+        }
+
+    def make_envs(self, n_envs: int, seed: int | None):
+        from .vec_env import make_sb3_vec_env
+
+        args = self.args
+        env_kwargs = {} if args.max_episode_steps is None else {"max_episode_steps": args.max_episode_steps}
+        base = None if args.base == "none" else args.base
+        return make_sb3_vec_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
+
+    def build(self, state: dict | None) -> None:
+        """Environments and model: fresh, or restored from the checkpoint `state`."""
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        from .model_io import load_model
+        from .normalization import apply_stats, load_stats
+        from .ppo import make_ppo
+        from .sac import make_sac
+
+        args, config = self.args, self.config
+        self.venv = VecNormalize(
+            self.make_envs(config.n_envs, chunk_seed(args.seed, 0)),
+            norm_obs=True,
+            norm_reward=config.norm_reward,
+            clip_obs=10.0,
+            gamma=config.gamma,
+        )
+        self.eval_env = self.make_envs(len(self.eval_seeds), None)
+        try:
+            import tensorboard  # noqa: F401
+
+            tb = str(self.out / "tensorboard")
+        except ImportError:
+            tb = None
+        if state is None:
+            make = make_ppo if args.algo == "ppo" else make_sac
+            self.model = make(self.venv, config, seed=args.seed, tensorboard_log=tb)
+            return
+        self.model = load_model(self.ckpt_dir / state["model"], args.algo, env=self.venv, config=config)
+        self.model.tensorboard_log = tb
+        apply_stats(self.venv, load_stats(self.ckpt_dir / state["vecnormalize"], self.venv.observation_space.shape[0]))
+        self.rows = list(state["rows"])
+        self.best_iae = float(state["best_iae"])
+        self.baseline_iae = state.get("baseline_iae")
+        self.elapsed_before = float(state["wall_time_s"])
+        self.chunk = int(state["chunk"])
+
+    def wall_time(self) -> float:
+        return self.elapsed_before + time.time() - self.start
+
+    # -- evaluation and files ------------------------------------------------------------------
+    def evaluate(self, policy="model") -> dict:
+        """Mean metrics of the deterministic `policy` ("model", None for zero residual, or a function)."""
+        if policy == "model":
+
+            def policy(obs):
+                action, _ = self.model.predict(self.venv.normalize_obs(obs), deterministic=True)
+                return action
+
+        episodes = evaluate_episodes(self.eval_env, policy, self.eval_seeds)
+        keys = ("iae", "iae_mission", "ise", "itae", "rmse", "failed", "return")
+        return {k: float(np.mean([e[k] for e in episodes])) for k in keys if k in episodes[0]}
+
+    def record_evaluation(self) -> None:
+        from .normalization import save_stats
+
+        metrics = self.evaluate()
+        row = {"timesteps": int(self.model.num_timesteps), "wall_time_s": round(self.wall_time(), 1), **metrics}
+        if self._train_returns:
+            row["train_return"] = float(np.mean(self._train_returns))
+            row["train_episodes"] = len(self._train_returns)
+        self._train_returns = []
+        self.rows.append(row)
+        write_eval_csv(self.out / "eval.csv", self.rows)
+        if metrics["iae"] < self.best_iae and metrics["failed"] <= self.rows[0]["failed"] + 1e-9:
+            self.best_iae = metrics["iae"]
+            from .rundir import write_unit
+
+            def write(folder: Path) -> None:
+                (folder / "model.zip").write_bytes(model_bytes(self.model))
+                save_stats(folder / "vecnormalize.npz", self.venv)
+                write_json(folder / "meta.json", row)
+
+            write_unit(self.out / "best", write)
+        self.log(
+            f"[eval] steps {row['timesteps']:>9,d}  IAE {metrics['iae']:.3f}  ISE {metrics['ise']:.3f}  "
+            f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best IAE {self.best_iae:.3f})"
+        )
+
+    def checkpoint(self) -> None:
+        """Checkpoint at a chunk boundary; state.json, written last, is the commit point."""
+        from .normalization import save_stats
+
+        self.ckpt_dir.mkdir(exist_ok=True)
+        steps = int(self.model.num_timesteps)
+        model_name, stats_name = f"ckpt_{steps}.zip", f"ckpt_{steps}_vecnormalize.npz"
+        atomic_write_bytes(self.ckpt_dir / model_name, model_bytes(self.model))
+        save_stats(self.ckpt_dir / stats_name, self.venv)
+        state = {
+            "timesteps": steps,
+            "chunk": self.chunk,
+            "model": model_name,
+            "vecnormalize": stats_name,
+            "rows": self.rows,
+            "best_iae": self.best_iae,
+            "baseline_iae": self.baseline_iae,
+            "wall_time_s": self.wall_time(),
+        }
+        write_json(self.ckpt_dir / "state.json", state)
+        for old in self.ckpt_dir.glob("ckpt_*"):
+            if old.name not in (model_name, stats_name):
+                old.unlink(missing_ok=True)
+
+    def log(self, line: str) -> None:
+        if self.progress is not None:
+            self.progress.write(line)
+        else:
+            print(line, flush=True)
+
+    # -- the run -------------------------------------------------------------------------------
+    def warm_start(self) -> dict:
+        """Behaviour-clone the PD prior into the fresh model (agents.warmstart); returns the record."""
+        from .warmstart import PDResidualPrior, behaviour_clone
+
+        prior = PDResidualPrior(self.args.prior_kp, self.args.prior_kd)
+        prior_metrics = self.evaluate(prior)
+        start = time.time()
+        result = behaviour_clone(self.model, self.venv, prior, rollout_steps=self.args.bc_steps)
+        result.update(prior=prior.to_dict(), prior_alone=prior_metrics, wall_time_s=round(time.time() - start, 1))
+        self.log(
+            f"[warm start] PD prior alone: mean IAE {prior_metrics['iae']:.3f}; cloned from {result['samples']:,d} "
+            f"samples (MSE {result['mse_last_epoch']:.2e}) in {result['wall_time_s']} s"
+        )
+        return result
+
+    def start_fresh(self) -> dict:
+        """Baseline evaluation, warm start, the step-0 evaluation and checkpoint; returns extra record."""
+        extra = {}
+        if self.args.base != "none":
+            self.baseline_iae = self.evaluate(None)["iae"]
+            self.log(f"[eval] baseline {self.args.base} alone: mean IAE {self.baseline_iae:.3f}")
+        if self.args.warm_start == "pd":
+            extra["warm_start"] = self.warm_start()
+            write_json(self.out / "warm_start.json", extra["warm_start"])
+        self.record_evaluation()
+        self.checkpoint()
+        return extra
+
+    def _callback(self):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        trainer = self
+
+        class Step(BaseCallback):
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", ()):
+                    episode = info.get("episode") if isinstance(info, dict) else None
+                    if episode is not None:
+                        trainer._train_returns.append(float(episode["r"]))
+                if trainer.progress is not None and self.n_calls % 64 == 0:
+                    trainer.progress.n = int(self.model.num_timesteps)
+                    trainer.progress.refresh()
+                return not trainer.stop_requested
+
+        return Step()
+
+    def train(self, progress_bar: bool = True) -> None:
+        """Run the remaining chunks; raises TrainingInterrupted on a stop request."""
+        if progress_bar:
+            from tqdm import tqdm
+
+            self.progress = tqdm(total=self.schedule.total, initial=int(self.model.num_timesteps), unit="step",
+                                 dynamic_ncols=True, desc="train")  # fmt: skip
+        try:
+            while self.chunk < self.schedule.n_chunks:
+                lo, hi = self.schedule.chunk_bounds(self.chunk)
+                self.model.set_random_seed(chunk_seed(self.args.seed, self.chunk))
+                self.model._last_obs = None  # SB3 resets the environments at the start of learn()
+                frozen = self.args.algo == "ppo" and lo < self.schedule.critic_warmup
+                self.in_learn = True
+                try:
+                    with frozen_actor(self.model.policy) if frozen else contextlib.nullcontext():
+                        self.model.learn(hi - lo, callback=self._callback(), reset_num_timesteps=False)
+                finally:
+                    self.in_learn = False
+                if self.stop_requested:
+                    raise TrainingInterrupted
+                self.chunk += 1
+                last = self.chunk == self.schedule.n_chunks
+                if last or self.chunk % self.schedule.eval_every == 0:
+                    self.record_evaluation()
+                self.checkpoint()
+                if self.stop_requested:
+                    raise TrainingInterrupted
+        finally:
+            if self.progress is not None:
+                self.progress.close()
+                self.progress = None
+
+    def finish(self, record: dict) -> dict:
+        """Final model, statistics, learning curve and result.json."""
+        from .normalization import save_stats
+
+        atomic_write_bytes(self.out / "model.zip", model_bytes(self.model))
+        save_stats(self.out / "vecnormalize.npz", self.venv)
+        args = self.args
+        warm = json.loads((self.out / "warm_start.json").read_text()) if (self.out / "warm_start.json").exists() else {}
+        title = f"{args.base} residual on {args.env}, seed {args.seed}" if args.base != "none" else f"PPO on {args.env}"
+        plot_learning_curve(self.out / "learning_curve.png", self.rows, self.baseline_iae, title,
+                            prior_iae=warm.get("prior_alone", {}).get("iae"))  # fmt: skip
+        result = {
+            "command": record["command"],
+            "wall_time_s": round(self.wall_time(), 1),
+            "timesteps": int(self.model.num_timesteps),
+            "final": self.rows[-1],
+            "best_iae": self.best_iae,
+            "baseline_iae": self.baseline_iae,
+            "warm_start": warm or None,
+        }
+        write_json(self.out / "result.json", result)
+        return result
