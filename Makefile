@@ -1,7 +1,7 @@
 # Convenience targets; each is one command of the README.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint reproduce bench benchmark train
+.PHONY: setup test test-all lint check-wheel reproduce bench benchmark train
 
 setup:
 	bash scripts/setup_env.sh
@@ -14,6 +14,10 @@ test-all: setup
 
 lint: setup
 	.venv/bin/ruff check . && .venv/bin/ruff format --check .
+
+# The wheel installed in a clean venv outside the checkout, smoke-tested from another directory.
+check-wheel:
+	bash scripts/check_wheel.sh
 
 reproduce: setup
 	$(PY) -m baselines.reproduce_paper --out results/paper --overwrite

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Create (or reuse) the virtual environment .venv and install the project with everything the
-# tests, training and benchmarks need. The CPU build of PyTorch is installed first so that the
-# torch requirement of stable-baselines3 is already met and no CUDA build (several GB) is pulled.
+# Create (or reuse) the virtual environment .venv and install the project (editable) with everything
+# the tests, training, benchmarks and the tuner need (extras rl, dev, tune). The CPU build of PyTorch
+# is installed first so that the torch requirement of stable-baselines3 is already met and no CUDA
+# build (several GB) is pulled.
 #   TORCH_SPEC   torch requirement to install first (default: torch==2.13.0)
 #   PYTHON       interpreter used to create the venv (default: python3)
 #   VENV         location of the virtual environment (default: .venv)
@@ -17,5 +18,5 @@ fi
 if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
   "$VENV/bin/python" -m pip install --quiet "$TORCH_SPEC"
 fi
-"$VENV/bin/python" -m pip install --quiet -e ".[rl,dev]"
+"$VENV/bin/python" -m pip install --quiet -e ".[rl,dev,tune]"
 "$VENV/bin/python" -c "import uav_payload_env, torch; print('uav_payload_env', uav_payload_env.__version__, '| torch', torch.__version__)"
