@@ -211,10 +211,10 @@ def test_termination_position_error():
 def test_termination_non_finite_keeps_observation_finite():
     env = UAVPayloadEnv()
     x0 = np.zeros(16)
-    x0[11:14] = 1e160  # finite, but the Coriolis terms overflow
+    x0[11:14] = 1e6  # at the state bound: the Coriolis terms (omega^2 ~ 1e12) carry it beyond
     info = run_until_end(env, env.hover_action, {"initial_state": x0})
     assert info["termination_reason"] is TerminationReason.NON_FINITE
-    assert np.all(np.isfinite(info["state"]))
+    assert np.all(np.isfinite(info["state"])) and np.max(np.abs(info["state"])) <= 1e6
     with pytest.raises(RuntimeError, match="reset"):
         env.step(env.hover_action)
 

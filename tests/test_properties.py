@@ -15,6 +15,7 @@ from hypothesis.extra import numpy as hnp
 
 import uav_payload_env  # noqa: F401
 from baselines.controllers import ReferenceController
+from uav_payload_env.bounds import MAX_DRAG_COEFFICIENT, MAX_ROD_LENGTH, MAX_WIND_SPEED
 from uav_payload_env.env import UAVPayloadEnv
 from uav_payload_env.metrics import tracking_metrics
 from uav_payload_env.params import UAVParams
@@ -38,7 +39,10 @@ def test_params_valid_or_named_error(field, value):
         p = UAVParams(**{field: value})
     except ValueError as exc:
         assert field in str(exc)
-        assert not math.isfinite(value) or value <= 0 or field.startswith("I_")
+        maximum = {"l": MAX_ROD_LENGTH, "C_d_v": MAX_DRAG_COEFFICIENT, "C_d_p": MAX_DRAG_COEFFICIENT}.get(
+            field, math.inf
+        )
+        assert not math.isfinite(value) or value <= 0 or value > maximum or field.startswith("I_")
     else:
         assert all(math.isfinite(v) for v in p.as_array())
 
@@ -121,7 +125,8 @@ def test_wind_settings(velocity, sigma, length):
     try:
         wind = make_wind({"type": "constant", "velocity": velocity.tolist()})
     except ValueError as exc:
-        assert "velocity" in str(exc) and not np.all(np.isfinite(velocity))
+        assert "velocity" in str(exc)
+        assert not np.all(np.isfinite(velocity)) or math.hypot(*velocity) > MAX_WIND_SPEED
     else:
         wind.reset(rng, 0.002)
         assert np.all(np.isfinite(wind.sample(0.0, points)))
@@ -129,7 +134,7 @@ def test_wind_settings(velocity, sigma, length):
     try:
         wind = make_wind(spec)
     except ValueError as exc:
-        assert "sigma" in str(exc) or "scale_length" in str(exc)
+        assert "sigma" in str(exc) or "scale_length" in str(exc)  # sigmas <= 5 m/s: within the bound
         assert not (sigma >= 0 and length >= MIN_SCALE_LENGTH)
     else:
         wind.reset(rng, 0.002)

@@ -30,6 +30,7 @@ import time
 import numba
 import numpy as np
 
+from .bounds import STATE_BOUND
 from .integrators import DP5_A, DP5_B
 from .state import N_Q, N_STATE
 
@@ -53,6 +54,8 @@ __all__ = [
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 STATUS_OK = 0
+# Not finite, or an entry beyond bounds.STATE_BOUND: a diverging integration (a stiff drag, say)
+# stops there, so the state it keeps, and everything computed from it, stays finite.
 STATUS_NON_FINITE = 1
 # A substep would leave the tilt or swing bound: the integration stops at the last state within it,
 # so no state past the bound is ever integrated from (the coordinates are singular at 90 deg).
@@ -235,9 +238,10 @@ def _all_finite(x):
 
 @numba.njit(**_JIT)
 def _substep_status(x, max_tilt, max_swing):
-    """Status of a candidate substep state: non-finite first, then tilt, then swing."""
-    if not _all_finite(x):
-        return STATUS_NON_FINITE
+    """Status of a candidate substep state: non-finite or diverged first, then tilt, then swing."""
+    for j in range(x.shape[0]):
+        if not abs(x[j]) <= STATE_BOUND:  # also true for NaN
+            return STATUS_NON_FINITE
     if max(abs(x[3]), abs(x[4])) > max_tilt:
         return STATUS_TILT
     if max(abs(x[6]), abs(x[7])) > max_swing:
@@ -248,7 +252,8 @@ def _substep_status(x, max_tilt, max_swing):
 @numba.njit(**_JIT)
 def _integrate(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing):
     """n_substeps RK5 steps from x into out; stops before the first substep state that is not
-    finite (status 1), tilts past max_tilt (status 2) or swings past max_swing (status 3) [rad]."""
+    finite or has an entry beyond STATE_BOUND (status 1), tilts past max_tilt (status 2) or swings
+    past max_swing (status 3) [rad]."""
     for j in range(N_STATE):
         out[j] = x[j]
     if not _all_finite(out):
@@ -278,8 +283,8 @@ def step_single(x, u, winds, p, h, n_substeps, work, out, max_tilt=math.inf, max
             checked at every substep (default: none).
 
     Returns:
-        ``STATUS_OK`` (0), or the first failure: ``STATUS_NON_FINITE`` (1), ``STATUS_TILT`` (2),
-        ``STATUS_SWING`` (3).
+        ``STATUS_OK`` (0), or the first failure: ``STATUS_NON_FINITE`` (1: not finite, or an entry
+        beyond ``bounds.STATE_BOUND``), ``STATUS_TILT`` (2), ``STATUS_SWING`` (3).
     """
     if x.shape[0] != N_STATE or out.shape[0] != N_STATE or u.shape[0] != 4 or p.shape[0] != 9:
         raise ValueError("step_single: x and out must be (16,), u (4,), p (9,)")

@@ -14,6 +14,7 @@ import numpy as np
 from ._compiled import WORK_SHAPE, step_single
 from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
+from .bounds import REFERENCE_BOUND, STATE_BOUND
 from .dynamics import payload_position
 from .observation import (
     OBS_BOUND,
@@ -39,7 +40,7 @@ class TerminationReason(enum.Enum):
     TILT = "tilt beyond the limit: the UAV is tipping over"
     PAYLOAD_SWING = "payload swing approaching the alpha = +-90 deg singularity of the coordinates"
     POSITION_ERROR = "position error beyond the bound"
-    NON_FINITE = "non-finite state: numerical failure"
+    NON_FINITE = "non-finite or diverging state (an entry beyond 1e6): numerical failure"
 
     def __str__(self) -> str:
         return self.value
@@ -86,9 +87,24 @@ def preview_steps(ctrl_dt: float) -> tuple[int, ...]:
 
 
 def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
-    """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon."""
+    """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon.
+
+    Raises:
+        ValueError: if a sample is not finite or a position is beyond ``bounds.REFERENCE_BOUND``
+            (then the errors, metrics and observations could not stay finite).
+    """
     n = math.ceil((trajectory.duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
-    return trajectory.evaluate(np.arange(n) * ctrl_dt)
+    grid = np.asarray(trajectory.evaluate(np.arange(n) * ctrl_dt), dtype=np.float64)
+    if grid.shape != (n, 3, 3):
+        raise ValueError(f"trajectory {trajectory!r}: evaluate(t) must return shape (n, 3, 3), got {grid.shape}")
+    if not np.all(np.isfinite(grid)):
+        raise ValueError(f"trajectory {trajectory!r}: the reference (position, velocity, acceleration) is not finite")
+    if np.max(np.abs(grid[:, 0])) > REFERENCE_BOUND:
+        raise ValueError(
+            f"trajectory {trajectory!r}: reference positions reach {np.max(np.abs(grid[:, 0])):.3g} m, "
+            f"beyond the bound {REFERENCE_BOUND:g} m (uav_payload_env.bounds)"
+        )
+    return grid
 
 
 def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_model):
@@ -117,6 +133,11 @@ def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_
         x0 = np.array(options["initial_state"], dtype=np.float64)
         if x0.shape != (16,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"options['initial_state'] must be 16 finite numbers, got {options['initial_state']!r}")
+        if np.max(np.abs(x0)) > STATE_BOUND:
+            raise ValueError(
+                f"options['initial_state'] entries must lie within +-{STATE_BOUND:g} (m, rad, m/s, rad/s; "
+                f"uav_payload_env.bounds), got {np.max(np.abs(x0)):.3g}"
+            )
         if max(abs(x0[6]), abs(x0[7])) >= env.max_swing or max(abs(x0[3]), abs(x0[4])) >= env.max_tilt:
             raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
     else:
@@ -172,12 +193,13 @@ class UAVPayloadEnv(gym.Env):
     ## Episode End
     Terminated (with `info["termination_reason"]`, a `TerminationReason`): |phi| or |theta| >
     `max_tilt`; |alpha| or |beta| > `max_swing` (default 75 deg, before M(q) becomes
-    ill-conditioned at 90 deg); ||r_d - r|| > `max_position_error`; a non-finite state. The tilt,
-    swing and finiteness bounds are checked at every RK5 substep: the integration stops before the
-    first substep state that breaks one, and the episode ends on the last state within all of them
-    (so no state past 90 deg is ever integrated from, and observations stay finite). The position
-    error is checked at the control instants. Truncated by the registered time limit at the end of
-    the mission.
+    ill-conditioned at 90 deg); ||r_d - r|| > `max_position_error`; a non-finite state or one
+    with an entry beyond 1e6 (`uav_payload_env.bounds`: a diverging integration). The tilt, swing
+    and finiteness bounds are checked at every RK5 substep: the integration stops before the
+    first substep state that breaks one, and the episode ends on the last state within all of
+    them (so no state past 90 deg is ever integrated from, and every output stays finite). The
+    position error is checked at the control instants. Truncated by the registered time limit at
+    the end of the mission.
 
     ## Arguments
     ```python
@@ -191,6 +213,11 @@ class UAVPayloadEnv(gym.Env):
 
     `reset(options=...)` accepts `initial_state` (16,), `wind`, `params` and `trajectory` for that
     episode (validated; unknown keys raise ValueError).
+
+    Inputs are bounded so that no NaN or inf can reach an observation, reward, `info` entry or
+    episode metric (`uav_payload_env.bounds`, a ValueError naming the argument and the bound
+    otherwise): state entries within 1e6 (m, rad, m/s, rad/s), reference positions within 1e6 m,
+    wind speeds up to 150 m/s, drag coefficients up to 100 kg/m, rods up to 100 m.
 
     Attributes for plots and observer-based baselines: `state` (16,) float64, `time` [s],
     `reference` (3, 3), `disturbance` (6,) [N] (drag at the last sample), `wind_velocity` (2, 3),
@@ -275,7 +302,9 @@ class UAVPayloadEnv(gym.Env):
         self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])
         self._wind_cache = None
         self._ctrl_step = 0
-        self._ref_grid = np.zeros((0, 3, 3))
+        # The default trajectory's reference on the control grid (validated here, reused at resets).
+        self._nominal_grid = reference_grid(self.trajectory, self.ctrl_dt)
+        self._ref_grid = self._nominal_grid
         self._preview_steps = preview_steps(self.ctrl_dt)
         self._work = np.empty(WORK_SHAPE)
         self._x_next = np.empty(16)
@@ -311,7 +340,9 @@ class UAVPayloadEnv(gym.Env):
         self._ctrl_step = 0
         self.time = 0.0
         # The reference on the control grid t_k = k ctrl_dt, evaluated once per episode.
-        self._ref_grid = reference_grid(trajectory, self.ctrl_dt)
+        self._ref_grid = (
+            self._nominal_grid if trajectory is self.trajectory else reference_grid(trajectory, self.ctrl_dt)
+        )
         self.reference = self._reference_at(0)
         self.state = x0
         self.wind_velocity = self._wind_at(0, x0)

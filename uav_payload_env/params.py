@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .bounds import MAX_DRAG_COEFFICIENT, MAX_ROD_LENGTH, MAX_WIND_SPEED
+
 __all__ = ["UAVParams"]
 
 
@@ -22,10 +24,13 @@ class UAVParams:
         I_zz: UAV principal moment of inertia about the body k axis [kg m^2].
         g: gravitational acceleration, along +k (k points down) [m/s^2].
         m_p: payload mass [kg].
-        l: length of the massless rigid rod from the UAV centre of mass to the payload [m].
-        C_d_v: quadratic drag coefficient of the UAV, force = C_d |v_rel| v_rel [kg/m] (Eq. 31).
-        C_d_p: quadratic drag coefficient of the payload [kg/m] (Eq. 31).
-        wind: constant wind velocity in the inertial frame (i, j, k) [m/s].
+        l: length of the massless rigid rod from the UAV centre of mass to the payload, at most
+            ``bounds.MAX_ROD_LENGTH`` = 100 m [m].
+        C_d_v: quadratic drag coefficient of the UAV, force = C_d |v_rel| v_rel, at most
+            ``bounds.MAX_DRAG_COEFFICIENT`` = 100 kg/m [kg/m] (Eq. 31).
+        C_d_p: quadratic drag coefficient of the payload, at most 100 kg/m [kg/m] (Eq. 31).
+        wind: constant wind velocity in the inertial frame (i, j, k), speed at most
+            ``bounds.MAX_WIND_SPEED`` = 150 m/s [m/s].
     """
 
     m: float = 2.0
@@ -41,6 +46,8 @@ class UAVParams:
 
     _POSITIVE = ("m", "I_xx", "I_yy", "I_zz", "m_p", "l")
     _NON_NEGATIVE = ("g", "C_d_v", "C_d_p")
+    # Upper bounds that keep the drag and everything computed from it finite (uav_payload_env.bounds).
+    _MAXIMA = {"l": MAX_ROD_LENGTH, "C_d_v": MAX_DRAG_COEFFICIENT, "C_d_p": MAX_DRAG_COEFFICIENT}
 
     def __post_init__(self) -> None:
         for name in self._POSITIVE + self._NON_NEGATIVE:
@@ -54,6 +61,8 @@ class UAVParams:
                 raise ValueError(f"UAVParams.{name} must be > 0, got {value!r}")
             if name in self._NON_NEGATIVE and value < 0.0:
                 raise ValueError(f"UAVParams.{name} must be >= 0, got {value!r}")
+            if value > self._MAXIMA.get(name, math.inf):
+                raise ValueError(f"UAVParams.{name} must be <= {self._MAXIMA[name]:g}, got {value!r}")
             object.__setattr__(self, name, value)
         # The rotational block of M(q) is W^T J W; J must be a physical inertia tensor.
         if self.I_xx + self.I_yy < self.I_zz or self.I_yy + self.I_zz < self.I_xx or self.I_xx + self.I_zz < self.I_yy:
@@ -67,6 +76,8 @@ class UAVParams:
             raise ValueError(f"UAVParams.wind must be three real numbers, got {self.wind!r}") from exc
         if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
             raise ValueError(f"UAVParams.wind must be three finite numbers, got {self.wind!r}")
+        if math.hypot(*wind) > MAX_WIND_SPEED:
+            raise ValueError(f"UAVParams.wind must have a speed <= {MAX_WIND_SPEED:g} m/s, got {self.wind!r}")
         object.__setattr__(self, "wind", wind)
 
     @property

@@ -10,6 +10,9 @@ acceleration) at t = 0, and for t < 0 it rests at its start point.
 A trajectory is anything with a ``duration`` and an ``evaluate(t)`` (the ``Trajectory``
 protocol); ``make_trajectory`` builds one from a name or a dict, and ``to_dict`` gives the dict
 back, so ``make_trajectory(trajectory.to_dict())`` rebuilds an equal trajectory.
+
+Positions, centres, radii, amplitudes and altitudes are bounded by ``bounds.REFERENCE_BOUND``
+(1e6 m) in magnitude, so the tracking errors and their integrals stay finite.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+from .bounds import REFERENCE_BOUND
 
 __all__ = [
     "PAPER_MISSION_DURATION",
@@ -98,14 +103,23 @@ def _stack(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
 
 
 def _vector(value: Any, length: int, name: str) -> np.ndarray:
-    """A finite float64 vector of the given length, read-only, or ValueError naming ``name``."""
+    """A finite float64 position vector of the given length within +-REFERENCE_BOUND, read-only,
+    or ValueError naming ``name``."""
     vector = np.array(value, dtype=float)
     if vector.shape != (length,):
         raise ValueError(f"{name} must have shape ({length},), got {vector.shape}")
     if not np.all(np.isfinite(vector)):
         raise ValueError(f"{name} must be finite, got {vector}")
+    _check_bound(float(np.max(np.abs(vector))), name)
     vector.flags.writeable = False
     return vector
+
+
+def _check_bound(magnitude: float, name: str) -> None:
+    if magnitude > REFERENCE_BOUND:
+        raise ValueError(
+            f"{name} must lie within +-{REFERENCE_BOUND:g} m (uav_payload_env.bounds), got {magnitude:.3g}"
+        )
 
 
 def _positive(value: Any, name: str) -> float:
@@ -160,6 +174,7 @@ class WaypointMission:
             raise ValueError(f"waypoints must have shape (n, 3) with n >= 2, got {points.shape}")
         if not np.all(np.isfinite(points)):
             raise ValueError("waypoints must be finite")
+        _check_bound(float(np.max(np.abs(points))), "waypoints")
         times = np.array(segment_times, dtype=float)
         if times.shape != (points.shape[0] - 1,):
             raise ValueError(
@@ -310,6 +325,7 @@ class _PeriodicCurve(abc.ABC):
         self.altitude = float(altitude)
         if not math.isfinite(self.altitude):
             raise ValueError(f"altitude must be finite, got {altitude!r}")
+        _check_bound(abs(self.altitude), "altitude")
 
     @abc.abstractmethod
     def _curve(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -364,7 +380,9 @@ class Circle(_PeriodicCurve):
     ) -> None:
         super().__init__(period, duration, ramp_time, altitude)
         self.radius = _positive(radius, "radius")
+        _check_bound(self.radius, "radius")
         self._center = _vector((-self.radius, 0.0) if center is None else center, 2, "center")
+        _check_bound(float(np.max(np.abs(self._center))) + self.radius, "the circle's reach |center| + radius")
 
     @property
     def center(self) -> np.ndarray:
@@ -426,7 +444,9 @@ class FigureEight(_PeriodicCurve):
     ) -> None:
         super().__init__(period, duration, ramp_time, altitude)
         self.amplitude = _positive(amplitude, "amplitude")
+        _check_bound(self.amplitude, "amplitude")
         self._center = _vector(center, 2, "center")
+        _check_bound(float(np.max(np.abs(self._center))) + self.amplitude, "the curve's reach |center| + amplitude")
 
     @property
     def center(self) -> np.ndarray:

@@ -25,6 +25,8 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from ..bounds import MAX_WIND_SPEED
+
 __all__ = [
     "KNOT",
     "MIN_SCALE_LENGTH",
@@ -135,8 +137,8 @@ def _vector3(name: str, value: Any) -> np.ndarray:
     return vector
 
 
-def _interval(name: str, value: Any, minimum: float | None = None) -> tuple[float, float]:
-    """A closed interval (low, high); a single number means the fixed value (x, x)."""
+def _interval(name: str, value: Any, minimum: float | None = None, maximum: float | None = None) -> tuple[float, float]:
+    """A closed interval (low, high) within [minimum, maximum]; a single number means (x, x)."""
     if isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, str):
         if len(value) != 2:
             raise ValueError(f"{name} must be a number or a (low, high) pair, got {value!r}")
@@ -148,7 +150,20 @@ def _interval(name: str, value: Any, minimum: float | None = None) -> tuple[floa
         raise ValueError(f"{name} must satisfy low <= high, got {value!r}")
     if minimum is not None and low < minimum:
         raise ValueError(f"{name} must lie in [{minimum}, inf), got {value!r}")
+    if maximum is not None and max(abs(low), abs(high)) > maximum:
+        raise ValueError(f"{name} must lie within +-{maximum:g} (uav_payload_env.bounds), got {value!r}")
     return low, high
+
+
+def _wind_vector(name: str, value: Any) -> np.ndarray:
+    """A finite 3-vector [m/s] of speed at most MAX_WIND_SPEED, or ValueError naming ``name``."""
+    vector = _vector3(name, value)
+    speed = math.hypot(*vector)  # no overflow in the squares
+    if speed > MAX_WIND_SPEED:
+        raise ValueError(
+            f"{name} must have a speed <= {MAX_WIND_SPEED:g} m/s (uav_payload_env.bounds), got {speed:.3g} m/s"
+        )
+    return vector
 
 
 def _check_dt(dt: Any) -> float:
@@ -182,13 +197,14 @@ class ConstantWind:
     """Uniform, steady wind, the paper's Section 4 scenario by default.
 
     Args:
-        velocity: inertial wind velocity (i, j, k), k down, shape (3,) [m/s].
+        velocity: inertial wind velocity (i, j, k), k down, shape (3,), speed <= 150 m/s
+            (``bounds.MAX_WIND_SPEED``) [m/s].
     """
 
     time_invariant = True  # sample() returns the same field all episode: callers may cache it
 
     def __init__(self, velocity: Sequence[float] = (2.0, 1.0, 0.0)) -> None:
-        self.velocity = _vector3("velocity", velocity)
+        self.velocity = _wind_vector("velocity", velocity)
 
     def reset(self, rng: np.random.Generator, dt: float) -> None:
         """Nothing is random; only ``dt`` is validated. See :meth:`WindModel.reset`."""
@@ -211,9 +227,9 @@ class RandomConstantWind:
     ``(low, high)`` pair or a single number for a fixed value.
 
     Args:
-        speed_range: horizontal speed range [m/s], low >= 0.
+        speed_range: horizontal speed range [m/s], 0 <= low <= high <= 150 (``bounds.MAX_WIND_SPEED``).
         direction_range_deg: heading range [deg].
-        vertical_range: vertical (k) component range [m/s].
+        vertical_range: vertical (k) component range [m/s], within +-150.
 
     Attributes:
         velocity: this episode's wind, shape (3,) [m/s]; set by ``reset``.
@@ -227,9 +243,9 @@ class RandomConstantWind:
         direction_range_deg: Sequence[float] | float = (0.0, 360.0),
         vertical_range: Sequence[float] | float = (0.0, 0.0),
     ) -> None:
-        self.speed_range = _interval("speed_range", speed_range, minimum=0.0)
+        self.speed_range = _interval("speed_range", speed_range, minimum=0.0, maximum=MAX_WIND_SPEED)
         self.direction_range_deg = _interval("direction_range_deg", direction_range_deg)
-        self.vertical_range = _interval("vertical_range", vertical_range)
+        self.vertical_range = _interval("vertical_range", vertical_range, maximum=MAX_WIND_SPEED)
         self.velocity: np.ndarray | None = None
 
     def reset(self, rng: np.random.Generator, dt: float) -> None:
@@ -283,7 +299,7 @@ class DiscreteGust:
     number for a fixed value.
 
     Args:
-        amplitude_range: peak speed range V_m [m/s], low >= 0.
+        amplitude_range: peak speed range V_m [m/s], 0 <= low <= high <= 150 (``bounds.MAX_WIND_SPEED``).
         onset_range: onset time range t0 [s], low >= 0.
         duration_range: duration range T [s], low > 0.
         direction_range_deg: heading range [deg].
@@ -302,7 +318,7 @@ class DiscreteGust:
         direction_range_deg: Sequence[float] | float = (0.0, 360.0),
         n_gusts: int = 1,
     ) -> None:
-        self.amplitude_range = _interval("amplitude_range", amplitude_range, minimum=0.0)
+        self.amplitude_range = _interval("amplitude_range", amplitude_range, minimum=0.0, maximum=MAX_WIND_SPEED)
         self.onset_range = _interval("onset_range", onset_range, minimum=0.0)
         self.duration_range = _interval("duration_range", duration_range, minimum=0.0)
         if self.duration_range[0] <= 0.0:
@@ -540,13 +556,13 @@ class DrydenTurbulence:
     ``mean_wind + axes @ C @ state`` at every point.
 
     Args:
-        sigmas: (sigma_u, sigma_v, sigma_w) intensities, each >= 0 [m/s].
+        sigmas: (sigma_u, sigma_v, sigma_w) intensities, each in [0, 150] [m/s] (``bounds.MAX_WIND_SPEED``).
         scale_lengths: (L_u, L_v, L_w), each >= MIN_SCALE_LENGTH = 0.01 [m].
         altitude_m: height above ground for the low-altitude model [m].
         wind_speed_20ft: W_20, mean wind speed at 20 ft for the low-altitude model [m/s].
         airspeed: reference airspeed V before the floor, >= 0 [m/s]; default |mean_wind|.
         min_airspeed: floor on V, > 0 [m/s].
-        mean_wind: mean inertial wind added to the turbulence, shape (3,) [m/s].
+        mean_wind: mean inertial wind added to the turbulence, shape (3,), speed <= 150 m/s [m/s].
 
     Attributes:
         sigmas, scale_lengths: resolved (u, v, w) intensities [m/s] and lengths [m], shape (3,).
@@ -600,6 +616,10 @@ class DrydenTurbulence:
                     f"altitude_m={altitude_m!r}, wind_speed_20ft={wind_speed_20ft!r}"
                 )
             self.sigmas, self.scale_lengths = low_altitude_turbulence(altitude_m, wind_speed_20ft)
+        if np.any(self.sigmas > MAX_WIND_SPEED):
+            raise ValueError(
+                f"sigmas must be <= {MAX_WIND_SPEED:g} m/s (uav_payload_env.bounds), got {self.sigmas.tolist()}"
+            )
         self._spec: dict[str, Any] = (
             {"sigmas": self.sigmas.tolist(), "scale_lengths": self.scale_lengths.tolist()}
             if explicit
@@ -607,7 +627,7 @@ class DrydenTurbulence:
         )
         self.airspeed = None if airspeed is None else _nonnegative("airspeed", airspeed)
         self.min_airspeed = _positive("min_airspeed", min_airspeed)
-        self.mean_wind = _vector3("mean_wind", mean_wind)
+        self.mean_wind = _wind_vector("mean_wind", mean_wind)
 
         convection_speed = float(np.linalg.norm(self.mean_wind)) if self.airspeed is None else self.airspeed
         self.reference_airspeed = max(convection_speed, self.min_airspeed)
