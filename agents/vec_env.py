@@ -1,6 +1,7 @@
 """stable-baselines3 `VecEnv` over the native vector environment, optionally with a residual.
 
     venv = make_sb3_vec_env("UAVPayloadRandomized-v0", n_envs=16, base="dobc", seed=0)
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", n_envs=16, base="dobc-tuned", seed=0)
     model = PPO("MlpPolicy", VecNormalize(venv), ...)
 
 All N environments step in one compiled call (`uav_payload_env.vector_env`), and with `base` the
@@ -35,7 +36,10 @@ class SB3VectorEnv(VecEnv):
 
     Args:
         venv: the vector env; it is switched to SAME_STEP autoreset.
-        base: None (the agent commands the UAV directly), "dobc", "reference" or a BaselinePolicy.
+        base: None (the agent commands the UAV directly), a base name of `baselines.policy.BASES`
+            ("reference", "dobc", "reference-tuned", "dobc-tuned", "dobc-oracle") or a
+            BaselinePolicy. The oracle is given the vector env's `disturbances` (N, 6) [N], the
+            wind drag (d_v, d_p) at the current states and winds, at every step.
         residual_scale, include_d_hat, include_base_action: as `agents.residual.ResidualWrapper`.
     """
 
@@ -77,7 +81,10 @@ class SB3VectorEnv(VecEnv):
     def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if self.base is None:
             return obs
-        self._u_base = self.base.command(obs, episode_start=episode_start)
+        # The oracle's disturbance: UAVPayloadVectorEnv.disturbances, which also holds the new
+        # episode's initial value in rows that were just reset (info["disturbance"] does not).
+        disturbance = self.venv.disturbances if self.base.needs_disturbance else None
+        self._u_base = self.base.command(obs, episode_start=episode_start, disturbance=disturbance)
         return augment_observation(
             obs,
             self.base.d_hat,

@@ -35,6 +35,7 @@ __all__ = [
     "N_LIMIT_ENTRIES",
     "BatchedDOBCController",
     "BatchedObserver",
+    "BatchedOracleController",
     "BatchedReferenceController",
     "control_law_batch",
     "gains_as_array",
@@ -544,6 +545,7 @@ class BatchedReferenceController:
     """
 
     uses_observer = False
+    needs_disturbance = False
 
     def __init__(
         self,
@@ -688,3 +690,32 @@ class BatchedDOBCController(BatchedReferenceController):
     def d_hat(self) -> np.ndarray:
         """The observers' current estimates (d_v, d_p) [N], shape (N, 6)."""
         return self.observer.d_hat
+
+
+class BatchedOracleController(BatchedReferenceController):
+    """The DOBC control law fed the true disturbance instead of an estimate: a bound, not realizable.
+
+    Call it as ``U = controller(t, X, R, disturbance=D)`` with D (N, 6) the disturbance
+    (d_v, d_p) [N] of Eq. 13 that acts on the plant at the sampled states X, in the
+    generalized-force sense of Eqs. 12-13 (it enters as E(q) d, the quantity the observer of
+    Eqs. 17-18 estimates). In this environment that is the wind drag of Eq. 31 at the sample
+    (`uav_payload_env.wind.drag.disturbance_forces` of the sampled state and the wind at the
+    sample time), held over the control period while the plant recomputes it at every RK5 stage.
+    The controller knows the disturbance, not the randomized parameters: its model is still the
+    nominal one. With D = 0 it is the Reference control law with the same gains.
+
+    Args: as `BatchedReferenceController`.
+    """
+
+    uses_observer = False
+    needs_disturbance = True
+
+    def __call__(self, t, X, R, applied_input=None, disturbance=None) -> np.ndarray:
+        """Compute U at the times t for the true disturbances `disturbance` (N, 6) [N]."""
+        if disturbance is None:
+            raise ValueError("the oracle controller needs the true disturbance (N, 6): pass disturbance=")
+        self._disturbance = _float_array("disturbance", disturbance, (self.n_envs, N_DIST))
+        return super().__call__(t, X, R, applied_input)
+
+    def _estimate(self, t, X, applied_input) -> np.ndarray:
+        return self._disturbance

@@ -1,0 +1,760 @@
+"""Tune the baselines' gains with Optuna on the training task.
+
+    python -m baselines.tune --base dobc --out runs/tune/dobc           # about 13 min, 1 process
+    python -m baselines.tune --base dobc --out runs/tune/dobc --n-workers 2
+    python -m baselines.tune --base dobc --storage postgresql://user:pw@host/db --study-name dobc
+
+What is searched: the gains of `ControllerGains` per channel group as a natural frequency
+omega_n, a damping ratio zeta and one tanh bound (kp = K1 K2 = omega_n^2, kd = K3 K4 = 2 zeta
+omega_n, K1 = K3 = the bound of each term of Eqs. 25/28): the passive x/y loop (shared by x and
+y), z, roll/pitch (shared), yaw, plus the tilt limit of Eqs. 29-30; for DOBC also the observer
+gain: Eq. 32's L or `design_gain` with one decay rate for the horizontal and one for the vertical
+disturbance components (pole placement of -L B_d, Eq. 19). Trial 0 is the hand-chosen default
+(`ControllerGains()` and Eq. 32's L), so the study never ends below it.
+
+What is maximized: the environment's own return (tracking + swing + effort + termination, the
+reward a learned policy optimizes), mean over a fixed set of episodes of `UAVPayloadRandomized-v0`
+with seeds TRAIN_SEED_BASE + i (3,000,000 + i: disjoint from train.py's training seeds < 100,000,
+its evaluation seeds 1,000,000 + i and the benchmark's 2,000,000 + i). All episodes of a trial run
+in one native vector env with the batched controller (one compiled call per control step). IAE,
+ISE, ITAE, RMSE, swing, effort and failures are stored as trial user attributes.
+
+Failures are a constraint, not part of the value: the termination penalty (100) is smaller than
+the tracking cost of the rest of a mission (about 20 per second of flight at 0.2 m of error), so
+an episode that ends early can score a higher return than one that flies to the end. With the TPE
+sampler the failure rate is Optuna's constraint (trials with failures rank below every trial
+without), and the chosen gains are the best trial without failures (or, if none, the fewest
+failures). CMA-ES takes no constraints: there the failures only enter the final choice.
+
+Pruning: each trial reports the mean return so far of its whole episode set at 25%, 50% and 75%
+of the mission (partial episodes, all in the same batch, which costs nothing: reporting after
+chunks of episodes instead would split the batch and make a trial about 2.5x slower); the median
+pruner stops trials below the median of the earlier ones at the same point.
+
+Storage: by default a journal file DIR/study.journal (no server); the same command again resumes
+the study and adds --n-trials trials. `--storage URL` (an Optuna RDB URL, e.g. PostgreSQL) lets
+any number of processes on any number of machines work on one study; `--n-workers K` starts K
+local processes, which share this command's --n-trials.
+
+Outputs in DIR: <base>.json (the gains file, `baselines.gains`), <base>_study.png (objective
+over trials; IAE against control effort with the chosen trial marked), trials.csv, and
+workers/<host>-<pid>.json (which trials each worker ran and the best trial it found). The shipped
+files are copies: baselines/tuned/<base>.json and <base>_study.png (docs/tuning.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import inspect
+import json
+import math
+import multiprocessing
+import os
+import platform
+import re
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import ControllerGains
+from .gains import ObserverDesign, TunedGains
+from .policy import BaselinePolicy
+
+__all__ = [
+    "SEARCH_SPACE",
+    "TRAIN_ENV_ID",
+    "TRAIN_SEED_BASE",
+    "VALIDATION_SEED_BASE",
+    "EpisodeSet",
+    "choose_best",
+    "default_params",
+    "main",
+    "open_storage",
+    "params_to_gains",
+    "params_to_observer",
+]
+
+TRAIN_ENV_ID = "UAVPayloadRandomized-v0"
+TRAIN_SEED_BASE = 3_000_000
+VALIDATION_SEED_BASE = 3_500_000
+N_REPORTS = 4  # the mean return is reported at 1/4, 2/4, 3/4 of the mission; the value is the 4th
+
+# name -> (low, high, log scale). Channel groups: xy (passive, Eq. 28), z, att (phi and theta),
+# yaw (psi) (active, Eq. 25); omega [rad/s], zeta [-], bound [m/s^2 or rad/s^2], tilt [deg].
+SEARCH_SPACE: dict[str, tuple[float, float, bool]] = {
+    "xy_omega": (0.5, 6.0, True),
+    "xy_zeta": (0.4, 2.0, False),
+    "xy_bound": (1.0, 8.0, True),
+    "z_omega": (1.0, 10.0, True),
+    "z_zeta": (0.4, 2.0, False),
+    "z_bound": (2.0, 15.0, True),
+    "att_omega": (4.0, 40.0, True),
+    "att_zeta": (0.4, 2.0, False),
+    "att_bound": (10.0, 200.0, True),
+    "yaw_omega": (1.0, 20.0, True),
+    "yaw_zeta": (0.4, 2.0, False),
+    "yaw_bound": (5.0, 100.0, True),
+    "max_tilt_deg": (15.0, 50.0, False),
+}
+# DOBC only: the observer's design and its decay rates [rad/s] (used with design "bandwidth").
+OBSERVER_SPACE: dict[str, tuple[float, float, bool]] = {
+    "observer_bw_horizontal": (1.0, 50.0, True),
+    "observer_bw_vertical": (1.0, 50.0, True),
+}
+OBSERVER_DESIGNS = ("paper", "bandwidth")
+METRIC_KEYS = ("iae", "ise", "itae", "rmse", "max_error", "max_swing_deg", "control_effort")
+
+
+# ---------------------------------------------------------------------------------------------
+# Search space <-> gains.
+
+
+def default_params(base: str) -> dict:
+    """The search parameters of the hand-chosen defaults (ControllerGains(), Eq. 32's L)."""
+    params = {
+        "xy_omega": 1.0, "xy_zeta": 1.0, "xy_bound": 3.0,
+        "z_omega": 2.5, "z_zeta": 1.0, "z_bound": 6.0,
+        "att_omega": 12.0, "att_zeta": 0.9, "att_bound": 60.0,
+        "yaw_omega": 6.0, "yaw_zeta": 1.0, "yaw_bound": 30.0,
+        "max_tilt_deg": 35.0,
+    }  # fmt: skip
+    if base == "dobc":
+        # The bandwidths are unused with the paper's L; any value in range keeps the space fixed.
+        params.update(observer_design="paper", observer_bw_horizontal=8.0, observer_bw_vertical=8.0)
+    return params
+
+
+def params_to_gains(params: dict) -> ControllerGains:
+    """ControllerGains of search parameters: K1 = K3 = bound, K2 = omega^2 / K1, K4 = 2 zeta omega / K3."""
+
+    def channel(prefix: str) -> tuple[float, float, float, float]:
+        omega, zeta, bound = params[f"{prefix}_omega"], params[f"{prefix}_zeta"], params[f"{prefix}_bound"]
+        return bound, omega**2 / bound, bound, 2 * zeta * omega / bound
+
+    z, att, yaw, xy = channel("z"), channel("att"), channel("yaw"), channel("xy")
+    active = [z, att, att, yaw]  # (z, phi, theta, psi)
+    return ControllerGains(
+        kp1_active=tuple(c[0] for c in active),
+        kp2_active=tuple(c[1] for c in active),
+        kd1_active=tuple(c[2] for c in active),
+        kd2_active=tuple(c[3] for c in active),
+        kp3_passive=(xy[0], xy[0]),
+        kp4_passive=(xy[1], xy[1]),
+        kd3_passive=(xy[2], xy[2]),
+        kd4_passive=(xy[3], xy[3]),
+        max_tilt=math.radians(params["max_tilt_deg"]),
+    )
+
+
+def params_to_observer(base: str, params: dict) -> ObserverDesign | None:
+    """The observer design of search parameters (None for the Reference controller)."""
+    if base != "dobc":
+        return None
+    if params["observer_design"] == "paper":
+        return ObserverDesign("paper")
+    h, v = params["observer_bw_horizontal"], params["observer_bw_vertical"]
+    return ObserverDesign("bandwidth", (h, h, v, h, h, v))  # (d_v, d_p), each (x, y, z)
+
+
+def suggest_params(trial, base: str) -> dict:
+    """Draw a trial's parameters from SEARCH_SPACE (and OBSERVER_SPACE for DOBC)."""
+    params = {name: trial.suggest_float(name, lo, hi, log=log) for name, (lo, hi, log) in SEARCH_SPACE.items()}
+    if base == "dobc":
+        params["observer_design"] = trial.suggest_categorical("observer_design", OBSERVER_DESIGNS)
+        for name, (lo, hi, log) in OBSERVER_SPACE.items():
+            params[name] = trial.suggest_float(name, lo, hi, log=log)
+    return params
+
+
+def make_policy(base: str, params: dict, env) -> BaselinePolicy:
+    """The batched controller of `base` with the gains and observer of `params`."""
+    gains = params_to_gains(params)
+    observer = params_to_observer(base, params)
+    tuned = TunedGains(base=base, gains=gains, observer=observer)
+    return BaselinePolicy(base, env, gains=tuned)
+
+
+# ---------------------------------------------------------------------------------------------
+# Episode sets.
+
+
+class EpisodeSet:
+    """A fixed set of episodes (seeds seed_base + i) run in one native vector env.
+
+    Args:
+        n_episodes: number of episodes (= environments of the vector env).
+        seed_base: episode i is reset with seed seed_base + i.
+        env_id: a registered id.
+        max_episode_steps: override the registered time limit (None: the mission's).
+    """
+
+    def __init__(
+        self,
+        n_episodes: int,
+        seed_base: int = TRAIN_SEED_BASE,
+        env_id: str = TRAIN_ENV_ID,
+        max_episode_steps: int | None = None,
+        env_kwargs: dict | None = None,
+    ) -> None:
+        import gymnasium as gym
+
+        import uav_payload_env  # noqa: F401  (registers the ids)
+
+        kwargs = dict(env_kwargs or {})
+        if max_episode_steps is not None:
+            kwargs["max_episode_steps"] = int(max_episode_steps)
+        vec = gym.make_vec(env_id, num_envs=int(n_episodes), vectorization_mode="vector_entry_point", **kwargs)
+        self.env = vec.unwrapped if hasattr(vec, "unwrapped") else vec
+        self.n_episodes = int(n_episodes)
+        self.seed_base = int(seed_base)
+        self.env_id = env_id
+        self.steps = int(self.env.max_episode_steps)
+
+    def run(self, policy: BaselinePolicy, report=None, n_reports: int = N_REPORTS) -> dict:
+        """Fly every episode once with the policy alone (zero residual).
+
+        Args:
+            policy: the controller.
+            report: optional function (mean return so far, report index) called at the fractions
+                1/n_reports .. (n_reports - 1)/n_reports of the episode length; it may raise
+                (optuna.TrialPruned) to stop the run.
+
+        Returns:
+            Means over the episodes of "return" and METRIC_KEYS, "failures" (count),
+            "failure_rate", "episodes", and "episode_returns" (list).
+        """
+        from agents.vec_env import SB3VectorEnv
+
+        n = self.n_episodes
+        venv = SB3VectorEnv(self.env, base=policy)
+        venv.seed(self.seed_base)
+        venv.reset()
+        zeros = np.zeros((n, 4), dtype=np.float32)
+        running = np.zeros(n)
+        finished = np.zeros(n, dtype=bool)
+        records: list[dict | None] = [None] * n
+        marks = {round(self.steps * (j + 1) / n_reports): j for j in range(n_reports - 1)}
+        for step in range(1, 10 * self.steps + 1):
+            _, rewards, dones, infos = venv.step(zeros)
+            running[~finished] += rewards[~finished]
+            for i in np.flatnonzero(dones & ~finished):
+                info = infos[i]
+                records[i] = {key: float(info[key]) for key in (*METRIC_KEYS, "failed")}
+                records[i]["return"] = float(info["episode"]["r"])
+                running[i] = records[i]["return"]
+                finished[i] = True
+            if finished.all():
+                break
+            if report is not None and step in marks:
+                report(float(np.mean(running)), marks[step], partial=self._summary(records))
+        else:
+            raise RuntimeError(f"episodes did not end within {10 * self.steps} steps")
+        return self._summary(records)
+
+    def _summary(self, records: list) -> dict:
+        done = [r for r in records if r is not None]
+        out: dict = {"episodes": len(done)}
+        for key in ("return", *METRIC_KEYS):
+            out[key] = float(np.mean([r[key] for r in done])) if done else float("nan")
+        failures = int(sum(r["failed"] > 0 for r in done))
+        out["failures"] = failures
+        out["failure_rate"] = failures / self.n_episodes
+        out["episode_returns"] = [r["return"] for r in done]
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Study.
+
+
+@dataclass
+class Config:
+    """Everything a worker needs (picklable, for spawned processes)."""
+
+    base: str
+    storage: str
+    study_name: str
+    sampler: str
+    seed: int
+    episodes: int
+    max_episode_steps: int | None
+    out: str
+    progress: bool
+
+
+def open_storage(url: str):
+    """The Optuna storage of a URL: "journal:<file>" (JournalFileBackend) or an RDB URL."""
+    import optuna
+
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:") :]))
+    if url.startswith("postgresql://"):
+        # SQLAlchemy >= 2.1 reads a plain postgresql:// as psycopg 3; the tune extra installs psycopg2.
+        try:
+            import psycopg  # noqa: F401
+        except ImportError:
+            url = "postgresql+psycopg2://" + url[len("postgresql://") :]
+    # A worker that dies: after the grace period its trial is failed and retried once.
+    retry = optuna.storages.RetryFailedTrialCallback(max_retry=1)
+    names = inspect.signature(optuna.storages.RDBStorage).parameters
+    key = "heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names else "failed_trial_callback"
+    return optuna.storages.RDBStorage(
+        url, engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=30, grace_period=120, **{key: retry}
+    )
+
+
+def _constraints(trial) -> list[float]:
+    # <= 0 is feasible (Optuna's convention): no failed episode.
+    return [float(trial.user_attrs.get("failure_rate", 1.0))]
+
+
+def _sampler(name: str, seed: int):
+    import optuna
+
+    if name == "tpe":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            # Optuna >= 5 reads the constraint that _store sets on the trial; older versions need
+            # the constraints function.
+            old = {} if hasattr(optuna.trial.Trial, "set_constraint") else {"constraints_func": _constraints}
+            return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=10, **old)
+    if name == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    raise ValueError(f"unknown sampler {name!r}")
+
+
+def _pruner():
+    import optuna
+
+    return optuna.pruners.MedianPruner(n_startup_trials=8, n_warmup_steps=0)
+
+
+def _study_config(config: Config) -> dict:
+    return {
+        "base": config.base,
+        "env_id": TRAIN_ENV_ID,
+        "seed_base": TRAIN_SEED_BASE,
+        "episodes": config.episodes,
+        "max_episode_steps": config.max_episode_steps,
+        "search_space": {**SEARCH_SPACE, **(OBSERVER_SPACE if config.base == "dobc" else {})},
+    }
+
+
+def open_study(config: Config, seed: int | None = None):
+    """Create or load the study; refuse one made for another base, episode set or space."""
+    import optuna
+
+    study = optuna.create_study(
+        storage=open_storage(config.storage),
+        study_name=config.study_name,
+        sampler=_sampler(config.sampler, config.seed if seed is None else seed),
+        pruner=_pruner(),
+        direction="maximize",
+        load_if_exists=True,
+    )
+    wanted = json.loads(json.dumps(_study_config(config)))
+    found = study.user_attrs.get("config")
+    if found is None:
+        study.set_user_attr("config", wanted)
+    elif found != wanted:
+        changed = sorted(k for k in wanted if found.get(k) != wanted[k])
+        raise SystemExit(
+            f"study {config.study_name!r} in {config.storage} was made with other settings ({', '.join(changed)}); "
+            "use another --study-name or --out"
+        )
+    return study
+
+
+def _objective(config: Config, episodes: EpisodeSet, worker: str):
+    import optuna
+
+    def objective(trial) -> float:
+        params = suggest_params(trial, config.base)
+        policy = make_policy(config.base, params, episodes.env)
+        trial.set_user_attr("worker", worker)
+        started = time.perf_counter()
+
+        def report(value: float, index: int, partial: dict) -> None:
+            trial.report(value, index)
+            if trial.should_prune():
+                _store(trial, partial, started)
+                raise optuna.TrialPruned()
+
+        result = episodes.run(policy, report=report)
+        _store(trial, result, started)
+        return result["return"]
+
+    return objective
+
+
+def _store(trial, result: dict, started: float) -> None:
+    for key in ("return", *METRIC_KEYS, "failures", "failure_rate", "episodes"):
+        if math.isfinite(result[key]):  # a pruned trial may have no finished episode yet
+            trial.set_user_attr(key, result[key])
+    trial.set_user_attr("eval_s", round(time.perf_counter() - started, 3))
+    if hasattr(trial, "set_constraint"):
+        trial.set_constraint("failure_rate", result["failure_rate"])
+
+
+def choose_best(study):
+    """The trial whose gains are shipped: best value among complete trials without failures, or
+    (if every trial had failures) the fewest failures, then the best value; ties: lowest number."""
+    import optuna
+
+    complete = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+    if not complete:
+        return None
+    return min(complete, key=lambda t: (t.user_attrs.get("failure_rate", 1.0), -t.value, t.number))
+
+
+def _worker_seed(seed: int, index: int, n_existing: int) -> int:
+    # Distinct streams for each worker and each resumed run, so no two draw the same points.
+    return int(np.random.SeedSequence([seed, index, n_existing]).generate_state(1)[0])
+
+
+def run_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> dict:
+    """One worker process: run up to n_trials trials on the shared study until the deadline."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", message="Constraints have been set, but CmaEsSampler")
+    worker = f"{socket.gethostname()}-{os.getpid()}"
+    episodes = EpisodeSet(config.episodes, TRAIN_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
+    study = open_study(config, seed=_worker_seed(config.seed, index, n_existing))
+    mine: list[int] = []
+    timeout = None if deadline is None else max(0.0, deadline - time.time())
+    if n_trials > 0 and (timeout is None or timeout > 0):
+        study.optimize(
+            _objective(config, episodes, worker),
+            n_trials=n_trials,
+            timeout=timeout,
+            catch=(ValueError, FloatingPointError),
+            callbacks=[lambda s, t: mine.append(t.number)],
+            show_progress_bar=config.progress and index == 0,
+        )
+    best = choose_best(study)
+    summary = {"worker": worker, "index": index, "trials": mine, "best_trial": None if best is None else best.number}
+    folder = Path(config.out) / "workers"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{worker}.json").write_text(json.dumps(summary) + "\n")
+    return summary
+
+
+def _spawned_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
+    import numba
+
+    numba.set_num_threads(1)  # one process per core: no thread oversubscription
+    run_worker(config, index, n_trials, deadline, n_existing)
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs.
+
+
+def _versions() -> dict:
+    import gymnasium
+    import numba
+    import optuna
+
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=10
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "optuna": optuna.__version__,
+        "gymnasium": gymnasium.__version__,
+        "git_commit": commit or None,
+        "host": f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs",
+    }
+
+
+def _metrics(attrs: dict) -> dict:
+    return {k: attrs[k] for k in ("return", *METRIC_KEYS, "failures", "failure_rate", "episodes") if k in attrs}
+
+
+def _hide_password(url: str) -> str:
+    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
+
+
+def _counts(study) -> dict:
+    counts: dict[str, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        counts[t.state.name.lower()] = counts.get(t.state.name.lower(), 0) + 1
+    return counts
+
+
+def _trial_seconds(study) -> float:
+    total = 0.0
+    for t in study.get_trials(deepcopy=False):
+        if t.datetime_start is not None and t.datetime_complete is not None:
+            total += (t.datetime_complete - t.datetime_start).total_seconds()
+    return round(total, 1)
+
+
+def write_outputs(
+    config: Config, study, args: list[str], budget: dict, wall_s: float, validation_episodes: int
+) -> Path | None:
+    """Gains file, plot and trials.csv of the study in config.out; returns the gains file."""
+    best = choose_best(study)
+    out = Path(config.out)
+    _write_csv(study, out / "trials.csv")
+    if best is None:
+        print("no complete trial yet: no gains file written", file=sys.stderr)
+        return None
+    default = study.trials[0] if study.trials and study.trials[0].params == default_params(config.base) else None
+    validation = {}
+    if validation_episodes > 0:
+        episodes = EpisodeSet(validation_episodes, VALIDATION_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
+        validation = {
+            "seeds": f"{VALIDATION_SEED_BASE} + i, i < {validation_episodes}",
+            "default": _metrics(episodes.run(make_policy(config.base, default_params(config.base), episodes.env))),
+            "tuned": _metrics(episodes.run(make_policy(config.base, best.params, episodes.env))),
+        }
+    record = {
+        "study": {
+            "command": "python -m baselines.tune " + " ".join(args),
+            "study_name": config.study_name,
+            "storage": _hide_password(config.storage),
+            "sampler": config.sampler,
+            "seed": config.seed,
+            "pruner": f"median (n_startup_trials=8) on the mean return at 1/{N_REPORTS} .. 3/{N_REPORTS} of the mission",
+            "objective": "maximize the mean episode return (tracking + swing + effort + termination)",
+            "constraint": "no failed episode (TPE constraint; the chosen trial is the best without failures)",
+            "env_id": TRAIN_ENV_ID,
+            "training_seeds": f"{TRAIN_SEED_BASE} + i, i < {config.episodes}",
+            "episodes": config.episodes,
+            "max_episode_steps": config.max_episode_steps,
+            "trials": _counts(study),
+            "budget": budget,
+            "wall_time_s": round(wall_s, 1),
+            "trial_time_s": _trial_seconds(study),
+            "search_space": _study_config(config)["search_space"],
+        },
+        "best": {
+            "trial": best.number,
+            "value": best.value,
+            "params": best.params,
+            "metrics": _metrics(best.user_attrs),
+        },
+        "default": None
+        if default is None
+        else {"trial": default.number, "value": default.value, "metrics": _metrics(default.user_attrs)},
+        "validation": validation,
+        "versions": _versions(),
+    }
+    tuned = TunedGains(
+        base=config.base,
+        gains=params_to_gains(best.params),
+        observer=params_to_observer(config.base, best.params),
+        record=record,
+    )
+    path = tuned.write(out / f"{config.base}.json")
+    try:
+        plot_study(study, best, out / f"{config.base}_study.png", config.base)
+    except ImportError:
+        print("matplotlib is not installed: no plot", file=sys.stderr)
+    return path
+
+
+def _write_csv(study, path: Path) -> None:
+    trials = study.get_trials(deepcopy=False)
+    names = sorted({k for t in trials for k in t.params})
+    attrs = sorted({k for t in trials for k in t.user_attrs})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["number", "state", "value", *names, *attrs])
+        for t in trials:
+            w.writerow(
+                [
+                    t.number,
+                    t.state.name,
+                    t.value,
+                    *(t.params.get(k) for k in names),
+                    *(t.user_attrs.get(k) for k in attrs),
+                ]
+            )
+
+
+def plot_study(study, best, path: Path, base: str) -> None:
+    """Two panels: -return over trials (log), and IAE against control effort of the complete trials."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+
+    done = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+    ok = [t for t in done if t.user_attrs.get("failures", 1) == 0]
+    bad = [t for t in done if t.user_attrs.get("failures", 1) > 0]
+    pruned = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.PRUNED]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    ax1.semilogy([t.number for t in ok], [-t.value for t in ok], "o", ms=3, color="tab:blue", label="no failure")
+    ax1.semilogy([t.number for t in bad], [-t.value for t in bad], "x", ms=4, color="tab:red", label="with failures")
+    running, best_so_far = [], math.inf
+    for t in sorted(ok, key=lambda t: t.number):
+        best_so_far = min(best_so_far, -t.value)
+        running.append((t.number, best_so_far))
+    if running:
+        ax1.step(*zip(*running, strict=True), where="post", color="k", lw=1, label="best without failure")
+    ax1.set_xlabel(f"trial ({len(pruned)} pruned, not shown)")
+    ax1.set_ylabel("-(mean episode return)")
+    ax1.set_title(f"{base}: objective over trials")
+    ax1.legend(fontsize=8)
+    for group, style, label in ((ok, "o", "no failure"), (bad, "x", "with failures")):
+        ax2.loglog(
+            [t.user_attrs["control_effort"] for t in group],
+            [t.user_attrs["iae"] for t in group],
+            style,
+            ms=3,
+            label=label,
+        )
+    zero = study.trials[0]
+    if zero.state == optuna.trial.TrialState.COMPLETE:
+        ax2.loglog(
+            zero.user_attrs["control_effort"],
+            zero.user_attrs["iae"],
+            "s",
+            ms=9,
+            mfc="none",
+            color="k",
+            label="default (trial 0)",
+        )
+    ax2.loglog(
+        best.user_attrs["control_effort"],
+        best.user_attrs["iae"],
+        "*",
+        ms=14,
+        color="gold",
+        mec="k",
+        label=f"chosen (trial {best.number})",
+    )
+    ax2.set_xlabel("control effort (mean, sum ||a - a_hover||^2 dt) [s]")
+    ax2.set_ylabel("IAE (mean) [m s]")
+    ax2.set_title("IAE against control effort, complete trials")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line.
+
+_SMOKE = {"--n-trials": 4, "--episodes": 4, "--max-episode-steps": 100, "--validation-episodes": 2}
+
+
+def _smoke_value(parsed, flag: str, value):
+    if parsed.smoke and value is None and flag in _SMOKE:
+        return _SMOKE[flag]
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m baselines.tune",
+        description="Tune the gains of the Reference or DOBC controller with Optuna on the training task.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--base", choices=("dobc", "reference"), default="dobc")
+    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    p.add_argument("--n-trials", type=int, default=None, help="trials this command adds (default 400; smoke 4)")
+    p.add_argument("--timeout", type=float, default=780.0, help="stop starting trials after this many seconds")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (each worker and resumed run derives its own)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per trial (default 32; smoke 4)")
+    p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes (default: the mission)")
+    p.add_argument("--validation-episodes", type=int, default=None, help="held-out episodes (default 64; smoke 2)")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/tune/<base>)")
+    p.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db")
+    p.add_argument("--study-name", default=None, help="default <base>-gains")
+    p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
+    p.add_argument("--smoke", action="store_true", help="a few short trials (tests)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run (or resume) a study and write the gains file, plot and trials of its best trial."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(args_list)
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    n_trials = _smoke_value(args, "--n-trials", args.n_trials)
+    n_trials = 400 if n_trials is None else n_trials
+    episodes = _smoke_value(args, "--episodes", args.episodes) or 32
+    max_steps = _smoke_value(args, "--max-episode-steps", args.max_episode_steps)
+    validation = _smoke_value(args, "--validation-episodes", args.validation_episodes)
+    validation = 64 if validation is None else validation
+    if n_trials < 0 or episodes < 1 or args.n_workers < 1 or validation < 0:
+        raise SystemExit("--n-trials and --validation-episodes must be >= 0, --episodes and --n-workers >= 1")
+    out = args.out or Path("runs") / "tune" / args.base
+    out.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or f"journal:{out / 'study.journal'}"
+    config = Config(
+        base=args.base,
+        storage=storage,
+        study_name=args.study_name or f"{args.base}-gains",
+        sampler=args.sampler,
+        seed=args.seed,
+        episodes=episodes,
+        max_episode_steps=max_steps,
+        out=str(out),
+        progress=not args.no_progress,
+    )
+    started = time.time()
+    deadline = None if args.timeout is None or args.timeout <= 0 else started + args.timeout
+    study = open_study(config)
+    n_existing = len(study.trials)
+    if n_existing == 0:
+        study.enqueue_trial(default_params(args.base), skip_if_exists=True)
+    shares = [n_trials // args.n_workers + (i < n_trials % args.n_workers) for i in range(args.n_workers)]
+    if args.n_workers == 1:
+        run_worker(config, 0, shares[0], deadline, n_existing)
+    else:
+        context = multiprocessing.get_context("spawn")
+        procs = [
+            context.Process(target=_spawned_worker, args=(config, i, shares[i], deadline, n_existing))
+            for i in range(args.n_workers)
+        ]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join()
+        if any(proc.exitcode != 0 for proc in procs):
+            print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
+            return 1
+    study = open_study(config)
+    budget = {"n_trials": n_trials, "timeout_s": args.timeout, "n_workers": args.n_workers}
+    path = write_outputs(config, study, args_list, budget, time.time() - started, validation)
+    best = choose_best(study)
+    counts = _counts(study)
+    print(
+        f"study {config.study_name!r} ({_hide_password(storage)}): trials {counts}, wall {time.time() - started:.1f} s"
+    )
+    if best is not None:
+        m = best.user_attrs
+        print(
+            f"best trial {best.number}: return {best.value:.2f}, IAE {m['iae']:.3f} m s, "
+            f"failures {m['failures']}/{m['episodes']}, max swing {m['max_swing_deg']:.2f} deg -> {path}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
