@@ -247,17 +247,20 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
 
     seeds = [seed_base + i for i in range(args.episodes)]
     code = code_digest()
-    plan, conflicts = [], []
-    for scenario in scenarios:
+    plan, conflicts, valid = [], [], []
+    for scenario in SCENARIOS:
         for spec in specs:
             components = block_components(scenario, spec, seeds, args.max_episode_steps, code)
             key = stable_hash(components)
             stored = read_block(block_path(out, scenario, spec.name))
-            if stored is not None and stored["fingerprint"] != key and not args.overwrite:
-                conflicts.append(
-                    f"{scenario}/{spec.name} ({', '.join(changed_inputs(stored['components'], components))})"
-                )
-            plan.append((scenario, spec, components, key, stored if stored and stored["fingerprint"] == key else None))
+            matching = stored if stored is not None and stored["fingerprint"] == key else None
+            if scenario in scenarios:
+                if stored is not None and matching is None and not args.overwrite:
+                    changed = ", ".join(changed_inputs(stored["components"], components))
+                    conflicts.append(f"{scenario}/{spec.name} ({changed})")
+                plan.append((scenario, spec, components, key, matching))
+            elif matching is not None:
+                valid.append((scenario, spec, key, matching))  # an earlier run's block of this configuration
     if conflicts:
         parser.error(f"{out} holds results computed with other inputs for {len(conflicts)} blocks: "
                      f"{'; '.join(conflicts[:4])}{' ...' if len(conflicts) > 4 else ''}. Pass --overwrite to "
@@ -294,7 +297,11 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
         rows += [{"scenario": scenario, "policy": spec.name, "episode": i, **rec} for i, rec in enumerate(records)]
         if trace is not None:
             traces[scenario][spec.name] = trace
-    current = {(s, spec.name) for s, spec, *_ in plan}
+    for scenario, spec, _key, block in valid:
+        rows += [
+            {"scenario": scenario, "policy": spec.name, "episode": i, **r} for i, r in enumerate(block["episodes"])
+        ]
+    current = {(s, spec.name) for s, spec, *_ in plan} | {(s, spec.name) for s, spec, *_ in valid}
     kept = sorted(str(p.relative_to(out / "blocks")) for p in (out / "blocks").rglob("*.json")
                   if (p.parent.name, p.stem) not in current)  # fmt: skip
     table = summarize(rows)
@@ -310,6 +317,7 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
         "scenarios": {s: SCENARIOS[s].to_dict() for s in scenarios},
         "policies": [{"name": s.name, "base": s.base, "residual": s.residual, "source": s.source} for s in specs],
         "blocks": {f"{s}/{spec.name}": key for s, spec, _, key, _ in plan},
+        "blocks_from_earlier_runs": {f"{s}/{spec.name}": key for s, spec, key, _ in valid},
         "kept_blocks_not_in_this_summary": kept,
         "computed_blocks": computed,
         "wall_time_s": round(time.time() - start, 1),
@@ -321,7 +329,7 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
     atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
     print((out / "summary.md").read_text())
     if kept:
-        print(f"kept {len(kept)} blocks of other scenarios or policies in {out}/blocks (not in this summary)")
+        print(f"kept {len(kept)} blocks of other inputs in {out}/blocks, not in this summary: {', '.join(kept[:6])}")
     print(f"wrote {out} in {record['wall_time_s']} s ({computed} blocks computed, {len(plan) - computed} reused)")
     return 0
 

@@ -1,15 +1,13 @@
-"""PPO set up for residual learning, and the evaluation used by train.py and benchmark.py.
+"""PPO set up for residual learning (the evaluation loop is `agents.evaluation.evaluate_episodes`).
 
-The defaults (`DEFAULT_PPO`) come from the tuning runs recorded in docs/training.md.
+The defaults of `PPOConfig` come from the tuning runs recorded in docs/training.md.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
-
-__all__ = ["DEFAULT_PPO", "PPOConfig", "evaluate_episodes", "make_ppo"]
+__all__ = ["PPOConfig", "make_ppo"]
 
 
 @dataclass
@@ -49,9 +47,6 @@ class PPOConfig:
         return asdict(self)
 
 
-DEFAULT_PPO = PPOConfig()
-
-
 def make_ppo(venv, config: PPOConfig, seed: int, tensorboard_log: str | None = None):
     """A PPO model on `venv` (already wrapped in VecNormalize) with `config`."""
     from stable_baselines3 import PPO
@@ -80,45 +75,3 @@ def make_ppo(venv, config: PPOConfig, seed: int, tensorboard_log: str | None = N
         tensorboard_log=tensorboard_log,
         verbose=0,
     )
-
-
-def evaluate_episodes(venv, act, seeds, max_steps: int | None = None, on_step=None) -> list[dict]:
-    """Run one episode per seed on an `agents.vec_env.SB3VectorEnv` with len(seeds) environments.
-
-    Args:
-        venv: SB3VectorEnv (its residual base, if any, is part of what is evaluated).
-        act: function obs (n, d) -> actions (n, 4) (deterministic policy, or zeros for the base).
-        seeds: one seed per environment (episode i runs with seeds[i]).
-        max_steps: safety bound on the number of steps (default: 10x the time limit).
-        on_step: optional function (venv, dones) called after the reset (dones None) and after
-            every step, for example to record a trajectory.
-
-    Returns:
-        For each seed, the episode's metrics (the keys of `TrackingMetrics`), with `seed`,
-        `return` and `length`.
-    """
-    n = venv.num_envs
-    if len(seeds) != n:
-        raise ValueError(f"need {n} seeds, got {len(seeds)}")
-    venv._seeds = [int(s) for s in seeds]
-    obs = venv.reset()
-    if on_step is not None:
-        on_step(venv, None)
-    finished = np.zeros(n, dtype=bool)
-    results: list[dict | None] = [None] * n
-    limit = max_steps or 10 * (venv.venv.max_episode_steps or 10_000)
-    for _ in range(limit):
-        obs, _, dones, infos = venv.step(act(obs))
-        if on_step is not None:
-            on_step(venv, dones)
-        for i in np.flatnonzero(dones & ~finished):
-            info = infos[i]
-            record = {k: v for k, v in info.items() if isinstance(v, float)}
-            record.update(seed=int(seeds[i]), termination_code=info["termination_code"])
-            record["return"] = info["episode"]["r"]
-            record["length"] = info["episode"]["l"]
-            results[i] = record
-            finished[i] = True
-        if finished.all():
-            return results
-    raise RuntimeError(f"evaluation did not finish within {limit} steps")

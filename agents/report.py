@@ -100,7 +100,7 @@ def plot_metrics(out: Path, table: list[dict], scenario: str) -> None:
     failed = np.array([e["failed_mean"] for e in entries])
     lows = np.array([e["failed_low"] for e in entries])
     highs = np.array([e["failed_high"] for e in entries])
-    axes[3].bar(x, failed, yerr=[failed - lows, highs - failed], capsize=3, color=colors)
+    axes[3].bar(x, failed, yerr=[np.maximum(failed - lows, 0), np.maximum(highs - failed, 0)], capsize=3, color=colors)
     axes[3].set_ylim(0.0, 1.0)
     axes[3].set_title("failure rate (Wilson 95% CI)")
     for ax in axes:

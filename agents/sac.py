@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-__all__ = ["DEFAULT_SAC", "SACConfig", "make_sac"]
+__all__ = ["SACConfig", "make_sac"]
 
 
 @dataclass
@@ -36,9 +36,6 @@ class SACConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-DEFAULT_SAC = SACConfig()
 
 
 def make_sac(venv, config: SACConfig, seed: int, tensorboard_log: str | None = None):

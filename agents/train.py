@@ -87,7 +87,7 @@ def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[st
 
 
 def apply_smoke(args) -> None:
-    args.timesteps = min(args.timesteps or 512, 512)
+    args.timesteps = args.timesteps or 512
     args.eval_freq = min(args.eval_freq, 256)
     args.checkpoint_freq = min(args.checkpoint_freq, 256)
     args.eval_episodes = min(args.eval_episodes, 2)
@@ -217,13 +217,23 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
-    from agents.rundir import RunLock, RunLockedError, clean_temporary_files, recover_units
-    from agents.training import Trainer, TrainingInterrupted, read_checkpoint_state, remove_run, write_json
+    from agents.rundir import RunLock, RunLockedError
 
     try:
         lock = RunLock(out, "run directory")
     except (RunLockedError, OSError) as exc:
         parser.error(str(exc))
+    try:
+        return run(parser, args, argv, explicit, out)
+    finally:
+        lock.release()
+
+
+def run(parser, args, argv, explicit, out: Path) -> int:
+    """The run in the locked directory `out`: fresh, restarted, or resumed from its checkpoint."""
+    from agents.rundir import clean_temporary_files, recover_units
+    from agents.training import Trainer, TrainingInterrupted, read_checkpoint_state, remove_run, write_json
+
     for folder in (out, out / "checkpoints"):
         for line in recover_units(folder) + [f"removed {n}" for n in clean_temporary_files(folder)]:
             print(f"[recover] {line}", flush=True)
@@ -290,7 +300,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        lock.release()
     print(f"wrote {out}/model.zip after {result['timesteps']:,d} steps in {result['wall_time_s']} s", flush=True)
     return 0
 

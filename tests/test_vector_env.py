@@ -119,7 +119,7 @@ def test_sb3_adapter_residual_zero_equals_baseline_and_ppo_trains():
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.ppo import evaluate_episodes
+    from agents.evaluation import evaluate_episodes
     from agents.vec_env import make_sb3_vec_env
     from baselines.policy import BaselinePolicy
 

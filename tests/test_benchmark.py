@@ -1,0 +1,181 @@
+"""benchmark.py end to end on short episodes: tables from the episode file, kept and fingerprinted
+results, refusals, and rankings that never put a crash above a flown mission."""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import benchmark
+from agents.evaluation import ci95, failure_interval, summarize
+from agents.rundir import RunLock
+from uav_payload_env.scenarios import BENCH_SEED_BASE
+
+ROOT = Path(__file__).resolve().parents[1]
+RESIDUAL = ROOT / "agents" / "pretrained" / "residual_dobc"
+BASE_ARGS = ["--episodes", "3", "--max-episode-steps", "40", "--baselines", "Reference,DOBC",
+             "--residual-dobc", str(RESIDUAL), "--residual-reference", ""]  # fmt: skip
+
+
+def _csv(path: Path) -> list[dict]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "out"
+    assert benchmark.main(["--out", str(out), "--scenarios", "paper,gusts", *BASE_ARGS]) == 0
+    return out
+
+
+def test_tables_are_recomputed_from_the_plain_episode_file(bench):
+    episodes = _csv(bench / "episodes.csv")  # plain CSV: csv.DictReader reads it as it is
+    assert len(episodes) == 2 * 3 * 3  # scenarios x policies x episodes
+    summary = _csv(bench / "summary.csv")
+    assert {r["policy"] for r in summary} == {"Reference", "DOBC", "Residual-DOBC"}
+    for row in summary:
+        block = [e for e in episodes if e["scenario"] == row["scenario"] and e["policy"] == row["policy"]]
+        for key in ("iae", "ise", "itae", "failed"):
+            values = np.array([float(e[key]) for e in block])
+            assert float(row[f"{key}_mean"]) == pytest.approx(values.mean(), rel=1e-5)
+            assert float(row[f"{key}_ci95"]) == pytest.approx(ci95(values), rel=1e-5, abs=1e-12)
+        dobc = next(r for r in summary if r["scenario"] == row["scenario"] and r["policy"] == "DOBC")
+        expected = 100 * (float(row["iae_mean"]) - float(dobc["iae_mean"])) / float(dobc["iae_mean"])
+        # Means are written with 6 significant digits: the percentage is good to ~1e-4 (absolute).
+        assert float(row["iae_vs_dobc_pct"]) == pytest.approx(expected, rel=1e-4, abs=2e-4)
+    seeds = {
+        p: [e["seed"] for e in episodes if e["policy"] == p and e["scenario"] == "paper"] for p in ("DOBC", "Reference")
+    }
+    assert seeds["DOBC"] == seeds["Reference"]  # the same episodes for every policy
+    assert min(int(s) for s in seeds["DOBC"]) >= BENCH_SEED_BASE
+    for name in ("summary.md", "metrics_paper.png", "trajectory_gusts.png", "run.json"):
+        assert (bench / name).is_file()
+    assert "fingerprint" not in (bench / "episodes.csv").read_text().splitlines()[0]
+    assert json.loads((bench / "run.json").read_text())["blocks"]["paper/DOBC"]
+
+
+def test_rerun_reuses_blocks_and_other_scenarios_are_kept(bench, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(bench, out)
+    before = {p: p.read_bytes() for p in (out / "blocks").rglob("*.json")}
+    capsys.readouterr()
+    assert benchmark.main(["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count(": reused (3 episodes)") == 3 and "0 blocks computed, 3 reused" in printed
+    assert {p: p.read_bytes() for p in (out / "blocks").rglob("*.json")} == before
+    # The gusts blocks of the first run are still in the tables: nothing was dropped.
+    assert {r["scenario"] for r in _csv(out / "episodes.csv")} == {"paper", "gusts"}
+    assert {r["scenario"] for r in _csv(out / "summary.csv")} == {"paper", "gusts"}
+    # A new scenario is added beside them.
+    assert benchmark.main(["--out", str(out), "--scenarios", "turbulence", "--no-plots", *BASE_ARGS]) == 0
+    assert {r["scenario"] for r in _csv(out / "summary.csv")} == {"paper", "gusts", "turbulence"}
+
+
+def test_changed_normalization_statistics_change_the_fingerprint(bench, tmp_path, capsys):
+    out, policy = tmp_path / "copy", tmp_path / "policy"
+    shutil.copytree(bench, out)
+    shutil.copytree(RESIDUAL, policy)
+    stats = next(p for p in (policy / "best_vecnormalize.npz", policy / "best" / "vecnormalize.npz") if p.exists())
+    with np.load(stats) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["obs_mean"] = arrays["obs_mean"] + 0.5
+    np.savez(stats, **arrays)
+    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS[:-4], "--residual-dobc", str(policy),
+            "--residual-reference", ""]  # fmt: skip
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(argv)
+    assert exc.value.code == 2
+    assert "paper/Residual-DOBC (policy)" in capsys.readouterr().err
+    old = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC" and r["scenario"] == "paper"]
+    assert benchmark.main([*argv, "--overwrite"]) == 0
+    new = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC" and r["scenario"] == "paper"]
+    assert [r["iae"] for r in new] != [r["iae"] for r in old]
+
+
+def test_one_episode_works_for_a_deterministic_scenario(tmp_path):
+    out = tmp_path / "one"
+    argv = ["--out", str(out), "--scenarios", "paper", "--episodes", "1", "--max-episode-steps", "20",
+            "--baselines", "DOBC", "--residual-dobc", "", "--residual-reference", "", "--no-plots"]  # fmt: skip
+    assert benchmark.main(argv) == 0
+    (row,) = _csv(out / "summary.csv")
+    assert row["episodes"] == "1" and row["iae_ci95"] == "nan"
+    (line,) = [li for li in (out / "summary.md").read_text().splitlines() if "| DOBC |" in li]
+    assert "+-" not in line.split("|")[3]  # the mean alone: no interval from one episode
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--episodes", "0"], "--episodes must be >= 1"),
+        (["--scenarios", "moon"], "unknown scenarios"),
+        (["--baselines", "PID"], "unknown baselines"),
+        (["--max-episode-steps", "1"], "--max-episode-steps must be >= 2"),
+        (["--residual-dobc", "/nonexistent"], "/nonexistent"),
+    ],
+)
+def test_benchmark_rejects_bad_arguments(tmp_path, args, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(["--out", str(tmp_path / "b"), "--residual-reference", "", *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage" in err and message in err
+
+
+def test_unusable_out_is_refused_before_any_work(tmp_path, capsys):
+    path = tmp_path / "file"
+    path.write_text("x")
+    for out, message in ((path, "is not a directory"), (path / "below", "--out")):
+        with pytest.raises(SystemExit) as exc:
+            benchmark.main(["--out", str(out), "--residual-reference", ""])
+        assert exc.value.code == 2 and message in capsys.readouterr().err
+    busy = tmp_path / "busy"
+    with RunLock(busy, "benchmark output"), pytest.raises(SystemExit):
+        benchmark.main(["--out", str(busy), "--residual-reference", ""])
+    assert "is being written by another process" in capsys.readouterr().err
+    assert not (busy / "blocks").exists()
+
+
+def test_a_crash_never_ranks_above_a_flown_mission():
+    # Policy "crashes" fails early with a small IAE; "flies" completes with a larger one.
+    rows = []
+    for i in range(4):
+        rows.append({"scenario": "paper", "policy": "flies", "iae": 2.0, "iae_mission": 2.0, "failed": 0.0})
+        rows.append({"scenario": "paper", "policy": "crashes", "iae": 0.5, "iae_mission": 9.0, "failed": float(i == 0)})
+    ranks = {e["policy"]: e["rank"] for e in summarize(rows)}
+    assert ranks == {"flies": 1, "crashes": 2}
+    lo, hi = failure_interval(0, 20)
+    assert lo == 0.0 and 0 < hi < 0.2  # the Wilson interval never goes below zero
+    lo, hi = failure_interval(20, 20)
+    assert hi == 1.0 and lo > 0.8
+
+
+def test_the_readme_example_runs_from_any_directory(tmp_path):
+    code = (
+        "import numpy as np\n"
+        "from agents.evaluation import run_block\n"
+        "from agents.policies import PolicySpec\n"
+        "spec = PolicySpec(name='mine', base='dobc', act=lambda obs: np.zeros((obs.shape[0], 4), np.float32))\n"
+        "episodes, _ = run_block('paper', spec, seeds=[2_000_000, 2_000_001], max_steps=20)\n"
+        "print(len(episodes), np.isfinite(episodes[0]['iae']))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split() == ["2", "True"]
+
+
+def test_help_documents_every_option():
+    result = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), "--help"], capture_output=True, text=True,
+                            timeout=60)  # fmt: skip
+    assert result.returncode == 0
+    for action in benchmark.build_parser()._actions:
+        for flag in action.option_strings:
+            assert flag in result.stdout
+        assert action.help, f"{action.dest} has no help text"
