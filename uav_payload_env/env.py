@@ -14,7 +14,7 @@ import numpy as np
 from ._compiled import WORK_SHAPE, step_single
 from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
-from .bounds import REFERENCE_BOUND, STATE_BOUND
+from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND, STATE_BOUND
 from .dynamics import payload_position
 from .observation import (
     OBS_BOUND,
@@ -81,6 +81,18 @@ _REASONS = tuple(TerminationReason[name] for name in REASON_CODES)
 OBS_SCALE_ARRAY = np.array(OBS_SCALE)
 
 
+def as_real_array(value, name: str) -> np.ndarray:
+    """value as float64; ValueError naming `name` for complex numbers (numpy would drop the
+    imaginary part with only a warning) or anything that is not a number."""
+    array = np.asarray(value)
+    if array.dtype.kind == "c" or (array.dtype == object and any(isinstance(v, complex) for v in array.flat)):
+        raise ValueError(f"{name} must be real numbers, got complex values {value!r}")
+    try:
+        return np.asarray(array, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be real numbers, got {value!r}") from error
+
+
 def preview_steps(ctrl_dt: float) -> tuple[int, ...]:
     """Control steps ahead of each preview time (observation entries 29-34)."""
     return tuple(round(t / ctrl_dt) for t in PREVIEW_TIMES)
@@ -90,10 +102,25 @@ def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
     """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon.
 
     Raises:
-        ValueError: if a sample is not finite or a position is beyond ``bounds.REFERENCE_BOUND``
-            (then the errors, metrics and observations could not stay finite).
+        ValueError: if the mission is longer than ``bounds.MAX_MISSION_STEPS`` control steps (the
+            grid would not fit in memory), a sample is not finite or a position is beyond
+            ``bounds.REFERENCE_BOUND`` (then the errors, metrics and observations could not stay
+            finite).
     """
-    n = math.ceil((trajectory.duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
+    try:
+        duration = float(trajectory.duration)
+    except (TypeError, ValueError):
+        duration = math.nan
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(
+            f"trajectory {trajectory!r}: duration must be a positive number of seconds, got {trajectory.duration!r}"
+        )
+    if duration / ctrl_dt > MAX_MISSION_STEPS:
+        raise ValueError(
+            f"mission duration / ctrl_dt = {duration:g} s / {ctrl_dt:g} s = {duration / ctrl_dt:.3g} control steps, "
+            f"beyond the limit of {MAX_MISSION_STEPS:,} (uav_payload_env.bounds)"
+        )
+    n = math.ceil((duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
     grid = np.asarray(trajectory.evaluate(np.arange(n) * ctrl_dt), dtype=np.float64)
     if grid.shape != (n, 3, 3):
         raise ValueError(f"trajectory {trajectory!r}: evaluate(t) must return shape (n, 3, 3), got {grid.shape}")
@@ -164,7 +191,7 @@ class UAVPayloadEnv(gym.Env):
     ## Action Space
     `Box(-1, 1, (4,), float32)`, mapped by `uav_payload_env.actuators.action_to_input` (its
     inverse `input_to_action` turns a physical command into an action). Values outside [-1, 1] are
-    clipped; NaN or inf raise ValueError.
+    clipped; NaN, inf and complex numbers raise ValueError.
 
     | index | input | physical range (default limits) |
     |---|---|---|
@@ -252,6 +279,11 @@ class UAVPayloadEnv(gym.Env):
         n_sub = round(ctrl_dt / sim_dt)
         if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
             raise ValueError(f"ctrl_dt={ctrl_dt} must be a whole multiple of sim_dt={sim_dt}")
+        if n_sub > MAX_SUBSTEPS:
+            raise ValueError(
+                f"ctrl_dt / sim_dt = {ctrl_dt} / {sim_dt} = {n_sub} substeps, beyond the limit of "
+                f"{MAX_SUBSTEPS:,} (uav_payload_env.bounds)"
+            )
         if not (isinstance(initial_noise, (int, float)) and math.isfinite(initial_noise) and initial_noise >= 0):
             raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
         if not (0 < max_tilt < math.pi / 2):
@@ -356,7 +388,7 @@ class UAVPayloadEnv(gym.Env):
     def step(self, action):
         if self._needs_reset:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
-        raw = np.asarray(action, dtype=np.float64)
+        raw = as_real_array(action, "action")
         if raw.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {raw.shape}")
         a, u = np.empty(4), np.empty(4)

@@ -12,7 +12,8 @@ protocol); ``make_trajectory`` builds one from a name or a dict, and ``to_dict``
 back, so ``make_trajectory(trajectory.to_dict())`` rebuilds an equal trajectory.
 
 Positions, centres, radii, amplitudes and altitudes are bounded by ``bounds.REFERENCE_BOUND``
-(1e6 m) in magnitude, so the tracking errors and their integrals stay finite.
+(1e6 m) in magnitude, so the tracking errors and their integrals stay finite, and durations by
+``bounds.MAX_MISSION_DURATION`` (one day), so an episode's reference fits in memory.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .bounds import REFERENCE_BOUND
+from .bounds import MAX_MISSION_DURATION, REFERENCE_BOUND
 
 __all__ = [
     "PAPER_MISSION_DURATION",
@@ -122,6 +123,14 @@ def _check_bound(magnitude: float, name: str) -> None:
         )
 
 
+def _duration(value: Any, name: str = "duration") -> float:
+    """A positive duration of at most MAX_MISSION_DURATION [s], or ValueError naming ``name``."""
+    duration = _positive(value, name)
+    if duration > MAX_MISSION_DURATION:
+        raise ValueError(f"{name} must be <= {MAX_MISSION_DURATION:g} s (uav_payload_env.bounds), got {value!r}")
+    return duration
+
+
 def _positive(value: Any, name: str) -> float:
     """A finite positive float, or ValueError naming ``name``."""
     number = float(value)
@@ -193,7 +202,7 @@ class WaypointMission:
         for array in (self._waypoints, self._segment_times, self._knots):
             array.flags.writeable = False
         self.hold_time = hold
-        self.duration = float(self._knots[-1]) + hold
+        self.duration = _duration(float(self._knots[-1]) + hold, "the mission duration (segment_times + hold_time)")
 
     @property
     def waypoints(self) -> np.ndarray:
@@ -264,7 +273,7 @@ class Hover:
 
     def __init__(self, position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), duration: float = 10.0) -> None:
         self._position = _vector(position, 3, "position")
-        self.duration = _positive(duration, "duration")
+        self.duration = _duration(duration)
 
     @property
     def position(self) -> np.ndarray:
@@ -320,7 +329,7 @@ class _PeriodicCurve(abc.ABC):
 
     def __init__(self, period: float, duration: float, ramp_time: float, altitude: float) -> None:
         self.period = _positive(period, "period")
-        self.duration = _positive(duration, "duration")
+        self.duration = _duration(duration)
         self.ramp_time = _positive(ramp_time, "ramp_time")
         self.altitude = float(altitude)
         if not math.isfinite(self.altitude):

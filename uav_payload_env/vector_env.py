@@ -37,6 +37,7 @@ from .env import (
     OBS_SCALE_ARRAY,
     REWARD_TERMS,
     UAVPayloadEnv,
+    as_real_array,
     preview_steps,
     reference_grid,
     sample_episode,
@@ -128,6 +129,7 @@ class UAVPayloadVectorEnv(VectorEnv):
         self._durations = np.full(n, self.trajectory.duration)
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
         self._metrics = BatchMetricAccumulator(n)
         self._max_swing_seen = np.zeros(n)
         self._effort = np.zeros(n)
@@ -218,6 +220,7 @@ class UAVPayloadVectorEnv(VectorEnv):
         for i in np.flatnonzero(mask):
             self._reset_one(i, seeds[i], options or None)
         self._autoreset[mask] = False
+        self._started |= mask
         self._start_metrics(mask)
         obs = build_observation(self.states, self.references, self.last_actions)
         self._observe(np.arange(self.num_envs), obs)
@@ -228,7 +231,10 @@ class UAVPayloadVectorEnv(VectorEnv):
         self._metrics.reset(mask, self._ctrl_step * self.ctrl_dt, norms)
 
     def step(self, actions):
-        actions = np.asarray(actions, dtype=np.float64)
+        if not self._started.all():
+            never = np.flatnonzero(~self._started).tolist()
+            raise RuntimeError(f"call reset() before step() (environments {never} were never reset)")
+        actions = as_real_array(actions, "actions")
         if actions.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {actions.shape}")
         if not np.all(np.isfinite(actions)):

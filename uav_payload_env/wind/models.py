@@ -25,7 +25,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from ..bounds import MAX_WIND_SPEED
+from ..bounds import MAX_GUSTS, MAX_WIND_SPEED
 
 __all__ = [
     "KNOT",
@@ -303,7 +303,7 @@ class DiscreteGust:
         onset_range: onset time range t0 [s], low >= 0.
         duration_range: duration range T [s], low > 0.
         direction_range_deg: heading range [deg].
-        n_gusts: number of gusts per episode, >= 1.
+        n_gusts: number of gusts per episode, 1 <= n_gusts <= 1000 (``bounds.MAX_GUSTS``).
 
     Attributes:
         amplitudes, headings_deg, onsets, durations: this episode's gusts, each shape (n_gusts,)
@@ -326,6 +326,8 @@ class DiscreteGust:
         self.direction_range_deg = _interval("direction_range_deg", direction_range_deg)
         if isinstance(n_gusts, bool) or not isinstance(n_gusts, (int, np.integer)) or n_gusts < 1:
             raise ValueError(f"n_gusts must be an integer >= 1, got {n_gusts!r}")
+        if n_gusts > MAX_GUSTS:
+            raise ValueError(f"n_gusts must be <= {MAX_GUSTS} (uav_payload_env.bounds), got {n_gusts!r}")
         self.n_gusts = int(n_gusts)
         self.amplitudes: np.ndarray | None = None
         self.headings_deg: np.ndarray | None = None
