@@ -29,7 +29,7 @@ from pathlib import Path
 
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
 MAX_TRAIN_SEED = 100_000
-BASES = ("dobc", "reference", "none")
+BASES = ("dobc", "reference", "dobc-tuned", "reference-tuned", "none")  # baselines.policy.BASES, less the oracle
 # Options that say how to run, not what is trained: not part of the run record's identity.
 OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads"}
 
