@@ -2,15 +2,20 @@
 
 stable-baselines3's `VecNormalize.save` pickles the whole wrapper; loading a pickle runs whatever
 code the file names. These functions keep only the running mean, variance and count of the
-observations and returns and the clipping settings, and load them with `allow_pickle=False`.
+observations and returns and the clipping settings. `load_stats` reads each member with a size
+bound, parses the .npy headers itself (no object arrays, no pickles, the header must describe
+exactly the bytes that follow) and checks every field, so a bad file fails here, in one line that
+names the field, and not later inside torch.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +27,30 @@ __all__ = ["NormalizationError", "apply_stats", "load_stats", "save_stats", "sta
 FORMAT = "uav-payload-env/vecnormalize-stats/1"
 
 
+MAX_FILE_BYTES = 16 * 2**20
+MAX_MEMBER_BYTES = 4 * 2**20  # each member, inflated (the shipped 36-entry mean: 416 bytes)
+_ARRAYS = {"obs_mean": 1, "obs_var": 1, "ret_mean": 0, "ret_var": 0}  # name -> number of dimensions
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# The scalars of `stats_of`: a description and a test.
+_META = {
+    "obs_count": ("a non-negative finite number", lambda v: _is_real(v) and v >= 0),
+    "ret_count": ("a non-negative finite number", lambda v: _is_real(v) and v >= 0),
+    "clip_obs": ("a positive finite number", lambda v: _is_real(v) and v > 0),
+    "clip_reward": ("a positive finite number", lambda v: _is_real(v) and v > 0),
+    "epsilon": ("a positive finite number", lambda v: _is_real(v) and v > 0),
+    "gamma": ("a number in [0, 1]", lambda v: _is_real(v) and 0 <= v <= 1),
+    "norm_obs": ("a boolean", lambda v: isinstance(v, bool)),
+    "norm_reward": ("a boolean", lambda v: isinstance(v, bool)),
+}
+
+
 class NormalizationError(ValueError):
-    """A normalization file is missing, corrupt, truncated or of another format."""
+    """A normalization file is missing, corrupt, truncated, oversized, invalid or of another format."""
 
 
 def stats_of(vec_normalize) -> dict:
@@ -55,32 +82,128 @@ def save_stats(path: str | os.PathLike, vec_normalize) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_stats(path: str | os.PathLike, obs_dim: int | None = None) -> dict:
-    """Read statistics written by `save_stats`, with checks; raises NormalizationError."""
-    path = Path(path)
+def _fail(path, message: str) -> NormalizationError:
+    return NormalizationError(f"{path}: {message}")
+
+
+def _read_members(path: Path) -> dict[str, bytes]:
+    """The inflated .npy members, each read with a bound (the zip header's sizes are not trusted)."""
     if not path.is_file():
         raise NormalizationError(f"normalization file {path} does not exist")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise _fail(path, f"larger than the {MAX_FILE_BYTES} byte limit for a normalization file")
+    members = {}
     try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            stats = {k: np.array(data[k]) for k in ("obs_mean", "obs_var", "ret_mean", "ret_var")}
-    except (
-        OSError,
-        ValueError,
-        KeyError,
-        zipfile.BadZipFile,
-        EOFError,
-        json.JSONDecodeError,
-    ) as exc:
-        raise NormalizationError(f"{path} is not a readable normalization file ({type(exc).__name__}: {exc})") from None
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+            if len(infos) > len(_ARRAYS) + 1:
+                raise _fail(path, f"has {len(infos)} members, expected {len(_ARRAYS) + 1}")
+            for info in infos:
+                with archive.open(info) as f:
+                    members[info.filename] = f.read(MAX_MEMBER_BYTES + 1)
+                if len(members[info.filename]) > MAX_MEMBER_BYTES:
+                    raise _fail(path, f"member {info.filename} inflates beyond the {MAX_MEMBER_BYTES} byte limit")
+    except NormalizationError:
+        raise
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
+        reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        raise NormalizationError(f"{path} is not a readable normalization file ({reason})") from None
+    return members
+
+
+def _parse_npy(path: Path, name: str, raw: bytes) -> np.ndarray:
+    """A .npy array parsed by hand: the header must describe exactly the bytes that follow."""
+    stream = io.BytesIO(raw)
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran_order, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version == (2, 0):
+            shape, fortran_order, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+    except ValueError as exc:
+        raise _fail(path, f"{name} is not a .npy array ({str(exc).splitlines()[0]})") from None
+    if dtype.hasobject:
+        raise _fail(path, f"{name} holds Python objects (dtype {dtype}), which are never unpickled")
+    body = raw[stream.tell() :]
+    expected = math.prod(shape) * dtype.itemsize
+    if len(body) != expected:
+        raise _fail(path, f"{name} declares shape {shape} {dtype} ({expected} bytes) but holds {len(body)} bytes")
+    return np.frombuffer(body, dtype=dtype).reshape(shape, order="F" if fortran_order else "C")
+
+
+def _parse_meta(path: Path, members: dict) -> dict:
+    if "meta.npy" not in members:
+        raise _fail(path, "has no meta member (not a normalization file)")
+    meta = _parse_npy(path, "meta", members["meta.npy"])
+    if meta.dtype.kind != "U" or meta.shape != ():
+        raise _fail(path, f"meta must be one string, got shape {meta.shape} {meta.dtype}")
+    try:
+        meta = json.loads(str(meta[()]))
+    except RecursionError:
+        raise _fail(path, "meta is nested too deeply") from None
+    except ValueError as exc:
+        raise _fail(path, f"meta is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise _fail(path, f"meta must be a JSON object, got {type(meta).__name__}")
     if meta.get("format") != FORMAT:
-        raise NormalizationError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
-    stats.update(meta)
-    mean, var = stats["obs_mean"], stats["obs_var"]
-    if mean.ndim != 1 or mean.shape != var.shape or not (np.all(np.isfinite(mean)) and np.all(var >= 0)):
-        raise NormalizationError(f"{path} holds invalid observation statistics (shape {mean.shape}, {var.shape})")
-    if obs_dim is not None and mean.shape != (obs_dim,):
-        raise NormalizationError(f"{path} is for observations of size {mean.shape[0]}, the environment has {obs_dim}")
+        raise _fail(path, f"has format {meta.get('format')!r}, expected {FORMAT!r}")
+    for key, value in meta.items():
+        if key == "format":
+            continue
+        if key not in _META:
+            raise _fail(path, f"meta has unknown field {key!r}")
+        description, valid = _META[key]
+        if not valid(value):
+            raise _fail(path, f"{key} must be {description}, got {value!r}")
+    missing = sorted(set(_META) - set(meta))
+    if missing:
+        raise _fail(path, f"meta lacks {missing[0]}")
+    return meta
+
+
+def _parse_array(path: Path, name: str, members: dict) -> np.ndarray:
+    if f"{name}.npy" not in members:
+        raise _fail(path, f"has no {name} member")
+    array = _parse_npy(path, name, members[f"{name}.npy"])
+    if array.dtype.kind != "f" or array.dtype.itemsize not in (4, 8):
+        raise _fail(path, f"{name} must be float32 or float64, got {array.dtype}")
+    if array.ndim != _ARRAYS[name]:
+        raise _fail(path, f"{name} must have {_ARRAYS[name]} dimension(s), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise _fail(path, f"{name} holds non-finite values")
+    if name.endswith("_var") and np.any(array < 0):
+        raise _fail(path, f"{name} holds negative variances")
+    return array.astype(np.float64)
+
+
+def load_stats(path: str | os.PathLike, obs_dim: int | None = None) -> dict:
+    """Read statistics written by `save_stats`, checking every field; raises NormalizationError.
+
+    Args:
+        path: the .npz file.
+        obs_dim: the observation size the statistics must have (None: any).
+
+    Returns:
+        The arrays `obs_mean`, `obs_var` (shape (d,)), `ret_mean`, `ret_var` (shape ()), float64,
+        and the scalars of `stats_of` (plus `format`).
+    """
+    path = Path(path)
+    members = _read_members(path)
+    stats = _parse_meta(path, members)
+    unknown = sorted(set(members) - {"meta.npy"} - {f"{name}.npy" for name in _ARRAYS})
+    if unknown:
+        raise _fail(path, f"has unknown member {unknown[0]!r}")
+    stats.update({name: _parse_array(path, name, members) for name in _ARRAYS})
+    if stats["obs_mean"].shape[0] == 0:
+        raise _fail(path, "obs_mean is empty")
+    if stats["obs_var"].shape != stats["obs_mean"].shape:
+        raise _fail(path, f"obs_var has shape {stats['obs_var'].shape}, obs_mean {stats['obs_mean'].shape}")
+    if obs_dim is not None and stats["obs_mean"].shape != (obs_dim,):
+        raise NormalizationError(
+            f"{path} is for observations of size {stats['obs_mean'].shape[0]}, the environment has {obs_dim}"
+        )
     return stats
 
 

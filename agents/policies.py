@@ -1,20 +1,22 @@
 """Policies the benchmark scores: the baselines alone, and trained PPO policies read from a run dir.
 
-A trained policy is a directory holding `model.zip` (or `best_model.zip`), its normalization
-statistics (`vecnormalize.npz` / `best_vecnormalize.npz`) and `config.json` (written by train.py:
-which baseline it sits on and its residual settings). Loading goes through `agents.model_io` and
-`agents.normalization`: nothing is unpickled.
+A trained policy is a directory holding `config.json` (written by train.py: which baseline it sits
+on, its residual settings and hyperparameters), the final `model.zip` with its normalization
+statistics `vecnormalize.npz`, and the best evaluated pair, either in `best/` (`best/model.zip`,
+`best/vecnormalize.npz`) or as `best_model.zip` and `best_vecnormalize.npz`. Loading goes through
+`agents.model_io` and `agents.normalization`: every field is checked and nothing is unpickled.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .model_io import ModelLoadError, load_model
+from .model_io import ModelLoadError, config_from_values, load_model
 from .normalization import load_stats
 
 __all__ = ["PolicySpec", "TrainedPolicy", "baseline_policy", "load_trained_policy"]
@@ -59,33 +61,103 @@ class TrainedPolicy:
         return action
 
 
+_BASES = {"dobc": "dobc", "reference": "reference", "none": None}
+_RESIDUAL_FLAGS = ("include_d_hat", "include_base_action")
+MAX_RECORD_BYTES = 2**20  # config.json (the shipped ones: 3 kB)
+
+
+def _read_record(config_path: Path) -> dict:
+    if not config_path.is_file():
+        raise ModelLoadError(f"{config_path.parent} has no config.json (not a train.py run directory)")
+    with open(config_path, "rb") as f:
+        raw = f.read(MAX_RECORD_BYTES + 1)
+    if len(raw) > MAX_RECORD_BYTES:
+        raise ModelLoadError(f"{config_path} is larger than the {MAX_RECORD_BYTES} byte limit for a run record")
+    try:
+        record = json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise ModelLoadError(f"{config_path} is nested too deeply to be a run record") from None
+    except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError
+        raise ModelLoadError(f"{config_path} is not a valid run record ({type(exc).__name__}: {exc})") from None
+    if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
+        raise ModelLoadError(f"{config_path} is not a valid run record (no args object)")
+    return record
+
+
+def _check_residual(residual, base, config_path: Path) -> dict:
+    """The residual keyword arguments of the record, each checked (`agents.residual.ResidualWrapper`)."""
+    if not isinstance(residual, dict):
+        raise ModelLoadError(f"{config_path}: residual must be a JSON object, got {residual!r}")
+    if base is None:
+        if residual:
+            raise ModelLoadError(f"{config_path}: residual must be empty for args.base 'none', got {residual!r}")
+        return {}
+    for key, value in residual.items():
+        if key == "residual_scale":
+            scales = value if isinstance(value, list) and len(value) == 4 else [value]
+            if not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 < v <= 1
+                for v in scales
+            ):
+                raise ModelLoadError(f"{config_path}: residual.residual_scale must be in (0, 1], got {value!r}")
+        elif key in _RESIDUAL_FLAGS:
+            if not isinstance(value, bool):
+                raise ModelLoadError(f"{config_path}: residual.{key} must be a boolean, got {value!r}")
+        else:
+            raise ModelLoadError(f"{config_path}: residual has unknown key {key!r}")
+    return residual
+
+
+def _model_files(run_dir: Path, best: bool) -> tuple[Path, Path]:
+    """The model and its statistics: best/ (one directory), the best_ pair, or the final pair."""
+    if best and (run_dir / "best" / "model.zip").is_file():
+        return run_dir / "best" / "model.zip", run_dir / "best" / "vecnormalize.npz"
+    if best and (run_dir / "best_model.zip").is_file():
+        return run_dir / "best_model.zip", run_dir / "best_vecnormalize.npz"
+    return run_dir / "model.zip", run_dir / "vecnormalize.npz"
+
+
 def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool = True) -> PolicySpec:
-    """Read a run directory written by train.py (or a shipped policy under agents/pretrained)."""
+    """Read a run directory written by train.py (or a shipped policy under agents/pretrained).
+
+    Args:
+        run_dir: holds config.json and the model with its statistics: `best/model.zip` and
+            `best/vecnormalize.npz`, or `best_model.zip` and `best_vecnormalize.npz`, and the final
+            `model.zip` and `vecnormalize.npz`.
+        name: label in the tables (default: from the baseline).
+        best: the best evaluated model if the run has one, else the final one.
+
+    Raises:
+        ModelLoadError: a missing or invalid record (naming the field) or model file.
+        NormalizationError: a missing or invalid statistics file.
+    """
     import gymnasium as gym
 
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
-    if not config_path.is_file():
-        raise ModelLoadError(f"{run_dir} has no config.json (not a train.py run directory)")
-    try:
-        config = json.loads(config_path.read_text())
-        args = config["args"]
-        base = None if args["base"] == "none" else args["base"]
-        algo = args.get("algo", "ppo")
-        residual = config.get("residual", {})
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ModelLoadError(f"{config_path} is not a valid run record ({type(exc).__name__}: {exc})") from None
-    prefix = "best_" if best and (run_dir / "best_model.zip").exists() else ""
-    stats = load_stats(run_dir / f"{prefix}vecnormalize.npz")
+    record = _read_record(config_path)
+    args = record["args"]
+    if args.get("base") not in _BASES:
+        raise ModelLoadError(f"{config_path}: args.base must be one of {sorted(_BASES)}, got {args.get('base')!r}")
+    base = _BASES[args["base"]]
+    algo = args.get("algo", "ppo")
+    if algo not in ("ppo", "sac"):
+        raise ModelLoadError(f"{config_path}: args.algo must be 'ppo' or 'sac', got {algo!r}")
+    residual = _check_residual(record.get("residual", {}), base, config_path)
+    config = None
+    if "hyperparameters" in record:
+        config = config_from_values(algo, record["hyperparameters"], f"{config_path}: hyperparameters")
+    model_path, stats_path = _model_files(run_dir, best)
+    stats = load_stats(stats_path)
     dim = stats["obs_mean"].shape[0]
     obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
     act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-    model = load_model(run_dir / f"{prefix}model.zip", algo, observation_space=obs_space, action_space=act_space)
+    model = load_model(model_path, algo, observation_space=obs_space, action_space=act_space, config=config)
     label = name or (f"residual-{args['base']}" if base else "ppo-scratch")
     return PolicySpec(
         name=label,
         base=base,
         residual=residual,
         act=TrainedPolicy(model, stats),
-        source=str(run_dir / f"{prefix}model.zip"),
+        source=str(model_path),
     )

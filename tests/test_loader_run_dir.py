@@ -1,0 +1,137 @@
+"""`agents.policies.load_trained_policy`: the shipped policies act as they did before the loader was
+rewritten, both run-directory layouts load, and a bad run record is a one-line ModelLoadError that
+names the field."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.model_io import ModelLoadError
+from agents.policies import load_trained_policy
+
+PRETRAINED = Path(__file__).resolve().parents[1] / "agents" / "pretrained"
+
+# Actions of the shipped policies on `_observations()`, rows 0-2, recorded with the loader that
+# called PPO.load (commit 0fbb6c2), before it was replaced.
+OLD_ACTIONS = {
+    ("residual_dobc", True): [
+        [-0.05790117010474205, -0.38185620307922363, 0.5652179718017578, 0.07296585291624069],
+        [-0.0036319242790341377, 0.6347151398658752, -0.15781383216381073, -0.007508422713726759],
+        [0.04468166455626488, 0.2586190104484558, -0.10143400728702545, 0.002804876770824194],
+    ],
+    ("residual_dobc", False): [
+        [-0.05253306031227112, -0.3630419671535492, 0.5653367638587952, 0.09141344577074051],
+        [-0.02890067547559738, 0.6045916676521301, -0.14701108634471893, -0.014102811925113201],
+        [0.050912000238895416, 0.20514795184135437, -0.12788571417331696, 0.004237951710820198],
+    ],
+    ("residual_reference", True): [
+        [0.006725805811583996, -0.47681447863578796, 0.8720592260360718, -0.02493416517972946],
+        [-0.0011203414760529995, 0.674003541469574, -0.2583993375301361, 0.035425975918769836],
+        [-0.012790171429514885, 0.415801078081131, -0.326692134141922, -0.009701861999928951],
+    ],
+    ("residual_reference", False): [
+        [0.008725937455892563, -0.4855060279369354, 0.8875784873962402, -0.0016479380428791046],
+        [0.011386537924408913, 0.6427116990089417, -0.24853666126728058, 0.021004414185881615],
+        [-0.013003204949200153, 0.4210851788520813, -0.31813985109329224, -0.01658254861831665],
+    ],
+}
+
+
+def _observations() -> np.ndarray:
+    return np.random.default_rng(123).normal(size=(5, 36)) * 2.0
+
+
+@pytest.mark.parametrize("run, best", sorted(OLD_ACTIONS))
+def test_shipped_policies_act_as_with_the_old_loader(run, best):
+    spec = load_trained_policy(PRETRAINED / run, best=best)
+    assert spec.base == run.removeprefix("residual_")
+    assert spec.source.endswith("best_model.zip" if best else "/model.zip")
+    # atol: float32 matrix products may sum in another order on another BLAS build (~1e-7).
+    np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS[run, best], rtol=0, atol=1e-6)
+
+
+@pytest.fixture
+def run_copy(tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(PRETRAINED / "residual_dobc", run)
+    return run
+
+
+def test_best_directory_layout_is_preferred(run_copy):
+    (run_copy / "best").mkdir()
+    (run_copy / "best_model.zip").rename(run_copy / "best" / "model.zip")
+    (run_copy / "best_vecnormalize.npz").rename(run_copy / "best" / "vecnormalize.npz")
+    spec = load_trained_policy(run_copy)
+    assert spec.source == str(run_copy / "best" / "model.zip")
+    np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS["residual_dobc", True], rtol=0, atol=1e-6)
+    assert load_trained_policy(run_copy, best=False).source == str(run_copy / "model.zip")
+
+
+def _edit_record(run, edit) -> None:
+    record = json.loads((run / "config.json").read_text())
+    edit(record)
+    (run / "config.json").write_text(json.dumps(record))
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda r: r["args"].update(base="bogus"), "args.base"),
+        (lambda r: r["args"].update(algo="dqn"), "args.algo"),
+        (lambda r: r.pop("args"), "no args"),
+        (lambda r: r["residual"].update(residual_scale=5.0), "residual.residual_scale"),
+        (lambda r: r["residual"].update(residual_scale="big"), "residual.residual_scale"),
+        (lambda r: r["residual"].update(include_d_hat="yes"), "residual.include_d_hat"),
+        (lambda r: r["residual"].update(exploit=1), "residual has unknown key 'exploit'"),
+        (lambda r: r.update(residual=[1]), "residual must be a JSON object"),
+        (lambda r: r["hyperparameters"].update(learning_rate="fast"), "learning_rate"),
+        (lambda r: r["hyperparameters"].update(n_steps=-1), "n_steps"),
+        (lambda r: r["hyperparameters"].update(gamma=float("nan")), "gamma"),
+        (lambda r: r["hyperparameters"].update(policy_class="x"), "unknown PPO hyperparameter 'policy_class'"),
+        (lambda r: r["hyperparameters"].update(net_arch=[32, 32]), "net_arch"),
+    ],
+)
+def test_bad_run_record_fields_are_named(run_copy, edit, match):
+    _edit_record(run_copy, edit)
+    with pytest.raises(ModelLoadError, match=match) as error:
+        load_trained_policy(run_copy)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (b"{not json", "not a valid run record"),
+        (b"[" * 200_000 + b"]" * 200_000, "nested too deeply"),
+        (b'{"args": {"base": "dobc"}, "pad": "' + b" " * (2**20) + b'"}', "larger than"),
+    ],
+)
+def test_unreadable_run_records(run_copy, content, match):
+    (run_copy / "config.json").write_bytes(content)
+    with pytest.raises(ModelLoadError, match=match):
+        load_trained_policy(run_copy)
+
+
+def test_missing_record(tmp_path):
+    with pytest.raises(ModelLoadError, match="no config.json"):
+        load_trained_policy(tmp_path)
+
+
+def test_poisoned_run_directory_never_runs_its_payload(run_copy, tmp_path):
+    """The probe of issue 10.1 through `load_trained_policy` (what benchmark.py calls): every model
+    file of the run carries an `os.system` payload in `ep_info_buffer` and `ep_success_buffer`."""
+    from test_untrusted_files import _entries, _serialized_payload, _zip
+
+    marker = tmp_path / "pwned"
+    for name in ("model.zip", "best_model.zip"):
+        entries = _entries(run_copy / name)
+        data = json.loads(entries["data"])
+        data["ep_info_buffer"] = data["ep_success_buffer"] = _serialized_payload(marker)
+        (run_copy / name).write_bytes(_zip({**entries, "data": json.dumps(data).encode()}))
+    for best in (True, False):
+        spec = load_trained_policy(run_copy, best=best)
+        np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS["residual_dobc", best], rtol=0, atol=1e-6)
+    assert not marker.exists()
