@@ -251,6 +251,23 @@ def _config_from_data(algo: str, data: dict, net_arch: list[int] | None, path: P
     return config_from_values(algo, values, f"{path}: data", strict=False)
 
 
+def _check_network_size(algo: str, net_arch: list[int], observation_size: int, action_size: int) -> None:
+    """Refuse an architecture whose weights could not fit in a policy file of the size limit.
+
+    Building the network allocates and initializes it (orthogonal init factorizes each matrix), so
+    a huge `net_arch` in a record or file would cost memory and time before any weight is read.
+    """
+    sizes = [observation_size + action_size, *net_arch, max(action_size, 1)]
+    one_network = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+    networks = 2 if algo == "ppo" else 5  # PPO: actor, critic; SAC: actor, 2 critics, 2 targets
+    needed = 4 * networks * one_network  # float32
+    if needed > MAX_TENSOR_BYTES:
+        raise ModelLoadError(
+            f"net_arch {net_arch} with {observation_size} observations needs about {needed} bytes of weights, "
+            f"more than the {MAX_TENSOR_BYTES} byte limit of a policy file"
+        )
+
+
 def _spaces_only(observation_space, action_space):
     """The environment of a model built for prediction only: its spaces, and no dynamics."""
     import gymnasium as gym
@@ -283,7 +300,7 @@ def _build(algo: str, config, env, observation_space, action_space, seed):
             warnings.simplefilter("ignore", UserWarning)
         try:
             model = make(venv, config, seed=seed)
-        except (AssertionError, ValueError, TypeError) as exc:
+        except (AssertionError, ValueError, TypeError, MemoryError) as exc:  # MemoryError: buffer sizes
             raise ModelLoadError(
                 f"the hyperparameters do not make a {algo.upper()} model ({_first_line(exc)})"
             ) from None
@@ -478,6 +495,7 @@ def load_model(
         fields = {f.name for f in dataclasses.fields(config)}
         overrides = {k: v for k, v in overrides.items() if v is not None and k in fields}
         config = config_from_values(algo, {**config.to_dict(), **overrides}, "the config")
+        _check_network_size(algo, list(config.net_arch), observation_space.shape[0], action_space.shape[0])
         model = _build(algo, config, env, observation_space, action_space, seed)
         _load_weights(model, archive, device, observation_space.shape[0])
     _restore_counters(model, data, path)

@@ -204,9 +204,22 @@ def test_torch_pickle_in_weights_is_a_model_load_error(model_zip, tmp_path):
         ("data", b"\xff\xfe not utf-8", "data"),
         ("data", json.dumps({"n_steps": "many"}).encode(), "n_steps"),
         ("data", json.dumps({"policy_kwargs": {"net_arch": [8], "activation_fn": "relu"}}).encode(), "activation_fn"),
+        ("data", json.dumps({"policy_kwargs": {"net_arch": [10**6, 10**6]}}).encode(), "byte limit of a policy file"),
+        ("data", json.dumps({"n_steps": 10**13}).encode(), "do not make a PPO model.*MemoryError"),
+    ],
+    ids=[
+        "garbage-policy",
+        "garbage-optimizer",
+        "data-list",
+        "data-not-utf8",
+        "n_steps-string",
+        "activation_fn",
+        "huge-net_arch",
+        "huge-rollout-buffer",
     ],
 )
 def test_bad_entries_are_model_load_errors(model_zip, tmp_path, entry, content, match):
+    """A JSON object given as `data` content is merged into the file's real `data`."""
     entries = _entries(model_zip / "model.zip")
     if entry == "data" and content.startswith(b"{"):
         data = json.loads(entries["data"])
