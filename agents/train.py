@@ -166,17 +166,26 @@ def algo_config(args):
     return config
 
 
-def config_from_record(record: dict):
-    from agents.ppo import PPOConfig
-    from agents.sac import SACConfig
+def config_from_record(parser, record: dict, path: Path):
+    from agents.model_io import ModelLoadError, config_from_values
 
-    cls = PPOConfig if record["args"]["algo"] == "ppo" else SACConfig
-    return cls(**record["hyperparameters"])
+    try:
+        return config_from_values(record["args"]["algo"], record.get("hyperparameters"), f"{path}: hyperparameters")
+    except ModelLoadError as exc:
+        parser.error(str(exc))
 
 
 def restore_args(parser, args, explicit: set[str], record: dict):
     """The recorded arguments, with the operational options of this command; refuses contradictions."""
     saved = record["args"]
+    for action in parser._actions:
+        if action.dest in OPERATIONAL or action.dest == "help":
+            continue
+        if action.dest not in saved:
+            parser.error(f"--resume: the run record has no {action.dest!r}; it was not written by this train.py")
+        if action.choices is not None and saved[action.dest] not in action.choices:
+            parser.error(f"--resume: the run record's {action.dest} {saved[action.dest]!r} is not one of "
+                         f"{list(action.choices)}")  # fmt: skip
     for name in sorted(explicit - OPERATIONAL):
         value = getattr(args, name)
         value = str(value) if isinstance(value, Path) else value
@@ -267,7 +276,7 @@ def run(parser, args, argv, explicit, out: Path) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    config = config_from_record(record) if args.resume else algo_config(args)
+    config = config_from_record(parser, record, record_path) if args.resume else algo_config(args)
     trainer = Trainer(args, config, out)
     if state is not None and state["timesteps"] >= trainer.schedule.total and (out / "result.json").exists():
         print(f"{out} is complete ({state['timesteps']:,d} steps); nothing to do", flush=True)
