@@ -81,7 +81,8 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
         payload, p (9,), weights (tracking, swing, effort, termination), bounds (max_tilt,
         max_swing, max_position_error), status: of the integration (``_compiled.step_single``,
         which checks the tilt and swing bounds at every substep).
-        Outputs: obs (29,) float32, dist (6,), terms (4,) reward terms.
+        Outputs: obs (36,) float32 (entries 0-28 here; the preview 29-35 by
+        `observation.fill_preview`), dist (6,), terms (4,) reward terms.
 
     Returns:
         (reason code, position error norm [m]).

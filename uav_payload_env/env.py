@@ -201,8 +201,9 @@ class UAVPayloadEnv(gym.Env):
     | 3 | U4, generalized force on psi | +-0.5 N m |
 
     ## Observation Space
-    `Box(-100, 100, (29,), float32)`: tracking errors, attitude, swing, reference acceleration, raw
-    position and velocity and the last applied action, each divided by a fixed scale and clipped
+    `Box(-100, 100, (36,), float32)`: tracking errors, attitude, swing, reference acceleration, raw
+    position and velocity, the last applied action, the reference 0.5 s and 1 s ahead relative to
+    the position, and the mission progress t / duration, each divided by a fixed scale and clipped
     to +-100 (never reached before a termination, except a position beyond 1 km); the table is
     in `uav_payload_env.observation` and `observation_to_state` inverts it.
 
@@ -225,8 +226,10 @@ class UAVPayloadEnv(gym.Env):
     and finiteness bounds are checked at every RK5 substep: the integration stops before the
     first substep state that breaks one, and the episode ends on the last state within all of
     them (so no state past 90 deg is ever integrated from, and every output stays finite). The
-    position error is checked at the control instants. Truncated by the registered time limit at
-    the end of the mission.
+    position error is checked at the control instants. Truncated at the end of the mission:
+    `gym.make` wraps the env in a `TimeLimit` of round(mission duration / ctrl_dt) steps for the
+    `ctrl_dt` it is given (`uav_payload_env.registration.make_mission_env`); a `max_episode_steps`
+    passed to `gym.make` shortens that further.
 
     ## Arguments
     ```python
@@ -235,8 +238,9 @@ class UAVPayloadEnv(gym.Env):
     ```
     `wind`: preset name, dict or WindModel (`uav_payload_env.wind.make_wind`); `trajectory`: name,
     dict or Trajectory (`uav_payload_env.trajectories.make_trajectory`); `params`: UAVParams or a
-    dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. If you change
-    `ctrl_dt`, also pass `max_episode_steps = duration / ctrl_dt` to `gym.make`.
+    dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. The time limit
+    follows `ctrl_dt` (Episode End), and so does `metadata["render_fps"]` = 1 / ctrl_dt: one frame
+    per step, so a recorded video plays in simulated time.
 
     `reset(options=...)` accepts `initial_state` (16,), `wind`, `params` and `trajectory` for that
     episode (validated; unknown keys raise ValueError).
@@ -248,13 +252,16 @@ class UAVPayloadEnv(gym.Env):
 
     Attributes for plots and observer-based baselines: `state` (16,) float64, `time` [s],
     `reference` (3, 3), `disturbance` (6,) [N] (drag at the last sample), `wind_velocity` (2, 3),
-    `params` (this episode's), `last_input` (4,) [N, N m]; the same values are in `info`.
+    `params` (this episode's), `last_input` (4,) [N, N m]; the same values are in `info`, with
+    `termination_reason` (a `TerminationReason`), `termination_code` (its index in
+    `_env_kernels.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
 
     ## Version History
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
+    # render_fps is 1 / ctrl_dt per instance (one frame per step); 100 is the default ctrl_dt's.
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
 
     def __init__(
         self,
@@ -295,6 +302,7 @@ class UAVPayloadEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.ctrl_dt, self.sim_dt, self.n_substeps = float(ctrl_dt), float(sim_dt), n_sub
+        self.metadata = dict(self.metadata, render_fps=1.0 / self.ctrl_dt)
         self.nominal_params = self._make_params(params, UAVParams())
         self.trajectory = make_trajectory(trajectory)
         self.wind_model = make_wind(wind)
@@ -515,5 +523,6 @@ class UAVPayloadEnv(gym.Env):
             "input": self.last_input.copy(),
             "position_error": error,
             "termination_reason": reason,
+            "termination_code": _REASONS.index(reason),
             "reward_terms": terms if terms is not None else dict.fromkeys(REWARD_TERMS, 0.0),
         }

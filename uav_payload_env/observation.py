@@ -116,7 +116,7 @@ def build_observation(
 def observation_to_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of `build_observation` up to float32 rounding: (state, reference, last_action).
 
-    Shapes (..., 16), (..., 3, 3), (..., 4) for obs (..., 29).
+    Shapes (..., 16), (..., 3, 3), (..., 4) for obs (..., 36).
     """
     obs = np.asarray(obs, dtype=np.float64)
     if obs.shape[-1] != OBS_DIM:

@@ -1,16 +1,21 @@
 """Registered environment ids; registration happens on `import uav_payload_env`.
 
-Time limits come from registration: max_episode_steps = mission duration / ctrl_dt (0.01 s).
+Time limits come from registration: the entry point `make_mission_env` wraps the env in a
+`TimeLimit` of round(mission duration / ctrl_dt) steps for the `ctrl_dt` passed to `gym.make`
+(2000 steps for a 20 s mission at the default 0.01 s; 1000 at ctrl_dt = 0.02), so the spec carries
+no fixed `max_episode_steps`; the vector entry point computes the same limit. A
+`max_episode_steps` passed to `gym.make` or `gym.make_vec` still sets the limit (for `gym.make`
+an outer `TimeLimit`, so at most the mission).
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
+from gymnasium.wrappers import TimeLimit
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "make_mission_env", "mission_steps", "register_envs"]
 
-_ENTRY = "uav_payload_env.env:UAVPayloadEnv"
-_CTRL_DT = 0.01
+_ENTRY = "uav_payload_env.registration:make_mission_env"
 
 # id -> (kwargs, duration [s], description)
 ENV_IDS: dict[str, tuple[dict, float, str]] = {
@@ -57,15 +62,27 @@ ENV_IDS: dict[str, tuple[dict, float, str]] = {
 }
 
 
+def mission_steps(duration: float, ctrl_dt: float) -> int:
+    """Control steps of a mission: round(duration / ctrl_dt), at least 1."""
+    return max(1, round(duration / ctrl_dt))
+
+
+def make_mission_env(**kwargs) -> gym.Env:
+    """`UAVPayloadEnv(**kwargs)` truncated at the end of its mission (`mission_steps`)."""
+    from .env import UAVPayloadEnv
+
+    env = UAVPayloadEnv(**kwargs)
+    return TimeLimit(env, max_episode_steps=mission_steps(env.trajectory.duration, env.ctrl_dt))
+
+
 def register_envs() -> None:
     """Register every id in ENV_IDS (idempotent)."""
-    for env_id, (kwargs, duration, _) in ENV_IDS.items():
+    for env_id, (kwargs, _, _) in ENV_IDS.items():
         if env_id in gym.registry:
             continue
         gym.register(
             id=env_id,
             entry_point=_ENTRY,
             vector_entry_point="uav_payload_env.vector_env:UAVPayloadVectorEnv",
-            max_episode_steps=round(duration / _CTRL_DT),
             kwargs=dict(kwargs),
         )

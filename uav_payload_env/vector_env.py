@@ -8,15 +8,25 @@ call. Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed +
 draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
 envs with the same seeds give the same trajectories (tests/test_vector_env.py).
 
+Threads: `step_batch` splits the environments over numba threads, which pays only for large
+batches (`select_num_threads`); `num_threads` picks the count ("auto" by default), and the
+episodes are the same bits whatever it is (each environment is integrated by one thread alone).
+
 Autoreset: gymnasium's default NEXT_STEP mode (the step after an episode ended resets that
 environment, ignoring its action, and returns reward 0), or SAME_STEP (reset at once; the last
 observation and info of the ended episode are in `infos["final_obs"]` and `infos["final_info"]`).
 
 Each step's `infos` hold arrays over the environments (with the `_key` masks of gymnasium's vector
 convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `position_error`,
-`termination_code` (index into `REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an
-episode, the episode metrics `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`,
-`control_effort`, `episode_time`, `failed` (the keys of `TrackingMetrics`).
+`termination_reason` (object array of `TerminationReason`), `termination_code` (index into
+`REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an episode, the episode metrics
+`iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
+`failed` and `termination_message` (the keys of `TrackingMetrics`). These are the keys of
+`gym.make_vec(..., vectorization_mode="sync")` (with `wrappers=[TrackingMetrics]` for the episode
+metrics), where the single env's info carries the same names.
+
+Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as gymnasium's
+sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -36,6 +47,7 @@ from .dynamics import payload_position
 from .env import (
     OBS_SCALE_ARRAY,
     REWARD_TERMS,
+    TerminationReason,
     UAVPayloadEnv,
     as_real_array,
     preview_steps,
@@ -44,13 +56,59 @@ from .env import (
 )
 from .metrics import BatchMetricAccumulator
 from .observation import OBS_DIM, build_observation, fill_preview
+from .registration import mission_steps
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
 from .wrappers import EPISODE_METRIC_KEYS
 
-__all__ = ["REASON_CODES", "UAVPayloadVectorEnv"]
+__all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
 EPISODE_KEYS = EPISODE_METRIC_KEYS  # the episode metrics, the same keys as the TrackingMetrics wrapper
+_REASON_ARRAY = np.array([TerminationReason[name] for name in REASON_CODES], dtype=object)
+
+# "auto" runs one thread below this many environments and all of numba's threads from it on
+# (measurements in select_num_threads).
+AUTO_THREADS_MIN_ENVS = 65_536
+
+
+def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
+    """Numba threads for stepping `num_envs` environments.
+
+    "auto" gives 1 below `AUTO_THREADS_MIN_ENVS` environments and `numba.config.NUMBA_NUM_THREADS`
+    (all cores, or the NUMBA_NUM_THREADS environment variable) from it on; an integer is used as
+    given. The choice depends on nothing else, so it is the same on every call.
+
+    Why one thread below 65,536 environments: waking threads for every step of a small batch costs
+    more than the batch, and much more when the cores are busy with other work. Native vector env
+    steps per second (`UAVPayload-v0`, hover actions, median of 3 runs of 1.5 s, one thread
+    against two, on the 2-core development host while four other jobs ran on it, load average
+    3-5), from `python -m uav_payload_env.thread_rates` (and `--sizes 32768` for the last column):
+
+    | N | 1 | 2 | 4 | 8 | 16 | 64 | 256 | 1024 | 4096 | 8192 | 16384 | 32768 |
+    |---|---|---|---|---|---|---|---|---|---|---|---|---|
+    | 1 thread | 6,662 | 12,318 | 26,005 | 43,555 | 70,852 | 132,589 | 172,971 | 189,932 | 147,627 | 188,202 | 131,880 | 130,578 |
+    | 2 threads | 6,485 | 251 | 536 | 1,086 | 2,150 | 8,256 | 32,694 | 122,778 | 145,496 | 117,214 | 125,152 | 126,576 |
+
+    Two threads won at no size there; the gap closes with N (2 threads at 4 % of 1 thread for
+    N = 2, 97 % at 32,768), so "auto" switches to all threads above the largest size measured,
+    where an idle machine with more cores gains from them. With idle cores threads pay off
+    earlier: pass `num_threads` explicitly there.
+
+    Raises:
+        ValueError: if num_threads is not "auto" or an integer in [1, NUMBA_NUM_THREADS].
+    """
+    available = numba.config.NUMBA_NUM_THREADS
+    if num_threads == "auto":
+        return 1 if num_envs < AUTO_THREADS_MIN_ENVS else available
+    if (
+        isinstance(num_threads, bool)
+        or not isinstance(num_threads, (int, np.integer))
+        or not 1 <= num_threads <= available
+    ):
+        raise ValueError(
+            f"num_threads must be 'auto' or an integer in [1, {available}] (NUMBA_NUM_THREADS), got {num_threads!r}"
+        )
+    return int(num_threads)
 
 
 class UAVPayloadVectorEnv(VectorEnv):
@@ -58,29 +116,39 @@ class UAVPayloadVectorEnv(VectorEnv):
 
     Args:
         num_envs: N.
-        max_episode_steps: truncation after this many steps (gymnasium passes the registered time
-            limit); None: never truncate.
+        max_episode_steps: truncation after this many steps; "mission" (default): round(mission
+            duration / ctrl_dt) for the default trajectory, the limit `gym.make` applies to the
+            single env; None: never truncate.
         autoreset_mode: "next_step" (default) or "same_step".
+        num_threads: numba threads stepping the plant, "auto" (default: `select_num_threads`) or
+            an integer in [1, NUMBA_NUM_THREADS]; the episodes do not depend on it. Also through
+            `gym.make_vec(..., vectorization_mode="vector_entry_point", num_threads=...)`.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(
         self,
         num_envs: int = 1,
-        max_episode_steps: int | None = None,
+        max_episode_steps: int | str | None = "mission",
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        num_threads: int | str = "auto",
         **env_kwargs,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and (
-            not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+        if max_episode_steps not in (None, "mission") and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
         ):
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
-        if env_kwargs.get("render_mode") is not None:
-            raise ValueError("the vector env does not render; use a single UAVPayloadEnv for videos")
-        env_kwargs.pop("render_mode", None)
+            raise ValueError(
+                f"max_episode_steps must be a positive integer, 'mission' or None, got {max_episode_steps!r}"
+            )
+        render_mode = env_kwargs.pop("render_mode", None)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
         names = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
         if isinstance(autoreset_mode, str) and autoreset_mode.lower() in names:
             autoreset_mode = names[autoreset_mode.lower()]
@@ -90,9 +158,9 @@ class UAVPayloadVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}") from None
         if self.autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}")
-        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         template = UAVPayloadEnv(**env_kwargs)  # validates every argument
         self.template = template
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / template.ctrl_dt)
         for name in (
             "ctrl_dt", "sim_dt", "n_substeps", "nominal_params", "trajectory", "wind_model", "randomization",
             "initial_noise", "limits", "reward_weights", "max_tilt", "max_swing", "max_position_error",
@@ -100,7 +168,11 @@ class UAVPayloadVectorEnv(VectorEnv):
         ):  # fmt: skip
             setattr(self, name, getattr(template, name))
         self.num_envs = int(num_envs)
-        self.max_episode_steps = max_episode_steps
+        self.num_threads = select_num_threads(self.num_envs, num_threads)
+        if max_episode_steps == "mission":
+            max_episode_steps = mission_steps(template.trajectory.duration, template.ctrl_dt)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self._renderer = None
         self.single_observation_space = template.observation_space
         self.single_action_space = template.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -252,10 +324,15 @@ class UAVPayloadVectorEnv(VectorEnv):
                 rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
             )
             W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
-        step_batch(
-            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
-            self.max_tilt, self.max_swing,
-        )  # fmt: skip
+        caller_threads = numba.get_num_threads()  # thread-local: restored for the caller's kernels
+        numba.set_num_threads(self.num_threads)
+        try:
+            step_batch(
+                self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
+                self.max_tilt, self.max_swing,
+            )  # fmt: skip
+        finally:
+            numba.set_num_threads(caller_threads)
         X = self.states
         X[active] = self._X_next[active]
         self._sim_step[active] += self.n_substeps
@@ -341,6 +418,7 @@ class UAVPayloadVectorEnv(VectorEnv):
 
     def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray) -> dict:
         infos = self._infos_arrays()
+        infos["termination_reason"] = _REASON_ARRAY[reasons]
         infos["termination_code"] = reasons.astype(np.int64)
         infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms
         for key in list(infos):
@@ -356,10 +434,34 @@ class UAVPayloadVectorEnv(VectorEnv):
         for key in EPISODE_KEYS:
             infos[key] = np.where(done, result[key], 0.0)
             infos[f"_{key}"] = done.copy()
+        infos["termination_message"] = np.where(done, infos["termination_reason"].astype(str), "")
+        infos["_termination_message"] = done.copy()
 
     @property
     def reward_term_names(self) -> tuple[str, ...]:
         return REWARD_TERMS
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One rgb frame (H, W, 3) uint8 per environment, or None without a render_mode."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.render_mode)
+        return tuple(
+            self._renderer.draw(
+                self.states[i],
+                self.params[i].l,
+                self.references[i, 0],
+                self.winds[i, 0],
+                self._ctrl_step[i] * self.ctrl_dt,
+            )
+            for i in range(self.num_envs)
+        )
+
     def close_extras(self, **kwargs) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.template.close()
