@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -14,6 +15,7 @@ from uav_payload_env.metrics import (
     ise,
     itae,
     max_error,
+    mission_iae,
     rmse,
     tracking_metrics,
 )
@@ -190,3 +192,82 @@ def test_invalid_streaming_input() -> None:
     assert accumulator.n_samples == 1
     accumulator.update(1.0, (1.0, 2.0, 3.0))
     assert accumulator.result()["iae"] == pytest.approx(math.sqrt(14.0), rel=EXACT)
+
+
+def test_mission_iae_hand_computed() -> None:
+    # 3 m s flown in 2 s of a 10 s mission, error held at 5 m for the other 8 s: 3 + 5 * 8 = 43.
+    assert mission_iae(3.0, 2.0, 10.0, 5.0) == pytest.approx(43.0, rel=EXACT)
+    assert mission_iae(3.0, 10.0, 10.0, 5.0) == 3.0  # flown to the end: the flown IAE
+    assert mission_iae(3.0, 12.0, 10.0, 5.0) == 3.0  # beyond the mission: nothing is added
+    batch = mission_iae(np.array([3.0, 1.0]), np.array([2.0, 4.0]), np.array([10.0, 10.0]), np.array([5.0, 0.0]))
+    np.testing.assert_allclose(batch, [43.0, 1.0], rtol=EXACT)
+
+
+class CrashingEnv(gym.Env):
+    """Constant error (3, 4, 0) m (||e|| = 5) at 0.01 s steps, terminated at t = 1 s of a 4 s
+    mission; with a termination bound on the position error unless bound is None."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (4,))
+
+    def __init__(self, bound):
+        self.hover_action = np.zeros(4)
+        self.last_action = np.zeros(4)
+        self.mission_duration = 4.0
+        if bound is not None:
+            self.max_position_error = bound
+        self.t = 0.0
+
+    def _info(self):
+        reference = np.zeros((3, 3))
+        reference[0] = (3.0, 4.0, 0.0)
+        return {"time": self.t, "state": np.zeros(16), "reference": reference}
+
+    def reset(self, seed=None, options=None):
+        self.t = 0.0
+        return np.zeros(1, np.float32), self._info()
+
+    def step(self, action):
+        self.t = round(self.t + 0.01, 10)
+        return np.zeros(1, np.float32), 0.0, self.t >= 1.0 - 1e-9, False, self._info()
+
+
+@pytest.mark.parametrize("bound, expected", [(6.0, 5.0 + 6.0 * 3.0), (None, 5.0 + 5.0 * 3.0)])
+def test_tracking_metrics_iae_mission_holds_the_bound_after_a_crash(bound, expected) -> None:
+    from uav_payload_env.wrappers import TrackingMetrics
+
+    env = TrackingMetrics(CrashingEnv(bound))
+    env.reset()
+    terminated = False
+    while not terminated:
+        _, _, terminated, _, info = env.step(np.zeros(4))
+    # IAE = 5 m * 1 s; the 3 s not flown count at the 6 m bound (or at the last error, 5 m).
+    assert info["iae"] == pytest.approx(5.0, rel=1e-12)
+    assert info["iae_mission"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_iae_mission_same_in_single_and_vector_env() -> None:
+    """Idle rotors: the UAV falls, the episode ends on the 5 m position-error bound long before
+    the end of the 2 s hover; both envs add 5 m times the rest of the mission."""
+    import uav_payload_env  # noqa: F401
+    from uav_payload_env.vector_env import UAVPayloadVectorEnv
+    from uav_payload_env.wrappers import EPISODE_METRIC_KEYS, TrackingMetrics
+
+    kwargs = {"trajectory": {"type": "hover", "duration": 2.0}, "wind": "none"}
+    idle = np.array([-1.0, 0.0, 0.0, 0.0])
+    single = TrackingMetrics(gym.make("UAVPayloadHover-v0", **kwargs))
+    single.reset(seed=0)
+    terminated = False
+    while not terminated:
+        _, _, terminated, truncated, info = single.step(idle)
+        assert not truncated
+    assert info["episode_time"] < 2.0
+    assert info["iae_mission"] == pytest.approx(info["iae"] + 5.0 * (2.0 - info["episode_time"]), rel=1e-12)
+    envs = UAVPayloadVectorEnv(num_envs=2, **kwargs)
+    envs.reset(seed=0)
+    while True:
+        _, _, term, _, infos = envs.step(np.tile(idle, (2, 1)))
+        if term.any():
+            break
+    for key in EPISODE_METRIC_KEYS:
+        assert infos[key][0] == pytest.approx(info[key], rel=1e-12), key

@@ -252,7 +252,8 @@ class UAVPayloadEnv(gym.Env):
 
     Attributes for plots and observer-based baselines: `state` (16,) float64, `time` [s],
     `reference` (3, 3), `disturbance` (6,) [N] (drag at the last sample), `wind_velocity` (2, 3),
-    `params` (this episode's), `last_input` (4,) [N, N m]; the same values are in `info`, with
+    `params` (this episode's), `last_input` (4,) [N, N m], `mission_duration` [s] (this
+    episode's trajectory); the same values are in `info`, with
     `termination_reason` (a `TerminationReason`), `termination_code` (its index in
     `_env_kernels.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
 
@@ -325,6 +326,7 @@ class UAVPayloadEnv(gym.Env):
         self._trail: list[np.ndarray] = []
         self._episode_wind = self.wind_model
         self._episode_trajectory = self.trajectory
+        self.mission_duration = float(self.trajectory.duration)
         self.params = self.nominal_params
         self.state = np.zeros(16)
         self.time = 0.0
@@ -374,6 +376,7 @@ class UAVPayloadEnv(gym.Env):
         self.params = params
         self._params_array = params.as_array()
         self._episode_trajectory = trajectory
+        self.mission_duration = float(trajectory.duration)
         self._episode_wind = wind
         self._wind_cache = None
         self._sim_step = 0

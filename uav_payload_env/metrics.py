@@ -16,6 +16,11 @@ per time sample and ||.|| is the Euclidean norm of a row.
 
 The batch functions take whole arrays; ``MetricAccumulator`` takes one sample at a time, as an
 environment wrapper sees them, and returns the same values to round-off.
+
+An episode that ends early (a crash) has a shorter record, so a lower IAE than a mission flown to
+the end. ``mission_iae`` scores it over the whole mission instead: the error is held at a bound
+(the environment's termination bound on the position error) for the mission time that was not
+flown.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ __all__ = [
     "ise",
     "itae",
     "max_error",
+    "mission_iae",
     "rmse",
     "tracking_metrics",
 ]
@@ -158,6 +164,26 @@ def max_error(e: Any) -> float:
         ValueError: if e is empty, has the wrong shape or non-finite values.
     """
     return float(np.max(_error_norms(e)))
+
+
+def mission_iae(iae_flown, elapsed, mission_duration, held_error):
+    """IAE over the whole mission: the flown IAE plus held_error for the mission time not flown.
+
+        IAE_mission = IAE_flown + held_error * max(0, mission_duration - elapsed)
+
+    Args:
+        iae_flown: IAE of the record [m s] (scalar or array).
+        elapsed: time the record covers, t_{n-1} - t_0 [s].
+        mission_duration: length of the mission [s].
+        held_error: error assumed after the record ends [m], such as the termination bound on the
+            position error; pass it only for a record that ended early (a termination).
+
+    Returns:
+        IAE_mission [m s], float or an array of the broadcast shape.
+    """
+    remaining = np.maximum(np.asarray(mission_duration, dtype=float) - elapsed, 0.0)
+    result = iae_flown + np.asarray(held_error, dtype=float) * remaining
+    return float(result) if np.ndim(result) == 0 else result
 
 
 def tracking_metrics(t: Any, e: Any) -> dict[str, float]:

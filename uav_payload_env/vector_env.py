@@ -21,7 +21,8 @@ convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `posi
 `termination_reason` (object array of `TerminationReason`), `termination_code` (index into
 `REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an episode, the episode metrics
 `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
-`failed` and `termination_message` (the keys of `TrackingMetrics`). These are the keys of
+`failed`, `iae_mission` and `termination_message` (the keys of `TrackingMetrics`, same
+definitions). These are the keys of
 `gym.make_vec(..., vectorization_mode="sync")` (with `wrappers=[TrackingMetrics]` for the episode
 metrics), where the single env's info carries the same names.
 
@@ -54,7 +55,7 @@ from .env import (
     reference_grid,
     sample_episode,
 )
-from .metrics import BatchMetricAccumulator
+from .metrics import BatchMetricAccumulator, mission_iae
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps
 from .wind.batched import BatchedWindSampler
@@ -431,6 +432,9 @@ class UAVPayloadVectorEnv(VectorEnv):
         result["control_effort"] = self._effort.copy()
         result["episode_time"] = self._ctrl_step * self.ctrl_dt
         result["failed"] = terminated.astype(np.float64)
+        elapsed = result["episode_time"] - self._metrics.t0
+        held = np.where(terminated, self.max_position_error, 0.0)  # no hold after a truncation
+        result["iae_mission"] = mission_iae(result["iae"], elapsed, self._durations, held)
         for key in EPISODE_KEYS:
             infos[key] = np.where(done, result[key], 0.0)
             infos[f"_{key}"] = done.copy()

@@ -7,7 +7,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from .metrics import MetricAccumulator
+from .metrics import MetricAccumulator, mission_iae
 
 __all__ = ["EPISODE_METRIC_KEYS", "TrackingMetrics"]
 
@@ -21,6 +21,7 @@ EPISODE_METRIC_KEYS = (
     "control_effort",
     "episode_time",
     "failed",
+    "iae_mission",
 )
 
 
@@ -31,13 +32,17 @@ class TrackingMetrics(gym.Wrapper):
 
     Keys: `iae` [m s], `ise` [m^2 s], `itae` [m s^2], `rmse` [m], `max_error` [m], `max_swing_deg`
     (max of |alpha|, |beta| [deg]), `control_effort` (integral of ||a - a_hover||^2 dt over the
-    normalized actions [s]), `episode_time` [s], `failed` (1.0 if terminated, else 0.0) and
-    `termination_message` (str). The samples are the reset observation and every step, integrated
+    normalized actions [s]), `episode_time` [s], `failed` (1.0 if terminated, else 0.0),
+    `iae_mission` [m s] (IAE over the whole mission, `metrics.mission_iae`: after a termination
+    the error is held at the env's `max_position_error`, or where it has none at the error of the
+    last step, for the rest of `mission_duration`; equal to `iae` for an episode that was not
+    terminated) and `termination_message` (str). The samples are the reset observation and every step, integrated
     with the trapezoid rule, so the values equal `uav_payload_env.metrics` on the recorded
     trajectory. Use with `stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_METRIC_KEYS)`.
 
     The wrapped environment must provide `info["time"]`, `info["state"]`, `info["reference"]`
-    (as `UAVPayloadEnv` does).
+    (as `UAVPayloadEnv` does), and for `iae_mission` a `mission_duration` attribute [s] (without
+    one, `iae_mission` equals `iae`).
     """
 
     def __init__(self, env: gym.Env) -> None:
@@ -46,6 +51,7 @@ class TrackingMetrics(gym.Wrapper):
         self._max_swing = 0.0
         self._effort = 0.0
         self._last_t = 0.0
+        self._t0 = 0.0
         self.hover_action = np.asarray(self.env.unwrapped.hover_action, dtype=np.float64)
 
     def _record(self, info: dict) -> None:
@@ -59,6 +65,7 @@ class TrackingMetrics(gym.Wrapper):
         self._max_swing = 0.0
         self._effort = 0.0
         self._last_t = float(info["time"])
+        self._t0 = self._last_t
         self._record(info)
         return obs, info
 
@@ -81,5 +88,14 @@ class TrackingMetrics(gym.Wrapper):
             info["control_effort"] = self._effort
             info["episode_time"] = t
             info["failed"] = float(terminated)
+            unwrapped = self.env.unwrapped
+            duration = getattr(unwrapped, "mission_duration", None)
+            if terminated and duration is not None:
+                held = getattr(unwrapped, "max_position_error", None)
+                if held is None:
+                    held = float(np.linalg.norm(info["reference"][0] - info["state"][:3]))
+                info["iae_mission"] = mission_iae(info["iae"], t - self._t0, duration, held)
+            else:
+                info["iae_mission"] = info["iae"]
             info["termination_message"] = str(info.get("termination_reason", ""))
         return obs, reward, terminated, truncated, info
