@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rundir import thread_count
+
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
                      ("DOBC-tuned", "dobc-tuned"), ("DOBC-oracle", "dobc-oracle"))  # fmt: skip
@@ -68,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorten episodes (tests)")
     p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--threads", type=thread_count, default="auto",
+                   help="numba threads of the vector envs ('auto': one thread below 65,536 envs); results do not depend on it")  # fmt: skip
     return p
 
 
@@ -277,13 +281,15 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
             if stored is not None:
                 records = stored["episodes"]
                 trace = (
-                    run_block(scenario, spec, seeds[:1], args.max_episode_steps, trace=True)[1]
+                    run_block(scenario, spec, seeds[:1], args.max_episode_steps, True, args.threads)[1]
                     if not args.no_plots
                     else None
                 )
                 print(f"{label}: reused ({len(records)} episodes)", flush=True)
             else:
-                records, trace = run_block(scenario, spec, seeds, args.max_episode_steps, trace=not args.no_plots)
+                records, trace = run_block(
+                    scenario, spec, seeds, args.max_episode_steps, not args.no_plots, args.threads
+                )
                 block = {"scenario": scenario, "policy": spec.name, "fingerprint": key, "components": components,
                          "episodes": records, "wall_time_s": round(time.time() - block_start, 2)}  # fmt: skip
                 atomic_write_text(block_path(out, scenario, spec.name), json.dumps(block, indent=1) + "\n")

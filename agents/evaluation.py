@@ -99,7 +99,9 @@ def evaluate_episodes(venv, policy, seeds, max_steps: int | None = None, on_step
     raise RuntimeError(f"evaluation did not finish within {limit} steps")
 
 
-def run_block(scenario: str, spec, seeds: list[int], max_steps: int | None = None, trace: bool = False):
+def run_block(
+    scenario: str, spec, seeds: list[int], max_steps: int | None = None, trace: bool = False, num_threads="auto"
+):
     """Episodes of one policy on one benchmark scenario (`uav_payload_env.scenarios.SCENARIOS`).
 
     Args:
@@ -108,6 +110,7 @@ def run_block(scenario: str, spec, seeds: list[int], max_steps: int | None = Non
         seeds: one seed per episode.
         max_steps: shorten the episodes (tests); default: the registered time limit.
         trace: also record the first episode's states and reference.
+        num_threads: numba threads of the vector env ("auto" or a count; results do not depend on it).
 
     Returns:
         (episode records, trace dict {"t", "x", "ref"} or None).
@@ -118,7 +121,7 @@ def run_block(scenario: str, spec, seeds: list[int], max_steps: int | None = Non
     from .vec_env import make_sb3_vec_env
 
     scene = SCENARIOS[scenario]
-    env_kwargs = dict(scene.kwargs)
+    env_kwargs = {**scene.kwargs, "num_threads": num_threads}
     if max_steps is not None:
         env_kwargs["max_episode_steps"] = max_steps
     venv = make_sb3_vec_env(scene.env_id, len(seeds), base=spec.base, env_kwargs=env_kwargs, **spec.residual)

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import argparse
 import errno
 import fcntl
 import os
@@ -21,7 +22,7 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["RunLock", "RunLockedError", "clean_temporary_files", "recover_units", "write_unit"]
+__all__ = ["RunLock", "RunLockedError", "clean_temporary_files", "recover_units", "thread_count", "write_unit"]
 
 _COMPLETE = "COMPLETE"
 
@@ -145,3 +146,16 @@ def clean_temporary_files(directory: str | os.PathLike) -> list[str]:
             tmp.unlink(missing_ok=True)
             removed.append(tmp.name)
     return removed
+
+
+def thread_count(text: str):
+    """argparse type of a thread-count option: 'auto' or a positive integer."""
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 'auto' or a positive integer, got {text!r}")
+    return value

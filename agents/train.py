@@ -27,11 +27,13 @@ import signal
 import sys
 from pathlib import Path
 
+from agents.rundir import thread_count
+
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
 MAX_TRAIN_SEED = 100_000
 BASES = ("dobc", "reference", "dobc-tuned", "reference-tuned", "none")  # baselines.policy.BASES, less the oracle
 # Options that say how to run, not what is trained: not part of the run record's identity.
-OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads"}
+OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads", "env_threads"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -71,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
     p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps runs reproducible)")
+    p.add_argument("--env-threads", type=thread_count, default="auto",
+                   help="numba threads of the vector envs: 'auto' (one thread below 65,536 envs, see "
+                        "uav_payload_env.vector_env.select_num_threads) or a count; episodes are identical either way")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
     p.add_argument("--smoke", action="store_true", help="tiny run for tests: seconds, every artefact")

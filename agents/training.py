@@ -242,7 +242,9 @@ class Trainer:
         from .vec_env import make_sb3_vec_env
 
         args = self.args
-        env_kwargs = {} if args.max_episode_steps is None else {"max_episode_steps": args.max_episode_steps}
+        env_kwargs = {"num_threads": getattr(args, "env_threads", "auto")}
+        if args.max_episode_steps is not None:
+            env_kwargs["max_episode_steps"] = args.max_episode_steps
         base = None if args.base == "none" else args.base
         return make_sb3_vec_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
 
