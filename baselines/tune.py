@@ -14,17 +14,20 @@ disturbance components (pole placement of -L B_d, Eq. 19). Trial 0 is the hand-c
 
 What is maximized: the environment's own return (tracking + swing + effort + termination, the
 reward a learned policy optimizes), mean over a fixed set of episodes of `UAVPayloadRandomized-v0`
-with seeds TRAIN_SEED_BASE + i (3,000,000 + i: disjoint from train.py's training seeds < 100,000,
-its evaluation seeds 1,000,000 + i and the benchmark's 2,000,000 + i). All episodes of a trial run
-in one native vector env with the batched controller (one compiled call per control step). IAE,
+with seeds TUNE_SEED_BASE + i (3,000,000 + i, `uav_payload_env.scenarios`: disjoint from the
+training environments' seeds >= 2**31, train.py's evaluation seeds 1,000,000 + i and the
+benchmark's 2,000,000 + i); the record's held-out check uses VALIDATION_SEED_BASE + i. All
+episodes of a trial run in one native vector env with the batched controller (one compiled call per control step). IAE,
 ISE, ITAE, RMSE, swing, effort and failures are stored as trial user attributes.
 
-Failures are a constraint, not part of the value: the termination penalty (100) is smaller than
-the tracking cost of the rest of a mission (about 20 per second of flight at 0.2 m of error), so
-an episode that ends early can score a higher return than one that flies to the end. With the TPE
-sampler the failure rate is Optuna's constraint (trials with failures rank below every trial
-without), and the chosen gains are the best trial without failures (or, if none, the fewest
-failures). CMA-ES takes no constraints: there the failures only enter the final choice.
+Two constraints, not part of the value. (1) No failed episode: the termination penalty (100) is
+smaller than the tracking cost of the rest of a mission (about 20 per second of flight at 0.2 m
+of error), so an episode that ends early can score a higher return than one that flies to the
+end. (2) The mean maximum payload swing at most SWING_MARGIN_DEG (2 deg) above the default gains'
+(trial 0's): the return's swing term is small against its tracking term, and the return alone
+buys IAE with swing (docs/tuning.md). With the TPE sampler both are Optuna constraints (trials
+that break one rank below every trial that keeps both); the chosen gains are the best trial that
+keeps both (`choose_best`). CMA-ES takes no constraints: there they only enter the final choice.
 
 Pruning: each trial reports the mean return so far of its whole episode set at 25%, 50% and 75%
 of the mission (partial episodes, all in the same batch, which costs nothing: reporting after
@@ -63,6 +66,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_payload_env.scenarios import TUNE_SEED_BASE
+
 from .controllers import ControllerGains
 from .gains import ObserverDesign, TunedGains
 from .policy import BaselinePolicy
@@ -70,7 +75,7 @@ from .policy import BaselinePolicy
 __all__ = [
     "SEARCH_SPACE",
     "TRAIN_ENV_ID",
-    "TRAIN_SEED_BASE",
+    "TUNE_SEED_BASE",
     "VALIDATION_SEED_BASE",
     "EpisodeSet",
     "choose_best",
@@ -79,11 +84,11 @@ __all__ = [
     "open_storage",
     "params_to_gains",
     "params_to_observer",
+    "violations",
 ]
 
 TRAIN_ENV_ID = "UAVPayloadRandomized-v0"
-TRAIN_SEED_BASE = 3_000_000
-VALIDATION_SEED_BASE = 3_500_000
+VALIDATION_SEED_BASE = TUNE_SEED_BASE + 500_000
 N_REPORTS = 4  # the mean return is reported at 1/4, 2/4, 3/4 of the mission; the value is the 4th
 
 # name -> (low, high, log scale). Channel groups: xy (passive, Eq. 28), z, att (phi and theta),
@@ -109,6 +114,8 @@ OBSERVER_SPACE: dict[str, tuple[float, float, bool]] = {
     "observer_bw_vertical": (1.0, 50.0, True),
 }
 OBSERVER_DESIGNS = ("paper", "bandwidth")
+SWING_MARGIN_DEG = 2.0  # the tuned gains may swing the payload this much more than the default
+CONSTRAINTS = ["no failed episode", f"mean max payload swing <= the default's + {SWING_MARGIN_DEG} deg"]
 METRIC_KEYS = ("iae", "ise", "itae", "rmse", "max_error", "max_swing_deg", "control_effort")
 
 
@@ -198,7 +205,7 @@ class EpisodeSet:
     def __init__(
         self,
         n_episodes: int,
-        seed_base: int = TRAIN_SEED_BASE,
+        seed_base: int = TUNE_SEED_BASE,
         env_id: str = TRAIN_ENV_ID,
         max_episode_steps: int | None = None,
         env_kwargs: dict | None = None,
@@ -313,8 +320,8 @@ def open_storage(url: str):
 
 
 def _constraints(trial) -> list[float]:
-    # <= 0 is feasible (Optuna's convention): no failed episode.
-    return [float(trial.user_attrs.get("failure_rate", 1.0))]
+    # <= 0 is feasible (Optuna's convention): no failed episode, swing within the margin.
+    return [float(trial.user_attrs.get("failure_rate", 1.0)), float(trial.user_attrs.get("swing_excess_deg", 0.0))]
 
 
 def _sampler(name: str, seed: int):
@@ -342,10 +349,11 @@ def _study_config(config: Config) -> dict:
     return {
         "base": config.base,
         "env_id": TRAIN_ENV_ID,
-        "seed_base": TRAIN_SEED_BASE,
+        "seed_base": TUNE_SEED_BASE,
         "episodes": config.episodes,
         "max_episode_steps": config.max_episode_steps,
         "search_space": {**SEARCH_SPACE, **(OBSERVER_SPACE if config.base == "dobc" else {})},
+        "constraints": CONSTRAINTS,
     }
 
 
@@ -374,10 +382,23 @@ def open_study(config: Config, seed: int | None = None):
     return study
 
 
+def _default_swing(study, config: Config, episodes: EpisodeSet) -> float:
+    """Mean max swing [deg] of the default gains on the episode set: trial 0's, or flown here."""
+    for t in study.get_trials(deepcopy=False):
+        if t.state.name == "COMPLETE" and t.params == default_params(config.base) and "max_swing_deg" in t.user_attrs:
+            return float(t.user_attrs["max_swing_deg"])
+    return episodes.run(make_policy(config.base, default_params(config.base), episodes.env))["max_swing_deg"]
+
+
 def _objective(config: Config, episodes: EpisodeSet, worker: str):
     import optuna
 
+    cache: dict[str, float] = {}
+
     def objective(trial) -> float:
+        if "limit" not in cache:
+            cache["limit"] = _default_swing(trial.study, config, episodes) + SWING_MARGIN_DEG
+        trial.set_user_attr("swing_limit_deg", cache["limit"])
         params = suggest_params(trial, config.base)
         policy = make_policy(config.base, params, episodes.env)
         trial.set_user_attr("worker", worker)
@@ -386,34 +407,55 @@ def _objective(config: Config, episodes: EpisodeSet, worker: str):
         def report(value: float, index: int, partial: dict) -> None:
             trial.report(value, index)
             if trial.should_prune():
-                _store(trial, partial, started)
+                _store(trial, partial, started, cache["limit"])
                 raise optuna.TrialPruned()
 
         result = episodes.run(policy, report=report)
-        _store(trial, result, started)
+        _store(trial, result, started, cache["limit"])
         return result["return"]
 
     return objective
 
 
-def _store(trial, result: dict, started: float) -> None:
+def _store(trial, result: dict, started: float, swing_limit: float) -> None:
     for key in ("return", *METRIC_KEYS, "failures", "failure_rate", "episodes"):
         if math.isfinite(result[key]):  # a pruned trial may have no finished episode yet
             trial.set_user_attr(key, result[key])
+    swing = result["max_swing_deg"]
+    excess = swing - swing_limit if math.isfinite(swing) else 0.0
+    trial.set_user_attr("swing_excess_deg", excess)
     trial.set_user_attr("eval_s", round(time.perf_counter() - started, 3))
     if hasattr(trial, "set_constraint"):
         trial.set_constraint("failure_rate", result["failure_rate"])
+        trial.set_constraint("swing_excess_deg", excess)
+
+
+def _swing_limit(trials) -> float:
+    """Trial 0's (the default's) mean max swing + SWING_MARGIN_DEG [deg]; inf if not known."""
+    for t in trials:
+        if t.number == 0 and t.state.name == "COMPLETE" and "max_swing_deg" in t.user_attrs:
+            return t.user_attrs["max_swing_deg"] + SWING_MARGIN_DEG
+    return math.inf
+
+
+def violations(trial, swing_limit: float) -> tuple[float, float]:
+    """(failure rate, swing excess over the limit [deg], >= 0); (0, 0) keeps both constraints."""
+    swing = trial.user_attrs.get("max_swing_deg", math.inf)
+    excess = 0.0 if swing_limit == math.inf else max(0.0, swing - swing_limit)
+    return trial.user_attrs.get("failure_rate", 1.0), excess
 
 
 def choose_best(study):
-    """The trial whose gains are shipped: best value among complete trials without failures, or
-    (if every trial had failures) the fewest failures, then the best value; ties: lowest number."""
-    import optuna
-
-    complete = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+    """The trial whose gains are shipped: the best value among the complete trials that meet both
+    constraints (no failed episode; mean max swing at most SWING_MARGIN_DEG above the default's,
+    trial 0), else the fewest failures, then the smallest swing excess, then the best value; ties:
+    the lowest number. Computed from the metrics, so it applies to any study of this tuner."""
+    trials = study.get_trials(deepcopy=False)
+    complete = [t for t in trials if t.state.name == "COMPLETE"]
     if not complete:
         return None
-    return min(complete, key=lambda t: (t.user_attrs.get("failure_rate", 1.0), -t.value, t.number))
+    limit = _swing_limit(trials)
+    return min(complete, key=lambda t: (*violations(t, limit), -t.value, t.number))
 
 
 def _worker_seed(seed: int, index: int, n_existing: int) -> int:
@@ -428,7 +470,7 @@ def run_worker(config: Config, index: int, n_trials: int, deadline: float | None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", message="Constraints have been set, but CmaEsSampler")
     worker = f"{socket.gethostname()}-{os.getpid()}"
-    episodes = EpisodeSet(config.episodes, TRAIN_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
+    episodes = EpisodeSet(config.episodes, TUNE_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
     study = open_study(config, seed=_worker_seed(config.seed, index, n_existing))
     mine: list[int] = []
     timeout = None if deadline is None else max(0.0, deadline - time.time())
@@ -533,9 +575,10 @@ def write_outputs(
             "seed": config.seed,
             "pruner": f"median (n_startup_trials=8) on the mean return at 1/{N_REPORTS} .. 3/{N_REPORTS} of the mission",
             "objective": "maximize the mean episode return (tracking + swing + effort + termination)",
-            "constraint": "no failed episode (TPE constraint; the chosen trial is the best without failures)",
+            "constraints": CONSTRAINTS,
+            "choice": "the best value among complete trials meeting the constraints (baselines.tune.choose_best)",
             "env_id": TRAIN_ENV_ID,
-            "training_seeds": f"{TRAIN_SEED_BASE} + i, i < {config.episodes}",
+            "training_seeds": f"{TUNE_SEED_BASE} + i, i < {config.episodes}",
             "episodes": config.episodes,
             "max_episode_steps": config.max_episode_steps,
             "trials": _counts(study),
@@ -591,59 +634,52 @@ def _write_csv(study, path: Path) -> None:
 
 
 def plot_study(study, best, path: Path, base: str) -> None:
-    """Two panels: -return over trials (log), and IAE against control effort of the complete trials."""
+    """Two panels: -return over trials (log), and IAE against control effort of the complete
+    trials, each marked by the constraints it keeps; the default and the chosen trial marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import optuna
 
-    done = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
-    ok = [t for t in done if t.user_attrs.get("failures", 1) == 0]
-    bad = [t for t in done if t.user_attrs.get("failures", 1) > 0]
-    pruned = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.PRUNED]
+    trials = study.get_trials(deepcopy=False)
+    done = [t for t in trials if t.state.name == "COMPLETE"]
+    limit = _swing_limit(trials)
+    groups = {
+        "meets both constraints": ("o", "tab:blue", [t for t in done if violations(t, limit) == (0.0, 0.0)]),
+        f"swing > default + {SWING_MARGIN_DEG:g} deg": (
+            "^",
+            "tab:orange",
+            [t for t in done if violations(t, limit)[0] == 0 and violations(t, limit)[1] > 0],
+        ),
+        "with failures": ("x", "tab:red", [t for t in done if violations(t, limit)[0] > 0]),
+    }
+    n_pruned = sum(t.state.name == "PRUNED" for t in trials)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
-    ax1.semilogy([t.number for t in ok], [-t.value for t in ok], "o", ms=3, color="tab:blue", label="no failure")
-    ax1.semilogy([t.number for t in bad], [-t.value for t in bad], "x", ms=4, color="tab:red", label="with failures")
+    for label, (marker, color, group) in groups.items():
+        ax1.semilogy([t.number for t in group], [-t.value for t in group], marker, ms=3.5, color=color, label=label)
+        effort = [t.user_attrs["control_effort"] for t in group]
+        ax2.loglog(effort, [t.user_attrs["iae"] for t in group], marker, ms=3.5, color=color, label=label)
     running, best_so_far = [], math.inf
-    for t in sorted(ok, key=lambda t: t.number):
+    for t in sorted(groups["meets both constraints"][2], key=lambda t: t.number):
         best_so_far = min(best_so_far, -t.value)
         running.append((t.number, best_so_far))
     if running:
-        ax1.step(*zip(*running, strict=True), where="post", color="k", lw=1, label="best without failure")
-    ax1.set_xlabel(f"trial ({len(pruned)} pruned, not shown)")
+        ax1.step(*zip(*running, strict=True), where="post", color="k", lw=1, label="best meeting both")
+    ax1.set_xlabel(f"trial ({n_pruned} pruned, not shown)")
     ax1.set_ylabel("-(mean episode return)")
     ax1.set_title(f"{base}: objective over trials")
     ax1.legend(fontsize=8)
-    for group, style, label in ((ok, "o", "no failure"), (bad, "x", "with failures")):
+    zero = trials[0] if trials else None
+    if zero is not None and zero.state.name == "COMPLETE":
         ax2.loglog(
-            [t.user_attrs["control_effort"] for t in group],
-            [t.user_attrs["iae"] for t in group],
-            style,
-            ms=3,
-            label=label,
-        )
-    zero = study.trials[0]
-    if zero.state == optuna.trial.TrialState.COMPLETE:
-        ax2.loglog(
-            zero.user_attrs["control_effort"],
-            zero.user_attrs["iae"],
-            "s",
-            ms=9,
-            mfc="none",
-            color="k",
+            zero.user_attrs["control_effort"], zero.user_attrs["iae"], "s", ms=10, mfc="none", color="k",
             label="default (trial 0)",
-        )
+        )  # fmt: skip
     ax2.loglog(
-        best.user_attrs["control_effort"],
-        best.user_attrs["iae"],
-        "*",
-        ms=14,
-        color="gold",
-        mec="k",
+        best.user_attrs["control_effort"], best.user_attrs["iae"], "*", ms=15, color="gold", mec="k",
         label=f"chosen (trial {best.number})",
-    )
-    ax2.set_xlabel("control effort (mean, sum ||a - a_hover||^2 dt) [s]")
+    )  # fmt: skip
+    ax2.set_xlabel("control effort (mean of sum ||a - a_hover||^2 dt) [s]")
     ax2.set_ylabel("IAE (mean) [m s]")
     ax2.set_title("IAE against control effort, complete trials")
     ax2.legend(fontsize=8)
@@ -685,6 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
     p.add_argument("--smoke", action="store_true", help="a few short trials (tests)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--plot-only", action="store_true", help="redraw DIR/<base>_study.png and trials.csv; no trials")
     return p
 
 
@@ -717,6 +754,13 @@ def main(argv: list[str] | None = None) -> int:
         out=str(out),
         progress=not args.no_progress,
     )
+    if args.plot_only:
+        study = open_study(config)
+        best = choose_best(study)
+        _write_csv(study, out / "trials.csv")
+        if best is not None:
+            plot_study(study, best, out / f"{config.base}_study.png", config.base)
+        return 0
     started = time.time()
     deadline = None if args.timeout is None or args.timeout <= 0 else started + args.timeout
     study = open_study(config)
