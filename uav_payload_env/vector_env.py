@@ -22,9 +22,8 @@ convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `posi
 `REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an episode, the episode metrics
 `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
 `failed`, `iae_mission` and `termination_message` (the keys of `TrackingMetrics`, same
-definitions). These are the keys of
-`gym.make_vec(..., vectorization_mode="sync")` (with `wrappers=[TrackingMetrics]` for the episode
-metrics), where the single env's info carries the same names.
+definitions). These are the keys that `gym.make_vec(..., vectorization_mode="sync")` gives (with
+`wrappers=[TrackingMetrics]` for the episode metrics).
 
 Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as gymnasium's
 sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.
@@ -91,9 +90,9 @@ def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
     | 2 threads | 6,485 | 251 | 536 | 1,086 | 2,150 | 8,256 | 32,694 | 122,778 | 145,496 | 117,214 | 125,152 | 126,576 |
 
     Two threads won at no size there; the gap closes with N (2 threads at 4 % of 1 thread for
-    N = 2, 97 % at 32,768), so "auto" switches to all threads above the largest size measured,
-    where an idle machine with more cores gains from them. With idle cores threads pay off
-    earlier: pass `num_threads` explicitly there.
+    N = 2, 97 % at 32,768), so "auto" switches to all threads only above the largest size
+    measured. On an idle machine with more cores threads pay off at smaller N: pass
+    `num_threads` explicitly there.
 
     Raises:
         ValueError: if num_threads is not "auto" or an integer in [1, NUMBA_NUM_THREADS].
