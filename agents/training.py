@@ -275,9 +275,15 @@ class Trainer:
         if state is None:
             make = make_ppo if args.algo == "ppo" else make_sac
             self.model = make(self.venv, config, seed=args.seed, tensorboard_log=tb)
+        else:
+            self.model = load_model(self.ckpt_dir / state["model"], args.algo, env=self.venv, config=config)
+        # One logger for the whole run: SB3 would otherwise make a new one (and a folder under /tmp)
+        # at every learn() call, that is, at every chunk.
+        from stable_baselines3.common.logger import Logger, configure
+
+        self.model.set_logger(configure(tb, ["tensorboard"]) if tb else Logger(folder=None, output_formats=[]))
+        if state is None:
             return
-        self.model = load_model(self.ckpt_dir / state["model"], args.algo, env=self.venv, config=config)
-        self.model.tensorboard_log = tb
         apply_stats(self.venv, load_stats(self.ckpt_dir / state["vecnormalize"], self.venv.observation_space.shape[0]))
         self.rows = list(state["rows"])
         self.best_iae = float(state["best_iae"])
