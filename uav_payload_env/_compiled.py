@@ -32,6 +32,18 @@ import numpy as np
 
 from .bounds import STATE_BOUND
 from .integrators import DP5_A, DP5_B
+from .params import (
+    N_PARAMS,
+    PARAM_C_D_P,
+    PARAM_C_D_V,
+    PARAM_G,
+    PARAM_I_XX,
+    PARAM_I_YY,
+    PARAM_I_ZZ,
+    PARAM_L,
+    PARAM_M,
+    PARAM_M_P,
+)
 from .state import N_Q, N_STATE
 
 __all__ = [
@@ -75,7 +87,7 @@ _BATCH_CHUNKS = 64
 @numba.njit(**_JIT)
 def _drag_trig(qd, wind_uav, wind_payload, p, sa, ca, sb, cb, out):
     """d = (d_v, d_p) = C_d |w - r_dot| (w - r_dot) on UAV and payload (Eq. 31), out[:6] [N]."""
-    l, c_d_v, c_d_p = p[6], p[7], p[8]
+    l, c_d_v, c_d_p = p[PARAM_L], p[PARAM_C_D_V], p[PARAM_C_D_P]
     ad, bd = qd[6], qd[7]
     rx = wind_uav[0] - qd[0]
     ry = wind_uav[1] - qd[1]
@@ -97,7 +109,8 @@ def _drag_trig(qd, wind_uav, wind_payload, p, sa, ca, sb, cb, out):
 @numba.njit(**_JIT)
 def _accelerations_trig(qd, u, d, p, sf, cf, st, ct, sp, cp, sa, ca, sb, cb, out, o):
     """q_ddot of Eq. 13 into out[o:o + 8], from the sines and cosines of phi..beta."""
-    m, I_xx, I_yy, I_zz, g, m_p, l = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    m, I_xx, I_yy, I_zz = p[PARAM_M], p[PARAM_I_XX], p[PARAM_I_YY], p[PARAM_I_ZZ]
+    g, m_p, l = p[PARAM_G], p[PARAM_M_P], p[PARAM_L]
     phid, thetad, psid, ad, bd = qd[3], qd[4], qd[5], qd[6], qd[7]
     mt = m + m_p
     mpl = m_p * l
@@ -286,7 +299,7 @@ def step_single(x, u, winds, p, h, n_substeps, work, out, max_tilt=math.inf, max
         ``STATUS_OK`` (0), or the first failure: ``STATUS_NON_FINITE`` (1: not finite, or an entry
         beyond ``bounds.STATE_BOUND``), ``STATUS_TILT`` (2), ``STATUS_SWING`` (3).
     """
-    if x.shape[0] != N_STATE or out.shape[0] != N_STATE or u.shape[0] != 4 or p.shape[0] != 9:
+    if x.shape[0] != N_STATE or out.shape[0] != N_STATE or u.shape[0] != 4 or p.shape[0] != N_PARAMS:
         raise ValueError("step_single: x and out must be (16,), u (4,), p (9,)")
     if winds.shape[0] != n_substeps or winds.shape[1] != 2 or winds.shape[2] != 3:
         raise ValueError("step_single: winds must have shape (n_substeps, 2, 3)")
@@ -316,7 +329,7 @@ def step_batch(X, U, W, P, h, n_substeps, out, status, max_tilt=math.inf, max_sw
     n = X.shape[0]
     if X.shape[1] != N_STATE or out.shape[0] != n or out.shape[1] != N_STATE:
         raise ValueError("step_batch: X and out must have shape (N, 16)")
-    if U.shape[0] != n or U.shape[1] != 4 or P.shape[0] != n or P.shape[1] != 9:
+    if U.shape[0] != n or U.shape[1] != 4 or P.shape[0] != n or P.shape[1] != N_PARAMS:
         raise ValueError("step_batch: U must have shape (N, 4) and P (N, 9)")
     if W.shape[0] != n or W.shape[1] != n_substeps or W.shape[2] != 2 or W.shape[3] != 3:
         raise ValueError("step_batch: W must have shape (N, n_substeps, 2, 3)")
@@ -363,9 +376,10 @@ def warmup() -> float:
     from .params import UAVParams
 
     start = time.perf_counter()
-    p = UAVParams().as_array()
+    params = UAVParams()
+    p = params.as_array()
     x = np.zeros(N_STATE)
-    u = np.array([-(p[0] + p[5]) * p[4], 0.0, 0.0, 0.0])
+    u = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
     d = np.zeros(6)
     wind = np.zeros(3)
     qdd = np.empty(N_Q)

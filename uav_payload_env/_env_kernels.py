@@ -11,15 +11,19 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
 from ._compiled import STATUS_NON_FINITE, STATUS_SWING, STATUS_TILT, drag_into
-from .observation import OBS_BOUND, OBS_SCALE
+from .actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_TORQUE_MAX
+from .observation import OBS_BOUND
 
 __all__ = [
+    "BOUND_POSITION_ERROR",
+    "BOUND_SWING",
+    "BOUND_TILT",
+    "N_BOUNDS",
     "REASON_CODES",
+    "REWARD_TERMS",
     "action_to_input_into",
-    "limits_array",
     "post_step_batch",
     "post_step_into",
 ]
@@ -28,12 +32,18 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 # Index = code returned by the kernels; values are TerminationReason member names.
 REASON_CODES = ("NONE", "TILT", "PAYLOAD_SWING", "POSITION_ERROR", "NON_FINITE")
-_SCALE = np.array(OBS_SCALE)
+_REASON_NONE, _REASON_TILT, _REASON_SWING, _REASON_POSITION_ERROR, _REASON_NON_FINITE = range(len(REASON_CODES))
 
+# The reward terms in the order of `terms` (and of `info["reward_terms"]`); the weights array the
+# kernels read (`RewardWeights.as_array()`) has the weight of each term at the term's index.
+REWARD_TERMS = ("tracking", "swing", "effort", "termination")
+_TERM_TRACKING, _TERM_SWING, _TERM_EFFORT, _TERM_TERMINATION = range(len(REWARD_TERMS))
 
-def limits_array(limits) -> np.ndarray:
-    """(thrust_min, thrust_max, torque_max x 3) for the kernels."""
-    return np.array([limits.thrust_min, limits.thrust_max, *limits.torque_max], dtype=np.float64)
+# Entries of the termination bounds array (max_tilt [rad], max_swing [rad], max_position_error [m]).
+BOUND_TILT = 0
+BOUND_SWING = 1
+BOUND_POSITION_ERROR = 2
+N_BOUNDS = 3
 
 
 @numba.njit(**_JIT)
@@ -44,9 +54,10 @@ def action_to_input_into(action, lim, a_out, u_out) -> bool:
             return False
     for i in range(4):
         a_out[i] = min(max(action[i], -1.0), 1.0)
-    u_out[0] = -(lim[0] + 0.5 * (a_out[0] + 1.0) * (lim[1] - lim[0]))
+    thrust_min = lim[LIMIT_THRUST_MIN]
+    u_out[0] = -(thrust_min + 0.5 * (a_out[0] + 1.0) * (lim[LIMIT_THRUST_MAX] - thrust_min))
     for i in range(1, 4):
-        u_out[i] = a_out[i] * lim[1 + i]
+        u_out[i] = a_out[i] * lim[LIMIT_TORQUE_MAX + i - 1]
     return True
 
 
@@ -78,8 +89,9 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
 
     Args:
         x (16,), ref (3, 3), last_action (4,), hover_action (4,), wind (2, 3) at the UAV and the
-        payload, p (9,), weights (tracking, swing, effort, termination), bounds (max_tilt,
-        max_swing, max_position_error), status: of the integration (``_compiled.step_single``,
+        payload, p (N_PARAMS,) (`UAVParams.as_array`), weights (4,) (`RewardWeights.as_array`,
+        in the order of REWARD_TERMS), bounds (N_BOUNDS,) at BOUND_TILT, BOUND_SWING,
+        BOUND_POSITION_ERROR [rad, rad, m], status: of the integration (``_compiled.step_single``,
         which checks the tilt and swing bounds at every substep).
         Outputs: obs (36,) float32 (entries 0-28 here; the preview 29-35 by
         `observation.fill_preview`), dist (6,), terms (4,) reward terms.
@@ -90,22 +102,23 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
     _observation(x, ref, last_action, scale, obs)
     drag_into(x[:8], x[8:], wind[0], wind[1], p, dist)
     error = math.sqrt((ref[0, 0] - x[0]) ** 2 + (ref[0, 1] - x[1]) ** 2 + (ref[0, 2] - x[2]) ** 2)
-    reason = 0
+    max_error = bounds[BOUND_POSITION_ERROR]
+    reason = _REASON_NONE
     if status == STATUS_NON_FINITE:
-        reason = 4
+        reason = _REASON_NON_FINITE
     elif status == STATUS_TILT:
-        reason = 1
+        reason = _REASON_TILT
     elif status == STATUS_SWING:
-        reason = 2
-    elif error > bounds[2]:
-        reason = 3
+        reason = _REASON_SWING
+    elif error > max_error:
+        reason = _REASON_POSITION_ERROR
     effort = 0.0
     for i in range(4):
         effort += (last_action[i] - hover_action[i]) ** 2
-    terms[0] = -weights[0] * min(error, bounds[2])
-    terms[1] = -weights[1] * min(x[6] ** 2 + x[7] ** 2, 2.0 * bounds[1] ** 2)
-    terms[2] = -weights[2] * effort
-    terms[3] = -weights[3] if reason != 0 else 0.0
+    terms[_TERM_TRACKING] = -weights[_TERM_TRACKING] * min(error, max_error)
+    terms[_TERM_SWING] = -weights[_TERM_SWING] * min(x[6] ** 2 + x[7] ** 2, 2.0 * bounds[BOUND_SWING] ** 2)
+    terms[_TERM_EFFORT] = -weights[_TERM_EFFORT] * effort
+    terms[_TERM_TERMINATION] = -weights[_TERM_TERMINATION] if reason != _REASON_NONE else 0.0
     return reason, error
 
 

@@ -15,7 +15,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ActuatorLimits", "action_to_input", "input_to_action"]
+__all__ = [
+    "LIMIT_THRUST_MAX",
+    "LIMIT_THRUST_MIN",
+    "LIMIT_TORQUE_MAX",
+    "N_LIMITS",
+    "ActuatorLimits",
+    "action_to_input",
+    "input_to_action",
+]
+
+# Entries of `ActuatorLimits.as_array()`, the limits every compiled kernel reads: the bound on
+# |U_{i+2}| is at LIMIT_TORQUE_MAX + i (i = 0, 1, 2 for U2, U3, U4).
+LIMIT_THRUST_MAX = 0
+LIMIT_THRUST_MIN = 1
+LIMIT_TORQUE_MAX = 2
+N_LIMITS = 5
 
 
 @dataclass(frozen=True)
@@ -66,6 +81,16 @@ class ActuatorLimits:
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip (U1, U2, U3, U4) to the limits; shape (4,) or (n, 4)."""
         return np.clip(u, self.lower, self.upper)
+
+    def as_array(self) -> np.ndarray:
+        """The limits packed for compiled kernels, shape (N_LIMITS,): thrust_max at
+        LIMIT_THRUST_MAX, thrust_min at LIMIT_THRUST_MIN, torque_max from LIMIT_TORQUE_MAX on
+        (the order of the fields) [N, N, N m x 3]."""
+        packed = np.empty(N_LIMITS, dtype=np.float64)
+        packed[LIMIT_THRUST_MAX] = self.thrust_max
+        packed[LIMIT_THRUST_MIN] = self.thrust_min
+        packed[LIMIT_TORQUE_MAX : LIMIT_TORQUE_MAX + 3] = self.torque_max
+        return packed
 
     def to_dict(self) -> dict:
         return {

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from ._compiled import WORK_SHAPE, step_single
-from ._env_kernels import REASON_CODES, action_to_input_into, limits_array, post_step_into
+from ._env_kernels import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into
 from .actuators import ActuatorLimits, action_to_input, input_to_action
 from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND, STATE_BOUND
 from .dynamics import payload_position
@@ -76,7 +76,6 @@ class RewardWeights:
 
 
 RESET_OPTIONS = ("initial_state", "wind", "params", "trajectory")
-REWARD_TERMS = ("tracking", "swing", "effort", "termination")
 _REASONS = tuple(TerminationReason[name] for name in REASON_CODES)
 OBS_SCALE_ARRAY = np.array(OBS_SCALE)
 
@@ -338,7 +337,7 @@ class UAVPayloadEnv(gym.Env):
         self._sim_step = 0
         self._needs_reset = True
         self._winds = np.zeros((self.n_substeps, 2, 3))
-        self._limits_array = limits_array(self.limits)
+        self._limits_array = self.limits.as_array()
         w = self.reward_weights
         self._weights_array = np.array([w.tracking, w.swing, w.effort, w.termination])
         self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])

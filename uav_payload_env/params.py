@@ -10,7 +10,31 @@ import numpy as np
 
 from .bounds import MAX_DRAG_COEFFICIENT, MAX_ROD_LENGTH, MAX_WIND_SPEED
 
-__all__ = ["UAVParams"]
+__all__ = [
+    "N_PARAMS",
+    "PARAM_C_D_P",
+    "PARAM_C_D_V",
+    "PARAM_G",
+    "PARAM_I_XX",
+    "PARAM_I_YY",
+    "PARAM_I_ZZ",
+    "PARAM_L",
+    "PARAM_M",
+    "PARAM_M_P",
+    "UAVParams",
+]
+
+# Entries of `UAVParams.as_array()`, the parameter vector every compiled kernel reads.
+PARAM_M = 0
+PARAM_I_XX = 1
+PARAM_I_YY = 2
+PARAM_I_ZZ = 3
+PARAM_G = 4
+PARAM_M_P = 5
+PARAM_L = 6
+PARAM_C_D_V = 7
+PARAM_C_D_P = 8
+N_PARAMS = 9
 
 
 @dataclass(frozen=True)
@@ -95,21 +119,20 @@ class UAVParams:
         return dataclasses.replace(self, **changes)
 
     def as_array(self) -> np.ndarray:
-        """Scalar parameters packed for compiled kernels: (m, I_xx, I_yy, I_zz, g, m_p, l, C_d_v, C_d_p)."""
-        return np.array(
-            [
-                self.m,
-                self.I_xx,
-                self.I_yy,
-                self.I_zz,
-                self.g,
-                self.m_p,
-                self.l,
-                self.C_d_v,
-                self.C_d_p,
-            ],
-            dtype=np.float64,
-        )
+        """Scalar parameters packed for compiled kernels, shape (N_PARAMS,), at the indices
+        PARAM_M, PARAM_I_XX, PARAM_I_YY, PARAM_I_ZZ, PARAM_G, PARAM_M_P, PARAM_L, PARAM_C_D_V,
+        PARAM_C_D_P (the order of the fields)."""
+        packed = np.empty(N_PARAMS, dtype=np.float64)
+        packed[PARAM_M] = self.m
+        packed[PARAM_I_XX] = self.I_xx
+        packed[PARAM_I_YY] = self.I_yy
+        packed[PARAM_I_ZZ] = self.I_zz
+        packed[PARAM_G] = self.g
+        packed[PARAM_M_P] = self.m_p
+        packed[PARAM_L] = self.l
+        packed[PARAM_C_D_V] = self.C_d_v
+        packed[PARAM_C_D_P] = self.C_d_p
+        return packed
 
     def to_dict(self) -> dict:
         """Plain dict for JSON."""
