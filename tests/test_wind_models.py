@@ -452,3 +452,59 @@ def test_dryden_rejects_scale_lengths_too_short_to_discretize(length):
     wind = make_wind({"type": "dryden", "sigmas": [1.0] * 3, "scale_lengths": [MIN_SCALE_LENGTH] * 3, "airspeed": 5.0})
     wind.reset(np.random.default_rng(0), 0.002)
     assert np.all(np.isfinite([wind.sample(k * 0.002, np.zeros((2, 3))) for k in range(100)]))
+
+
+_BATCH_SPECS = [
+    "paper",
+    "random_constant",
+    {"type": "discrete_gust", "n_gusts": 3, "onset_range": [0.0, 0.05], "duration_range": [0.02, 0.1]},
+    "paper_plus_dryden",
+    {"type": "sum", "components": ["random_constant", {"type": "sum", "components": ["gusts", "dryden_light"]}]},
+]
+
+
+@pytest.mark.parametrize("spec", _BATCH_SPECS, ids=lambda s: s if isinstance(s, str) else s["type"])
+def test_batched_sampler_gives_the_bits_of_each_models_sample(spec):
+    """Three environments, blocks of 5 steps from different first steps: the batch equals each
+    model's own sample call by call, to the bit (the vector env relies on it)."""
+    from uav_payload_env.wind.batched import BatchedWindSampler
+
+    dt, n_envs, block = 0.002, 3, 5
+    batched = [make_wind(spec) for _ in range(n_envs)]
+    own = [make_wind(spec) for _ in range(n_envs)]
+    sampler = BatchedWindSampler(batched)
+    points = np.zeros((2, 3))
+    for i in range(n_envs):
+        batched[i].reset(np.random.default_rng(i), dt)
+        own[i].reset(np.random.default_rng(i), dt)
+        sampler.refresh(i, batched[i])
+    assert sampler._batched.all()  # every row on the batched path, none through model.sample
+    steps = np.zeros(n_envs, dtype=np.int64)
+    for rows in ([0, 1, 2], [1], [0, 2], [0, 1, 2]):
+        rows = np.array(rows)
+        winds = sampler.sample(rows, steps[rows], block, dt, lambda i: points)
+        for k, i in enumerate(rows):
+            expected = [own[i].sample((steps[i] + s) * dt, points)[0] for s in range(block)]
+            assert winds[k].tobytes() == np.array(expected).tobytes()
+        steps[rows] += block
+
+
+def test_batched_sampler_falls_back_to_model_sample_for_another_structure():
+    """A reset option may give one environment a wind the batch cannot hold (another type, or a
+    Dryden filter of another spec): that row is sampled through the model's own method."""
+    from uav_payload_env.wind.batched import BatchedWindSampler
+
+    dt = 0.002
+    models = [make_wind("dryden_light") for _ in range(2)]
+    sampler = BatchedWindSampler(models)
+    other = make_wind("dryden_moderate")
+    twin = make_wind("dryden_moderate")
+    models[0].reset(np.random.default_rng(0), dt)
+    sampler.refresh(0, models[0])
+    for model in (other, twin):
+        model.reset(np.random.default_rng(1), dt)
+    sampler.refresh(1, other)
+    assert sampler._batched.tolist() == [True, False]
+    winds = sampler.sample(np.array([1]), np.array([0]), 4, dt, lambda i: np.zeros((2, 3)))
+    expected = [twin.sample(s * dt, np.zeros((2, 3)))[0] for s in range(4)]
+    assert winds[0].tobytes() == np.array(expected).tobytes()

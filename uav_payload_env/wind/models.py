@@ -4,6 +4,10 @@ Every model follows the :class:`WindModel` protocol (a wind is ``t, positions ->
 ``reset(rng, dt)`` starts an episode and draws every random quantity from ``rng`` only,
 ``sample(t, positions)`` is called once per simulation step at ``t = 0, dt, 2 dt, ...`` and
 ``to_dict()`` describes the model for run records; ``make_wind(model.to_dict())`` rebuilds it.
+A model may also provide ``batch(n)`` (the :class:`BatchableWind` protocol): a :class:`WindBatch`
+that holds the per-episode values of N copies of the model and samples all of them for a block of
+steps at once, with the same arithmetic as ``sample`` (the vector environment uses it through
+``wind.batched.BatchedWindSampler``). A new model is added here, with its batch next to it.
 
 Frame: inertial (i, j, k) with k pointing DOWN, so an updraft has a negative k component.
 Headings are measured from +i toward +j. All quantities are SI (m, s, m/s) unless a name says
@@ -31,11 +35,13 @@ __all__ = [
     "KNOT",
     "MIN_SCALE_LENGTH",
     "WIND_PRESETS",
+    "BatchableWind",
     "ConstantWind",
     "DiscreteGust",
     "DrydenTurbulence",
     "RandomConstantWind",
     "SumWind",
+    "WindBatch",
     "WindModel",
     "dryden_state_space",
     "low_altitude_turbulence",
@@ -93,6 +99,47 @@ class WindModel(Protocol):
 
     def to_dict(self) -> dict:
         """JSON-serialisable description (``type`` plus constructor parameters)."""
+        ...
+
+
+class WindBatch(Protocol):
+    """The per-episode values of N wind models of one structure, sampled together.
+
+    Row i stands for the model of environment i; ``load`` reads it after that model's reset.
+    """
+
+    def load(self, i: int, model: WindModel) -> bool:
+        """Copy environment i's model (just reset) into row i.
+
+        Returns:
+            False if this batch cannot hold the model (another type or shape): the caller then
+            samples that model through its own ``sample``.
+        """
+        ...
+
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
+        """Winds of the given rows at steps first_step[r], ..., first_step[r] + n_steps - 1.
+
+        Equal to ``n_steps`` calls of each model's ``sample`` at t = step * dt (the same bits),
+        and advances the stochastic models by ``n_steps`` steps as those calls would.
+
+        Args:
+            rows: environment indices, shape (r,), int.
+            first_step: simulation step of each row's first sample, shape (r,), int.
+            n_steps: steps per row.
+
+        Returns:
+            Uniform wind velocity of each row and step, shape (r, n_steps, 3) [m/s].
+        """
+        ...
+
+
+@runtime_checkable
+class BatchableWind(Protocol):
+    """A wind model that can be sampled for N environments at once."""
+
+    def batch(self, n: int) -> WindBatch:
+        """An empty batch of n rows for copies of this model (rows filled by ``WindBatch.load``)."""
         ...
 
 
@@ -214,6 +261,10 @@ class ConstantWind:
         """``velocity`` at every point, shape (n, 3) [m/s]."""
         return _uniform_field(self.velocity, positions)
 
+    def batch(self, n: int) -> WindBatch:
+        """See :class:`BatchableWind`."""
+        return _SteadyWindBatch(ConstantWind, n)
+
     def to_dict(self) -> dict:
         return {"type": "constant", "velocity": self.velocity.tolist()}
 
@@ -263,6 +314,10 @@ class RandomConstantWind:
             raise RuntimeError("RandomConstantWind.sample called before reset")
         return _uniform_field(self.velocity, positions)
 
+    def batch(self, n: int) -> WindBatch:
+        """See :class:`BatchableWind`."""
+        return _SteadyWindBatch(RandomConstantWind, n)
+
     def to_dict(self) -> dict:
         return {
             "type": "random_constant",
@@ -272,9 +327,33 @@ class RandomConstantWind:
         }
 
 
+class _SteadyWindBatch:
+    """N steady winds of one class (each with its ``velocity`` for the episode)."""
+
+    def __init__(self, kind: type, n: int) -> None:
+        self.kind = kind
+        self.velocity = np.zeros((n, 3))
+
+    def load(self, i: int, model: WindModel) -> bool:
+        if type(model) is not self.kind:
+            return False
+        self.velocity[i] = model.velocity
+        return True
+
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
+        return np.broadcast_to(self.velocity[rows][:, None, :], (rows.size, n_steps, 3))
+
+
 # ---------------------------------------------------------------------------------------------
 # Discrete gusts
 # ---------------------------------------------------------------------------------------------
+
+
+def _one_minus_cosine(t, amplitudes, onsets, durations):
+    """Gust speeds v_g(t) (class docstring of DiscreteGust) for arrays that broadcast [m/s]."""
+    phase = (t - onsets) / durations
+    active = (phase >= 0.0) & (phase <= 1.0)
+    return np.where(active, 0.5 * amplitudes * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)
 
 
 class DiscreteGust:
@@ -356,13 +435,15 @@ class DiscreteGust:
         """Speed v_g(t) of each gust at time ``t``, shape (n_gusts,) [m/s]."""
         if self.amplitudes is None:
             raise RuntimeError("DiscreteGust used before reset")
-        phase = (t - self.onsets) / self.durations
-        active = (phase >= 0.0) & (phase <= 1.0)
-        return np.where(active, 0.5 * self.amplitudes * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)
+        return _one_minus_cosine(t, self.amplitudes, self.onsets, self.durations)
 
     def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
         """Sum of the gusts at time ``t`` at every point, shape (n, 3) [m/s]."""
         return _uniform_field(self.gust_speeds(t) @ self._directions, positions)
+
+    def batch(self, n: int) -> WindBatch:
+        """See :class:`BatchableWind`."""
+        return _GustBatch(n, self.n_gusts)
 
     def to_dict(self) -> dict:
         return {
@@ -373,6 +454,38 @@ class DiscreteGust:
             "direction_range_deg": list(self.direction_range_deg),
             "n_gusts": self.n_gusts,
         }
+
+
+class _GustBatch:
+    """N `DiscreteGust` models with the same number of gusts."""
+
+    def __init__(self, n: int, n_gusts: int) -> None:
+        self.n_gusts = n_gusts
+        self.amplitudes = np.zeros((n, n_gusts))
+        self.onsets = np.zeros((n, n_gusts))
+        self.durations = np.ones((n, n_gusts))
+        self.directions = np.zeros((n, n_gusts, 3))
+        self.dt = 0.0
+
+    def load(self, i: int, model: WindModel) -> bool:
+        if type(model) is not DiscreteGust or model.n_gusts != self.n_gusts:
+            return False
+        self.amplitudes[i] = model.amplitudes
+        self.onsets[i] = model.onsets
+        self.durations[i] = model.durations
+        self.directions[i] = model._directions
+        self.dt = model.dt
+        return True
+
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
+        t = (first_step[:, None] + np.arange(n_steps)[None, :]) * self.dt
+        speeds = _one_minus_cosine(
+            t[:, :, None],
+            self.amplitudes[rows][:, None, :],
+            self.onsets[rows][:, None, :],
+            self.durations[rows][:, None, :],
+        )
+        return np.einsum("ing,igc->inc", speeds, self.directions[rows])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -522,6 +635,17 @@ def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_o
         new[r] = acc + noise
     for r in range(state.shape[0]):
         state[r] = new[r]
+
+
+@numba.njit(cache=True, nogil=True)
+def _dryden_block(states, Phi_d, noise_factor, output_matrix, means, xi, out):
+    """`dryden_step` n times for each row i: states (N, 5) in place, winds into out (N, n, 3)."""
+    wind = np.empty(3)
+    for i in range(states.shape[0]):
+        for k in range(xi.shape[1]):
+            dryden_step(states[i], Phi_d, noise_factor, output_matrix, means[i], xi[i, k], wind)
+            for r in range(3):
+                out[i, k, r] = wind[r]
 
 
 def _psd_factor(covariance: np.ndarray) -> np.ndarray:
@@ -692,6 +816,10 @@ class DrydenTurbulence:
         self._step += 1
         return np.tile(wind, (n_points, 1))
 
+    def batch(self, n: int) -> WindBatch:
+        """See :class:`BatchableWind`."""
+        return _DrydenBatch(n)
+
     def to_dict(self) -> dict:
         """Constructor parameters, plus the resolved values under ``derived`` (for the record)."""
         return {
@@ -706,6 +834,40 @@ class DrydenTurbulence:
                 "reference_airspeed": self.reference_airspeed,
             },
         }
+
+
+class _DrydenBatch:
+    """N `DrydenTurbulence` models with the same filter (the same spec and dt); the batch holds
+    the filter states once loaded (the models' own ``state`` is not advanced)."""
+
+    def __init__(self, n: int) -> None:
+        self.state = np.zeros((n, 5))
+        self.mean_wind = np.zeros((n, 3))
+        self.noise_rngs: list[np.random.Generator | None] = [None] * n
+        self.filter: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # Phi_d, G, axes @ C
+
+    def load(self, i: int, model: WindModel) -> bool:
+        if type(model) is not DrydenTurbulence:
+            return False
+        matrices = (model.Phi_d, model.noise_factor, model.output_matrix)
+        if self.filter is None:
+            self.filter = matrices
+        elif not all(np.array_equal(a, b) for a, b in zip(self.filter, matrices, strict=True)):
+            return False
+        self.state[i] = model.state
+        self.mean_wind[i] = model.mean_wind
+        self.noise_rngs[i] = model._noise_rng
+        return True
+
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
+        xi = np.empty((rows.size, n_steps, 5))
+        for k, i in enumerate(rows):  # each row's own noise stream, as its model's sample draws it
+            xi[k] = self.noise_rngs[i].standard_normal((n_steps, 5))
+        states = np.ascontiguousarray(self.state[rows])
+        out = np.empty((rows.size, n_steps, 3))
+        _dryden_block(states, *self.filter, np.ascontiguousarray(self.mean_wind[rows]), xi, out)
+        self.state[rows] = states
+        return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -742,8 +904,32 @@ class SumWind:
             total = total + model.sample(t, positions)
         return total
 
+    def batch(self, n: int) -> WindBatch | None:
+        """See :class:`BatchableWind`; None when a component has no batch."""
+        if not all(isinstance(model, BatchableWind) for model in self.models):
+            return None
+        return _SumBatch([model.batch(n) for model in self.models])
+
     def to_dict(self) -> dict:
         return {"type": "sum", "components": [model.to_dict() for model in self.models]}
+
+
+class _SumBatch:
+    """N `SumWind` models with the same components: the component batches, added in order."""
+
+    def __init__(self, parts: list) -> None:
+        self.parts = parts
+
+    def load(self, i: int, model: WindModel) -> bool:
+        if type(model) is not SumWind or len(model.models) != len(self.parts):
+            return False
+        return all([part.load(i, component) for part, component in zip(self.parts, model.models, strict=True)])
+
+    def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
+        total = np.array(self.parts[0].sample(rows, first_step, n_steps))
+        for part in self.parts[1:]:
+            total = total + part.sample(rows, first_step, n_steps)
+        return total
 
 
 # MIL-F-8785C turbulence categories by the wind speed at 20 ft: light 15 kt, moderate 30 kt.
