@@ -122,7 +122,7 @@ def test_streaming_equals_batch(shape: tuple[int, ...]) -> None:
     batch = tracking_metrics(t, e)
     assert tuple(streaming) == METRIC_NAMES
     # Both sum the same trapezoids (same arithmetic per term); numpy sums pairwise and the
-    # accumulator with compensation, so they differ by a few ulps of the total.
+    # accumulator in order, so over 2000 samples they differ by a few ulps of the total.
     for name in METRIC_NAMES:
         assert streaming[name] == pytest.approx(batch[name], rel=1e-12, abs=0.0), name
 
@@ -271,3 +271,46 @@ def test_iae_mission_same_in_single_and_vector_env() -> None:
             break
     for key in EPISODE_METRIC_KEYS:
         assert infos[key][0] == pytest.approx(info[key], rel=1e-12), key
+
+
+def test_episode_recorder_rows_are_independent_records() -> None:
+    """Three rows started and advanced on different masks: each row equals the one-record
+    accumulator fed the same samples, bit for bit (the same recorder underneath), and the
+    episode metrics are the hand-computed ones."""
+    from uav_payload_env.metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
+
+    recorder = EpisodeRecorder(3)
+    singles = [MetricAccumulator() for _ in range(3)]
+    rng = np.random.default_rng(3)
+    t = np.array([0.0, 1.0, 2.0])
+    swing_max = np.zeros(3)
+    effort_total = np.zeros(3)
+    everyone = np.ones(3, dtype=bool)
+    norms = rng.uniform(0.0, 2.0, 3)
+    swing = rng.uniform(0.0, 0.5, 3)
+    recorder.start(everyone, t, norms, swing)
+    swing_max[:] = swing
+    for i in range(3):
+        singles[i].update(t[i], norms[i])
+    for _ in range(40):
+        mask = rng.uniform(size=3) < 0.7
+        t = t + np.where(mask, rng.uniform(0.01, 0.1, 3), 0.0)
+        norms, swing, effort = rng.uniform(0.0, 2.0, 3), rng.uniform(0.0, 0.5, 3), rng.uniform(0.0, 1e-3, 3)
+        recorder.add(mask, t, norms, swing, effort)
+        swing_max[mask] = np.maximum(swing_max[mask], swing[mask])
+        effort_total[mask] += effort[mask]
+        for i in np.flatnonzero(mask):
+            singles[i].update(t[i], norms[i])
+    tracking = recorder.tracking()
+    for i in range(3):
+        for name, value in singles[i].result().items():
+            assert tracking[name][i] == value, name
+    terminated = np.array([True, False, True])
+    episode = recorder.episode(terminated, mission_duration=100.0, held_error=5.0)
+    assert tuple(episode) == EPISODE_METRIC_KEYS
+    np.testing.assert_array_equal(episode["max_swing_deg"], np.degrees(swing_max))
+    np.testing.assert_array_equal(episode["control_effort"], effort_total)
+    np.testing.assert_array_equal(episode["episode_time"], t)
+    np.testing.assert_array_equal(episode["failed"], [1.0, 0.0, 1.0])
+    remaining = 100.0 - (t - recorder.t0)
+    np.testing.assert_array_equal(episode["iae_mission"], tracking["iae"] + np.where(terminated, 5.0 * remaining, 0.0))

@@ -13,24 +13,17 @@ import numpy as np
 
 from ._compiled import WORK_SHAPE, step_single
 from ._env_kernels import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into
-from .actuators import ActuatorLimits, action_to_input, input_to_action
-from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND, STATE_BOUND
+from .actuators import ActuatorLimits, action_to_input
+from .bounds import STATE_BOUND
+from .config import ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
 from .dynamics import payload_position
-from .observation import (
-    OBS_BOUND,
-    OBS_DIM,
-    OBS_SCALE,
-    PREVIEW_TIMES,
-    build_observation,
-    fill_preview,
-)
+from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation, fill_preview
 from .params import UAVParams
-from .randomization import DomainRandomization
 from .trajectories import make_trajectory
 from .wind.drag import disturbance_forces
 from .wind.models import make_wind
 
-__all__ = ["RESET_OPTIONS", "RewardWeights", "TerminationReason", "UAVPayloadEnv"]
+__all__ = ["RESET_OPTIONS", "RewardWeights", "TerminationReason", "UAVPayloadEnv", "action_space", "observation_space"]
 
 
 class TerminationReason(enum.Enum):
@@ -46,38 +39,19 @@ class TerminationReason(enum.Enum):
         return self.value
 
 
-class RewardWeights:
-    """Weights of the reward terms (see `UAVPayloadEnv` docstring)."""
-
-    def __init__(
-        self,
-        tracking: float = 1.0,
-        swing: float = 0.5,
-        effort: float = 0.01,
-        termination: float = 100.0,
-    ):
-        for name, value in (
-            ("tracking", tracking),
-            ("swing", swing),
-            ("effort", effort),
-            ("termination", termination),
-        ):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
-        self.tracking, self.swing, self.effort, self.termination = map(float, (tracking, swing, effort, termination))
-
-    def to_dict(self) -> dict:
-        return dict(
-            tracking=self.tracking,
-            swing=self.swing,
-            effort=self.effort,
-            termination=self.termination,
-        )
-
-
 RESET_OPTIONS = ("initial_state", "wind", "params", "trajectory")
 _REASONS = tuple(TerminationReason[name] for name in REASON_CODES)
 OBS_SCALE_ARRAY = np.array(OBS_SCALE)
+
+
+def action_space() -> gym.spaces.Box:
+    """The action space of one environment: Box(-1, 1, (4,), float32)."""
+    return gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+
+def observation_space() -> gym.spaces.Box:
+    """The observation space of one environment: Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), float32)."""
+    return gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
 
 
 def as_real_array(value, name: str) -> np.ndarray:
@@ -92,52 +66,11 @@ def as_real_array(value, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be real numbers, got {value!r}") from error
 
 
-def preview_steps(ctrl_dt: float) -> tuple[int, ...]:
-    """Control steps ahead of each preview time (observation entries 29-34)."""
-    return tuple(round(t / ctrl_dt) for t in PREVIEW_TIMES)
-
-
-def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
-    """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon.
-
-    Raises:
-        ValueError: if the mission is longer than ``bounds.MAX_MISSION_STEPS`` control steps (the
-            grid would not fit in memory), a sample is not finite or a position is beyond
-            ``bounds.REFERENCE_BOUND`` (then the errors, metrics and observations could not stay
-            finite).
-    """
-    try:
-        duration = float(trajectory.duration)
-    except (TypeError, ValueError):
-        duration = math.nan
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(
-            f"trajectory {trajectory!r}: duration must be a positive number of seconds, got {trajectory.duration!r}"
-        )
-    if duration / ctrl_dt > MAX_MISSION_STEPS:
-        raise ValueError(
-            f"mission duration / ctrl_dt = {duration:g} s / {ctrl_dt:g} s = {duration / ctrl_dt:.3g} control steps, "
-            f"beyond the limit of {MAX_MISSION_STEPS:,} (uav_payload_env.bounds)"
-        )
-    n = math.ceil((duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
-    grid = np.asarray(trajectory.evaluate(np.arange(n) * ctrl_dt), dtype=np.float64)
-    if grid.shape != (n, 3, 3):
-        raise ValueError(f"trajectory {trajectory!r}: evaluate(t) must return shape (n, 3, 3), got {grid.shape}")
-    if not np.all(np.isfinite(grid)):
-        raise ValueError(f"trajectory {trajectory!r}: the reference (position, velocity, acceleration) is not finite")
-    if np.max(np.abs(grid[:, 0])) > REFERENCE_BOUND:
-        raise ValueError(
-            f"trajectory {trajectory!r}: reference positions reach {np.max(np.abs(grid[:, 0])):.3g} m, "
-            f"beyond the bound {REFERENCE_BOUND:g} m (uav_payload_env.bounds)"
-        )
-    return grid
-
-
-def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_model):
+def sample_episode(config: EnvConfig, rng: np.random.Generator, options: Mapping | None, wind_model):
     """Draw what an episode starts from, in a fixed order (same seed, same episode).
 
-    `env` supplies the configuration (a UAVPayloadEnv or the vector env); `wind_model` is the
-    wind object this environment owns. Order of the draws from `rng`: domain randomization,
+    `config` is the environment's configuration (single or vector env); `wind_model` is the wind
+    object this environment owns. Order of the draws from `rng`: domain randomization,
     initial-state noise, then the wind model's own draws in its reset.
 
     Returns:
@@ -147,13 +80,13 @@ def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
         raise ValueError(f"unknown reset options {sorted(unknown)}; available: {list(RESET_OPTIONS)}")
-    trajectory = make_trajectory(options["trajectory"]) if "trajectory" in options else env.trajectory
+    trajectory = make_trajectory(options["trajectory"]) if "trajectory" in options else config.trajectory
     wind = make_wind(options["wind"]) if "wind" in options else wind_model
-    params = env.nominal_params
-    if env.randomization is not None:
-        params = env.randomization.sample(rng, params)
+    params = config.nominal_params
+    if config.randomization is not None:
+        params = config.randomization.sample(rng, params)
     if "params" in options:
-        params = UAVPayloadEnv._make_params(options["params"], params)
+        params = resolve_params(options["params"], params)
     start = trajectory.evaluate(0.0)
     if "initial_state" in options:
         x0 = np.array(options["initial_state"], dtype=np.float64)
@@ -164,19 +97,19 @@ def sample_episode(env, rng: np.random.Generator, options: Mapping | None, wind_
                 f"options['initial_state'] entries must lie within +-{STATE_BOUND:g} (m, rad, m/s, rad/s; "
                 f"uav_payload_env.bounds), got {np.max(np.abs(x0)):.3g}"
             )
-        if max(abs(x0[6]), abs(x0[7])) >= env.max_swing or max(abs(x0[3]), abs(x0[4])) >= env.max_tilt:
+        if max(abs(x0[6]), abs(x0[7])) >= config.max_swing or max(abs(x0[3]), abs(x0[4])) >= config.max_tilt:
             raise ValueError("options['initial_state'] starts beyond the tilt or swing limits")
     else:
         x0 = np.zeros(16)
         x0[:3] = start[0]
-        if env.initial_noise > 0:
-            scale = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * env.initial_noise
+        if config.initial_noise > 0:
+            scale = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * config.initial_noise
             x0 += rng.uniform(-1.0, 1.0, 16) * scale
-    wind.reset(rng, env.sim_dt)
+    wind.reset(rng, config.sim_dt)
     return params, trajectory, wind, x0
 
 
-class UAVPayloadEnv(gym.Env):
+class UAVPayloadEnv(ConfigAttributes, gym.Env):
     """A multirotor carrying a payload on a rigid rod tracks a reference trajectory in wind.
 
     ## Description
@@ -280,47 +213,26 @@ class UAVPayloadEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
-        for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
-        n_sub = round(ctrl_dt / sim_dt)
-        if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
-            raise ValueError(f"ctrl_dt={ctrl_dt} must be a whole multiple of sim_dt={sim_dt}")
-        if n_sub > MAX_SUBSTEPS:
-            raise ValueError(
-                f"ctrl_dt / sim_dt = {ctrl_dt} / {sim_dt} = {n_sub} substeps, beyond the limit of "
-                f"{MAX_SUBSTEPS:,} (uav_payload_env.bounds)"
-            )
-        if not (isinstance(initial_noise, (int, float)) and math.isfinite(initial_noise) and initial_noise >= 0):
-            raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
-        if not (0 < max_tilt < math.pi / 2):
-            raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {max_tilt!r}")
-        if not (0 < max_swing < math.pi / 2):
-            raise ValueError(f"max_swing must be in (0, pi/2) rad, got {max_swing!r}")
-        if not (math.isfinite(max_position_error) and max_position_error > 0):
-            raise ValueError(f"max_position_error must be positive, got {max_position_error!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.ctrl_dt, self.sim_dt, self.n_substeps = float(ctrl_dt), float(sim_dt), n_sub
-        self.metadata = dict(self.metadata, render_fps=1.0 / self.ctrl_dt)
-        self.nominal_params = self._make_params(params, UAVParams())
-        self.trajectory = make_trajectory(trajectory)
-        self.wind_model = make_wind(wind)
-        self.randomization = DomainRandomization.from_spec(randomize)
-        self.initial_noise = float(initial_noise)
-        self.limits = limits or ActuatorLimits()
-        if isinstance(reward_weights, Mapping):
-            reward_weights = RewardWeights(**reward_weights)
-        self.reward_weights = reward_weights or RewardWeights()
-        self.max_tilt, self.max_swing, self.max_position_error = (
-            float(max_tilt),
-            float(max_swing),
-            float(max_position_error),
+        self.config = EnvConfig.build(
+            trajectory=trajectory,
+            wind=wind,
+            params=params,
+            ctrl_dt=ctrl_dt,
+            sim_dt=sim_dt,
+            randomize=randomize,
+            initial_noise=initial_noise,
+            limits=limits,
+            reward_weights=reward_weights,
+            max_tilt=max_tilt,
+            max_swing=max_swing,
+            max_position_error=max_position_error,
         )
+        self.metadata = dict(self.metadata, render_fps=1.0 / self.ctrl_dt)
         self.render_mode = render_mode
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
-        self.hover_action = input_to_action(np.array([self.nominal_params.hover_thrust, 0, 0, 0]), self.limits)
+        self.action_space = action_space()
+        self.observation_space = observation_space()
         self._renderer = None
         self._trail: list[np.ndarray] = []
         self._episode_wind = self.wind_model
@@ -337,36 +249,16 @@ class UAVPayloadEnv(gym.Env):
         self._sim_step = 0
         self._needs_reset = True
         self._winds = np.zeros((self.n_substeps, 2, 3))
-        self._limits_array = self.limits.as_array()
-        w = self.reward_weights
-        self._weights_array = np.array([w.tracking, w.swing, w.effort, w.termination])
-        self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])
         self._wind_cache = None
         self._ctrl_step = 0
-        # The default trajectory's reference on the control grid (validated here, reused at resets).
-        self._nominal_grid = reference_grid(self.trajectory, self.ctrl_dt)
-        self._ref_grid = self._nominal_grid
-        self._preview_steps = preview_steps(self.ctrl_dt)
+        self._ref_grid = self.config.nominal_grid
         self._work = np.empty(WORK_SHAPE)
         self._x_next = np.empty(16)
-
-    @staticmethod
-    def _make_params(spec, base: UAVParams) -> UAVParams:
-        if spec is None:
-            return base
-        if isinstance(spec, UAVParams):
-            return spec
-        if isinstance(spec, Mapping):
-            unknown = set(spec) - set(base.to_dict())
-            if unknown:
-                raise ValueError(f"unknown parameter names {sorted(unknown)}; available: {sorted(base.to_dict())}")
-            return base.replace(**spec)
-        raise ValueError(f"params must be UAVParams, a dict of overrides or None, got {spec!r}")
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        episode = sample_episode(self, self.np_random, options, self.wind_model)
+        episode = sample_episode(self.config, self.np_random, options, self.wind_model)
         self._start_episode(*episode)
         self._trail = [self.state[:3].copy()]
         return self._observation(), self._info(TerminationReason.NONE, None)
@@ -383,7 +275,7 @@ class UAVPayloadEnv(gym.Env):
         self.time = 0.0
         # The reference on the control grid t_k = k ctrl_dt, evaluated once per episode.
         self._ref_grid = (
-            self._nominal_grid if trajectory is self.trajectory else reference_grid(trajectory, self.ctrl_dt)
+            self.config.nominal_grid if trajectory is self.trajectory else reference_grid(trajectory, self.ctrl_dt)
         )
         self.reference = self._reference_at(0)
         self.state = x0
@@ -402,7 +294,7 @@ class UAVPayloadEnv(gym.Env):
         if raw.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {raw.shape}")
         a, u = np.empty(4), np.empty(4)
-        if not action_to_input_into(raw, self._limits_array, a, u):  # clip to [-1, 1], then scale
+        if not action_to_input_into(raw, self.config.limits_array, a, u):  # clip to [-1, 1], then scale
             raise ValueError(f"action must be finite, got {action!r}")
         winds = self._winds
         winds[0] = self.wind_velocity
@@ -439,8 +331,8 @@ class UAVPayloadEnv(gym.Env):
             self.hover_action,
             self.wind_velocity,
             self._params_array,
-            self._weights_array,
-            self._bounds,
+            self.config.weights_array,
+            self.config.bounds_array,
             status,
             OBS_SCALE_ARRAY,
             obs,
@@ -490,7 +382,7 @@ class UAVPayloadEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
     def _preview(self, k: int) -> np.ndarray:
         """r_d at the PREVIEW_TIMES after step k, (2, 3) [m]."""
-        return np.stack([self._reference_at(k + p)[0] for p in self._preview_steps])
+        return np.stack([self._reference_at(k + p)[0] for p in self.config.preview_steps])
 
     def _reference_at(self, k: int) -> np.ndarray:
         if k < len(self._ref_grid):

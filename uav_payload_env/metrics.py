@@ -14,8 +14,11 @@ that starts at t_0 != 0 (an episode clock that does not start at zero) is scored
 same errors recorded from t = 0. A 1-D e holds scalar errors (||e|| = |e|); a 2-D e has one row
 per time sample and ||.|| is the Euclidean norm of a row.
 
-The batch functions take whole arrays; ``MetricAccumulator`` takes one sample at a time, as an
-environment wrapper sees them, and returns the same values to round-off.
+The batch functions take whole arrays. ``EpisodeRecorder`` takes one sample at a time for N
+records at once and returns the same values to round-off, together with the rest of an episode's
+metrics (``EPISODE_METRIC_KEYS``: maximum swing, control effort, ...); it is the one recorder of
+the episode metrics, behind the vector env, the ``TrackingMetrics`` wrapper (N = 1) and so the
+stable-baselines3 adapter. ``MetricAccumulator`` is its validated one-record form.
 
 An episode that ends early (a crash) has a shorter record, so a lower IAE than a mission flown to
 the end. ``mission_iae`` scores it over the whole mission instead: the error is held at a bound
@@ -31,8 +34,9 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "BatchMetricAccumulator",
+    "EPISODE_METRIC_KEYS",
     "METRIC_NAMES",
+    "EpisodeRecorder",
     "MetricAccumulator",
     "iae",
     "ise",
@@ -44,6 +48,15 @@ __all__ = [
 ]
 
 METRIC_NAMES = ("iae", "ise", "itae", "rmse", "max_error")
+# The metrics of an episode, as flat info keys in the step that ends it (EpisodeRecorder.episode).
+EPISODE_METRIC_KEYS = (
+    *METRIC_NAMES,
+    "max_swing_deg",
+    "control_effort",
+    "episode_time",
+    "failed",
+    "iae_mission",
+)
 
 
 def _error_norms(e: Any, n: int | None = None) -> np.ndarray:
@@ -210,35 +223,123 @@ def tracking_metrics(t: Any, e: Any) -> dict[str, float]:
     }
 
 
-class _CompensatedSum:
-    """Running sum with Neumaier compensation, so a long episode does not accumulate round-off."""
+class EpisodeRecorder:
+    """Streaming episode metrics of N independent records (one per environment), sample by sample.
 
-    def __init__(self) -> None:
-        self._total = 0.0
-        self._compensation = 0.0
+    Each ``add`` puts the trapezoid between a row's previous sample and the new one into plain
+    running sums (Eqs. 33-35, the arithmetic of numpy.trapezoid per term; over a few thousand
+    samples the sums differ from numpy's pairwise ones by below 1e-13 relative). ITAE weights by
+    t - t_0 with t_0 the row's first sample since ``start``. Rows start and advance individually
+    (masks), so a vector env restarts the rows whose episode ended.
 
-    def add(self, value: float) -> None:
-        total = self._total + value
-        # The low-order bits lost in this addition, recovered exactly (Neumaier 1974).
-        if abs(self._total) >= abs(value):
-            self._compensation += (self._total - total) + value
-        else:
-            self._compensation += (value - total) + self._total
-        self._total = total
+    Attributes (arrays of shape (n,)): ``t0`` and ``last_t`` [s], ``count`` (samples since
+    ``start``), ``max_swing`` [rad], ``effort`` (the sum of the effort increments).
 
-    @property
-    def value(self) -> float:
-        return self._total + self._compensation
+    Args:
+        n: number of records.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.t0 = np.zeros(self.n)
+        self.last_t = np.zeros(self.n)
+        self.last_norm = np.zeros(self.n)
+        self.count = np.zeros(self.n, dtype=np.int64)
+        self.sums = np.zeros((self.n, 3))  # iae, ise, itae
+        self.max_norm = np.zeros(self.n)
+        self.max_swing = np.zeros(self.n)
+        self.effort = np.zeros(self.n)
+
+    def start(self, mask: np.ndarray, t: np.ndarray, error_norms: np.ndarray, swing: np.ndarray) -> None:
+        """Start the rows in `mask` with their first sample.
+
+        Args:
+            mask: rows to start, bool (n,).
+            t: sample times (n,) [s]; error_norms: ||e|| (n,) [m]; swing: max(|alpha|, |beta|)
+                (n,) [rad]. Only the entries of `mask` are read.
+        """
+        self.t0[mask] = t[mask]
+        self.last_t[mask] = t[mask]
+        self.last_norm[mask] = error_norms[mask]
+        self.count[mask] = 1
+        self.sums[mask] = 0.0
+        self.max_norm[mask] = error_norms[mask]
+        self.max_swing[mask] = swing[mask]
+        self.effort[mask] = 0.0
+
+    def add(
+        self, mask: np.ndarray, t: np.ndarray, error_norms: np.ndarray, swing: np.ndarray, effort: np.ndarray
+    ) -> None:
+        """Add one sample to the rows in `mask`.
+
+        Args:
+            mask: rows to advance, bool (n,).
+            t: sample times (n,), after each row's previous one [s]; error_norms: ||e|| (n,) [m];
+                swing: max(|alpha|, |beta|) (n,) [rad]; effort: the control-effort increment
+                since the previous sample, ||a - a_hover||^2 dt (n,) [s].
+        """
+        m = np.asarray(mask, dtype=bool)
+        dt = t[m] - self.last_t[m]
+        n_new, n_old = error_norms[m], self.last_norm[m]
+        self.sums[m, 0] += dt * (n_new + n_old) / 2.0  # Eq. 33
+        self.sums[m, 1] += dt * (n_new**2 + n_old**2) / 2.0  # Eq. 34
+        self.sums[m, 2] += dt * ((t[m] - self.t0[m]) * n_new + (self.last_t[m] - self.t0[m]) * n_old) / 2.0  # Eq. 35
+        self.last_t[m] = t[m]
+        self.last_norm[m] = n_new
+        self.max_norm[m] = np.maximum(self.max_norm[m], n_new)
+        self.max_swing[m] = np.maximum(self.max_swing[m], swing[m])
+        self.effort[m] += effort[m]
+        self.count[m] += 1
+
+    def tracking(self) -> dict[str, np.ndarray]:
+        """Arrays (n,) keyed by METRIC_NAMES, as ``tracking_metrics`` on each row's samples (rows
+        with fewer than 2 samples give 0 for the integrals and the RMSE)."""
+        duration = self.last_t - self.t0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rmse = np.where(duration > 0, np.sqrt(self.sums[:, 1] / np.where(duration > 0, duration, 1.0)), 0.0)
+        return {
+            "iae": self.sums[:, 0].copy(),
+            "ise": self.sums[:, 1].copy(),
+            "itae": self.sums[:, 2].copy(),
+            "rmse": rmse,
+            "max_error": self.max_norm.copy(),
+        }
+
+    def episode(self, terminated: np.ndarray, mission_duration, held_error) -> dict[str, np.ndarray]:
+        """Arrays (n,) keyed by EPISODE_METRIC_KEYS, for rows whose last sample ends the episode.
+
+        ``max_swing_deg`` [deg], ``control_effort`` [s], ``episode_time`` (the last sample time)
+        [s], ``failed`` (1.0 where terminated) and ``iae_mission`` (``mission_iae``: the error is
+        held at `held_error` for the rest of `mission_duration` where terminated; equal to the
+        IAE elsewhere).
+
+        Args:
+            terminated: bool (n,).
+            mission_duration: mission length of each row [s], scalar or (n,).
+            held_error: error held after a termination [m], scalar or (n,).
+        """
+        terminated = np.asarray(terminated, dtype=bool)
+        result = self.tracking()
+        result["max_swing_deg"] = np.degrees(self.max_swing)
+        result["control_effort"] = self.effort.copy()
+        result["episode_time"] = self.last_t.copy()
+        result["failed"] = terminated.astype(np.float64)
+        held = np.where(terminated, held_error, 0.0)  # no hold after a truncation
+        result["iae_mission"] = mission_iae(result["iae"], self.last_t - self.t0, mission_duration, held)
+        return result
+
+
+_ALL = np.ones(1, dtype=bool)
+_NO_SWING = np.zeros(1)
 
 
 class MetricAccumulator:
-    """Streaming IAE, ISE, ITAE, RMSE and maximum error, one sample at a time.
+    """Streaming IAE, ISE, ITAE, RMSE and maximum error of one record, one sample at a time.
 
-    Each ``update`` adds the trapezoid between the previous sample and the new one, so after
-    samples (t_0, e_0), ..., (t_{n-1}, e_{n-1}) ``result()`` equals
-    ``tracking_metrics(t, e)`` on the same arrays to round-off. ITAE weights by t - t_0 with t_0
-    the first sample since ``reset``. Pure numpy; an environment wrapper calls ``reset`` at the
-    start of an episode, ``update`` every step and ``result`` at its end.
+    An ``EpisodeRecorder`` of one row with its inputs validated. After samples (t_0, e_0), ...,
+    (t_{n-1}, e_{n-1}) ``result()`` equals ``tracking_metrics(t, e)`` on the same arrays to
+    round-off. Pure numpy: call ``reset`` at the start of a record, ``update`` every sample and
+    ``result`` when it is needed.
 
     Example:
         >>> acc = MetricAccumulator()
@@ -253,20 +354,13 @@ class MetricAccumulator:
 
     def reset(self) -> None:
         """Forget all samples."""
-        self._n_samples = 0
+        self._recorder = EpisodeRecorder(1)
         self._error_shape: tuple[int, ...] | None = None
-        self._t0 = 0.0
-        self._last_t = 0.0
-        self._last_norm = 0.0
-        self._max_norm = 0.0
-        self._iae = _CompensatedSum()
-        self._ise = _CompensatedSum()
-        self._itae = _CompensatedSum()
 
     @property
     def n_samples(self) -> int:
         """Number of samples since the last ``reset``."""
-        return self._n_samples
+        return int(self._recorder.count[0])
 
     def update(self, t: float, e: Any) -> None:
         """Add one sample.
@@ -287,25 +381,18 @@ class MetricAccumulator:
             raise ValueError(f"e must be a scalar or have shape (k,), got {error.shape}")
         if not np.all(np.isfinite(error)):
             raise ValueError("e must be finite")
-        norm = float(np.abs(error)) if error.ndim == 0 else float(np.linalg.norm(error))
-        if self._n_samples == 0:
+        norm = np.array([float(np.abs(error)) if error.ndim == 0 else float(np.linalg.norm(error))])
+        times = np.array([time])
+        if self.n_samples == 0:
             self._error_shape = error.shape
-            self._t0 = time
-        else:
-            if error.shape != self._error_shape:
-                raise ValueError(f"e must keep the shape of the first sample {self._error_shape}, got {error.shape}")
-            if not time > self._last_t:
-                raise ValueError(f"t must be strictly increasing, got {time} after {self._last_t}")
-            dt = time - self._last_t
-            # Same arithmetic as numpy.trapezoid: d * (y[i + 1] + y[i]) / 2.
-            self._iae.add(dt * (norm + self._last_norm) / 2.0)  # Eq. 33
-            self._ise.add(dt * (norm**2 + self._last_norm**2) / 2.0)  # Eq. 34
-            weighted = (time - self._t0) * norm
-            self._itae.add(dt * (weighted + (self._last_t - self._t0) * self._last_norm) / 2.0)
-        self._n_samples += 1
-        self._last_t = time
-        self._last_norm = norm
-        self._max_norm = max(self._max_norm, norm)
+            self._recorder.start(_ALL, times, norm, _NO_SWING)
+            return
+        if error.shape != self._error_shape:
+            raise ValueError(f"e must keep the shape of the first sample {self._error_shape}, got {error.shape}")
+        last_t = float(self._recorder.last_t[0])
+        if not time > last_t:
+            raise ValueError(f"t must be strictly increasing, got {time} after {last_t}")
+        self._recorder.add(_ALL, times, norm, _NO_SWING, _NO_SWING)
 
     def result(self) -> dict[str, float]:
         """The metrics of the samples so far, keyed by ``METRIC_NAMES`` (see ``tracking_metrics``).
@@ -313,68 +400,6 @@ class MetricAccumulator:
         Raises:
             ValueError: with fewer than 2 samples, as the batch functions.
         """
-        if self._n_samples < 2:
-            raise ValueError(f"need at least 2 samples, got {self._n_samples}")
-        squared = self._ise.value
-        return {
-            "iae": self._iae.value,
-            "ise": squared,
-            "itae": self._itae.value,
-            "rmse": math.sqrt(squared / (self._last_t - self._t0)),
-            "max_error": self._max_norm,
-        }
-
-
-class BatchMetricAccumulator:
-    """`MetricAccumulator` for N independent records at once (one per environment of a vector env).
-
-    Same trapezoid terms as `MetricAccumulator` (plain sums instead of compensated ones: over a
-    few thousand samples the difference is below 1e-13 relative). Rows are reset individually.
-
-    Args:
-        n: number of records.
-    """
-
-    def __init__(self, n: int) -> None:
-        self.n = int(n)
-        self.t0 = np.zeros(self.n)
-        self.last_t = np.zeros(self.n)
-        self.last_norm = np.zeros(self.n)
-        self.count = np.zeros(self.n, dtype=np.int64)
-        self.sums = np.zeros((self.n, 3))  # iae, ise, itae
-        self.max_norm = np.zeros(self.n)
-
-    def reset(self, mask: np.ndarray, t: np.ndarray, norms: np.ndarray) -> None:
-        """Start the rows in `mask` with their first sample (t, ||e||)."""
-        self.t0[mask] = t[mask]
-        self.last_t[mask] = t[mask]
-        self.last_norm[mask] = norms[mask]
-        self.count[mask] = 1
-        self.sums[mask] = 0.0
-        self.max_norm[mask] = norms[mask]
-
-    def update(self, mask: np.ndarray, t: np.ndarray, norms: np.ndarray) -> None:
-        """Add one sample (t, ||e||) to the rows in `mask`."""
-        m = np.asarray(mask, dtype=bool)
-        dt = t[m] - self.last_t[m]
-        n_new, n_old = norms[m], self.last_norm[m]
-        self.sums[m, 0] += dt * (n_new + n_old) / 2.0
-        self.sums[m, 1] += dt * (n_new**2 + n_old**2) / 2.0
-        self.sums[m, 2] += dt * ((t[m] - self.t0[m]) * n_new + (self.last_t[m] - self.t0[m]) * n_old) / 2.0
-        self.last_t[m] = t[m]
-        self.last_norm[m] = n_new
-        self.max_norm[m] = np.maximum(self.max_norm[m], n_new)
-        self.count[m] += 1
-
-    def result(self) -> dict[str, np.ndarray]:
-        """Arrays (n,) keyed by METRIC_NAMES (rows with fewer than 2 samples give 0)."""
-        duration = self.last_t - self.t0
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rmse = np.where(duration > 0, np.sqrt(self.sums[:, 1] / np.where(duration > 0, duration, 1.0)), 0.0)
-        return {
-            "iae": self.sums[:, 0].copy(),
-            "ise": self.sums[:, 1].copy(),
-            "itae": self.sums[:, 2].copy(),
-            "rmse": rmse,
-            "max_error": self.max_norm.copy(),
-        }
+        if self.n_samples < 2:
+            raise ValueError(f"need at least 2 samples, got {self.n_samples}")
+        return {name: float(value[0]) for name, value in self._recorder.tracking().items()}

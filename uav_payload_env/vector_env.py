@@ -43,27 +43,26 @@ from gymnasium.vector.utils import batch_space
 from ._compiled import step_batch
 from ._env_kernels import REASON_CODES, post_step_batch
 from .actuators import action_to_input
+from .config import ConfigAttributes, EnvConfig, reference_grid
 from .dynamics import payload_position
 from .env import (
     OBS_SCALE_ARRAY,
-    REWARD_TERMS,
     TerminationReason,
-    UAVPayloadEnv,
+    action_space,
     as_real_array,
-    preview_steps,
-    reference_grid,
+    observation_space,
     sample_episode,
 )
-from .metrics import BatchMetricAccumulator, mission_iae
+from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
-from .wrappers import EPISODE_METRIC_KEYS
 
 __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
-EPISODE_KEYS = EPISODE_METRIC_KEYS  # the episode metrics, the same keys as the TrackingMetrics wrapper
+# Old name of metrics.EPISODE_METRIC_KEYS, kept while agents/vec_env.py imports it from here.
+EPISODE_KEYS = EPISODE_METRIC_KEYS
 _REASON_ARRAY = np.array([TerminationReason[name] for name in REASON_CODES], dtype=object)
 
 # "auto" runs one thread below this many environments and all of numba's threads from it on
@@ -111,7 +110,7 @@ def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
     return int(num_threads)
 
 
-class UAVPayloadVectorEnv(VectorEnv):
+class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
     """N `UAVPayloadEnv` in lockstep; arguments as `UAVPayloadEnv`, plus:
 
     Args:
@@ -158,32 +157,25 @@ class UAVPayloadVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}") from None
         if self.autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode must be next_step or same_step, got {autoreset_mode!r}")
-        template = UAVPayloadEnv(**env_kwargs)  # validates every argument
-        self.template = template
-        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / template.ctrl_dt)
-        for name in (
-            "ctrl_dt", "sim_dt", "n_substeps", "nominal_params", "trajectory", "wind_model", "randomization",
-            "initial_noise", "limits", "reward_weights", "max_tilt", "max_swing", "max_position_error",
-            "hover_action",
-        ):  # fmt: skip
-            setattr(self, name, getattr(template, name))
+        self.config = EnvConfig.build(**env_kwargs)  # validates every argument
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / self.ctrl_dt)
         self.num_envs = int(num_envs)
         self.num_threads = select_num_threads(self.num_envs, num_threads)
         if max_episode_steps == "mission":
-            max_episode_steps = mission_steps(template.trajectory.duration, template.ctrl_dt)
+            max_episode_steps = mission_steps(self.trajectory.duration, self.ctrl_dt)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self._renderer = None
-        self.single_observation_space = template.observation_space
-        self.single_action_space = template.action_space
+        self.single_observation_space = observation_space()
+        self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
-        self._wind_models = [copy.deepcopy(template.wind_model) for _ in range(n)]
+        self._wind_models = [copy.deepcopy(self.wind_model) for _ in range(n)]
         self._episode_winds = list(self._wind_models)
         self._wind_sampler = BatchedWindSampler(self._wind_models)
         self._rngs: list[np.random.Generator | None] = [None] * n
-        self.params = [template.nominal_params] * n
-        self._P = np.tile(template.nominal_params.as_array(), (n, 1))
+        self.params = [self.nominal_params] * n
+        self._P = np.tile(self.nominal_params.as_array(), (n, 1))
         self.states = np.zeros((n, 16))
         self.last_actions = np.tile(self.hover_action, (n, 1))
         self.last_inputs = action_to_input(self.last_actions, self.limits)
@@ -194,23 +186,17 @@ class UAVPayloadVectorEnv(VectorEnv):
         self._ctrl_step = np.zeros(n, dtype=np.int64)
         self._sim_step = np.zeros(n, dtype=np.int64)
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
-        self._trajectories = [template.trajectory] * n
+        self._trajectories = [self.trajectory] * n
         # The reference on the control grid t_k = k ctrl_dt, shared by the envs on the default trajectory.
-        self._shared_grid = reference_grid(self.trajectory, self.ctrl_dt)
-        self._preview_steps = preview_steps(self.ctrl_dt)
+        self._shared_grid = self.config.nominal_grid
         self._durations = np.full(n, self.trajectory.duration)
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
-        self._metrics = BatchMetricAccumulator(n)
-        self._max_swing_seen = np.zeros(n)
-        self._effort = np.zeros(n)
+        self._recorder = EpisodeRecorder(n)
         self._W = np.zeros((n, self.n_substeps, 2, 3))
         self._X_next = np.zeros((n, 16))
         self._status = np.zeros(n, dtype=np.int8)
-        w = self.reward_weights
-        self._weights = np.array([w.tracking, w.swing, w.effort, w.termination])
-        self._bounds = np.array([self.max_tilt, self.max_swing, self.max_position_error])
         self._reasons = np.zeros(n, dtype=np.int64)
         self._errors = np.zeros(n)
 
@@ -218,7 +204,7 @@ class UAVPayloadVectorEnv(VectorEnv):
     def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(seed)
-        params, trajectory, wind, x0 = sample_episode(self, self._rngs[i], options, self._wind_models[i])
+        params, trajectory, wind, x0 = sample_episode(self.config, self._rngs[i], options, self._wind_models[i])
         self.params[i] = params
         self._P[i] = params.as_array()
         self._trajectories[i] = trajectory
@@ -237,8 +223,6 @@ class UAVPayloadVectorEnv(VectorEnv):
         self.disturbances[i] = disturbance_forces(x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params)
         self.last_actions[i] = self.hover_action
         self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
-        self._max_swing_seen[i] = np.max(np.abs(x0[6:8]))
-        self._effort[i] = 0.0
 
     def _points(self, i: int) -> np.ndarray:
         x = self.states[i]
@@ -254,10 +238,10 @@ class UAVPayloadVectorEnv(VectorEnv):
         if rows.size == 0:
             return
         k = self._ctrl_step[rows]
-        preview = np.empty((rows.size, len(self._preview_steps), 3))
+        preview = np.empty((rows.size, len(self.config.preview_steps), 3))
         grid = self._shared_grid
         shared = self._on_shared_grid[rows]
-        for j, p in enumerate(self._preview_steps):
+        for j, p in enumerate(self.config.preview_steps):
             index = k + p
             ok = shared & (index < grid.shape[0])
             preview[ok, j] = grid[index[ok], 0]
@@ -300,7 +284,11 @@ class UAVPayloadVectorEnv(VectorEnv):
 
     def _start_metrics(self, mask: np.ndarray) -> None:
         norms = np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1)
-        self._metrics.reset(mask, self._ctrl_step * self.ctrl_dt, norms)
+        self._recorder.start(mask, self._ctrl_step * self.ctrl_dt, norms, self._swings())
+
+    def _swings(self) -> np.ndarray:
+        """max(|alpha|, |beta|) of each environment (N,) [rad]."""
+        return np.max(np.abs(self.states[:, 6:8]), axis=1)
 
     def step(self, actions):
         if not self._started.all():
@@ -349,8 +337,9 @@ class UAVPayloadVectorEnv(VectorEnv):
         terms = np.zeros((self.num_envs, 4))
         status = np.where(active, self._status, 0).astype(np.int8)
         post_step_batch(
-            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self._weights,
-            self._bounds, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons, self._errors,
+            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self.config.weights_array,
+            self.config.bounds_array, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons,
+            self._errors,
         )  # fmt: skip
         self._observe(np.flatnonzero(active), obs)
         reasons = np.where(active, self._reasons, 0)
@@ -361,10 +350,8 @@ class UAVPayloadVectorEnv(VectorEnv):
         if self.max_episode_steps is not None:
             truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
         # Episode metrics of the active rows.
-        t = self._ctrl_step * self.ctrl_dt
-        self._metrics.update(active, t, self._errors)
-        self._max_swing_seen[active] = np.maximum(self._max_swing_seen[active], np.max(np.abs(X[active, 6:8]), axis=1))
-        self._effort[active] += np.sum((a[active] - self.hover_action) ** 2, axis=1) * self.ctrl_dt
+        effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
+        self._recorder.add(active, self._ctrl_step * self.ctrl_dt, self._errors, self._swings(), effort)
         done = terminated | truncated
         infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
         if done.any():
@@ -426,23 +413,12 @@ class UAVPayloadVectorEnv(VectorEnv):
         return infos
 
     def _episode_infos(self, infos: dict, done: np.ndarray, terminated: np.ndarray) -> None:
-        result = self._metrics.result()
-        result["max_swing_deg"] = np.degrees(self._max_swing_seen)
-        result["control_effort"] = self._effort.copy()
-        result["episode_time"] = self._ctrl_step * self.ctrl_dt
-        result["failed"] = terminated.astype(np.float64)
-        elapsed = result["episode_time"] - self._metrics.t0
-        held = np.where(terminated, self.max_position_error, 0.0)  # no hold after a truncation
-        result["iae_mission"] = mission_iae(result["iae"], elapsed, self._durations, held)
-        for key in EPISODE_KEYS:
+        result = self._recorder.episode(terminated, self._durations, self.max_position_error)
+        for key in EPISODE_METRIC_KEYS:
             infos[key] = np.where(done, result[key], 0.0)
             infos[f"_{key}"] = done.copy()
         infos["termination_message"] = np.where(done, infos["termination_reason"].astype(str), "")
         infos["_termination_message"] = done.copy()
-
-    @property
-    def reward_term_names(self) -> tuple[str, ...]:
-        return REWARD_TERMS
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One rgb frame (H, W, 3) uint8 per environment, or None without a render_mode."""
@@ -467,4 +443,3 @@ class UAVPayloadVectorEnv(VectorEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        self.template.close()

@@ -1,0 +1,275 @@
+"""The environment's configuration, validated and built once (`EnvConfig.build`).
+
+`UAVPayloadEnv` and `UAVPayloadVectorEnv` take the same arguments; both turn them into one frozen
+`EnvConfig`, which also holds what the compiled kernels read (the packed limits, reward weights
+and termination bounds, and the default trajectory's reference on the control grid), so neither
+env rebuilds them and the vector env copies nothing from a template env. `ConfigAttributes` gives
+both envs the settings as read-only attributes (`env.ctrl_dt`, `env.limits`, ...).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._env_kernels import BOUND_POSITION_ERROR, BOUND_SWING, BOUND_TILT, N_BOUNDS
+from .actuators import ActuatorLimits, input_to_action
+from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND
+from .observation import PREVIEW_TIMES
+from .params import UAVParams
+from .randomization import DomainRandomization
+from .trajectories import make_trajectory
+from .wind.models import make_wind
+
+__all__ = [
+    "SETTINGS",
+    "ConfigAttributes",
+    "EnvConfig",
+    "RewardWeights",
+    "preview_steps",
+    "reference_grid",
+    "resolve_params",
+]
+
+
+class RewardWeights:
+    """Weights of the reward terms (see `UAVPayloadEnv` docstring)."""
+
+    def __init__(
+        self,
+        tracking: float = 1.0,
+        swing: float = 0.5,
+        effort: float = 0.01,
+        termination: float = 100.0,
+    ):
+        for name, value in (
+            ("tracking", tracking),
+            ("swing", swing),
+            ("effort", effort),
+            ("termination", termination),
+        ):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
+        self.tracking, self.swing, self.effort, self.termination = map(float, (tracking, swing, effort, termination))
+
+    def as_array(self) -> np.ndarray:
+        """The weights in the order of the reward terms (`_env_kernels.REWARD_TERMS`), shape (4,)."""
+        return np.array([self.tracking, self.swing, self.effort, self.termination])
+
+    def to_dict(self) -> dict:
+        return dict(
+            tracking=self.tracking,
+            swing=self.swing,
+            effort=self.effort,
+            termination=self.termination,
+        )
+
+
+def resolve_params(spec, base: UAVParams) -> UAVParams:
+    """`UAVParams` from a spec: None gives `base`, a UAVParams itself, a dict overrides `base`.
+
+    Raises:
+        ValueError: for an unknown parameter name or another kind of spec.
+    """
+    if spec is None:
+        return base
+    if isinstance(spec, UAVParams):
+        return spec
+    if isinstance(spec, Mapping):
+        unknown = set(spec) - set(base.to_dict())
+        if unknown:
+            raise ValueError(f"unknown parameter names {sorted(unknown)}; available: {sorted(base.to_dict())}")
+        return base.replace(**spec)
+    raise ValueError(f"params must be UAVParams, a dict of overrides or None, got {spec!r}")
+
+
+def preview_steps(ctrl_dt: float) -> tuple[int, ...]:
+    """Control steps ahead of each preview time (observation entries 29-34)."""
+    return tuple(round(t / ctrl_dt) for t in PREVIEW_TIMES)
+
+
+def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
+    """r_d and its derivatives at t_k = k ctrl_dt over the mission plus the preview horizon.
+
+    Raises:
+        ValueError: if the mission is longer than ``bounds.MAX_MISSION_STEPS`` control steps (the
+            grid would not fit in memory), a sample is not finite or a position is beyond
+            ``bounds.REFERENCE_BOUND`` (then the errors, metrics and observations could not stay
+            finite).
+    """
+    try:
+        duration = float(trajectory.duration)
+    except (TypeError, ValueError):
+        duration = math.nan
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(
+            f"trajectory {trajectory!r}: duration must be a positive number of seconds, got {trajectory.duration!r}"
+        )
+    if duration / ctrl_dt > MAX_MISSION_STEPS:
+        raise ValueError(
+            f"mission duration / ctrl_dt = {duration:g} s / {ctrl_dt:g} s = {duration / ctrl_dt:.3g} control steps, "
+            f"beyond the limit of {MAX_MISSION_STEPS:,} (uav_payload_env.bounds)"
+        )
+    n = math.ceil((duration + max(PREVIEW_TIMES)) / ctrl_dt) + 2
+    grid = np.asarray(trajectory.evaluate(np.arange(n) * ctrl_dt), dtype=np.float64)
+    if grid.shape != (n, 3, 3):
+        raise ValueError(f"trajectory {trajectory!r}: evaluate(t) must return shape (n, 3, 3), got {grid.shape}")
+    if not np.all(np.isfinite(grid)):
+        raise ValueError(f"trajectory {trajectory!r}: the reference (position, velocity, acceleration) is not finite")
+    if np.max(np.abs(grid[:, 0])) > REFERENCE_BOUND:
+        raise ValueError(
+            f"trajectory {trajectory!r}: reference positions reach {np.max(np.abs(grid[:, 0])):.3g} m, "
+            f"beyond the bound {REFERENCE_BOUND:g} m (uav_payload_env.bounds)"
+        )
+    return grid
+
+
+@dataclass(frozen=True, eq=False)
+class EnvConfig:
+    """Validated settings of an environment and the arrays its kernels read (build with `build`).
+
+    Attributes:
+        ctrl_dt, sim_dt: control period and RK5 step [s]; n_substeps = ctrl_dt / sim_dt.
+        nominal_params: the parameters before randomization.
+        trajectory: the default reference trajectory.
+        wind_model: the wind model built from the spec (a single env resets and samples this
+            object; the vector env gives each environment a copy).
+        randomization: DomainRandomization or None.
+        initial_noise: scale of the initial-state noise (0: none).
+        limits: ActuatorLimits; reward_weights: RewardWeights.
+        max_tilt, max_swing [rad], max_position_error [m]: termination bounds.
+        hover_action: the action that holds the nominal hover thrust, (4,).
+        limits_array: `limits.as_array()`; weights_array: `reward_weights.as_array()`;
+            bounds_array: (N_BOUNDS,) at `_env_kernels.BOUND_*`.
+        nominal_grid: the default trajectory on the control grid (`reference_grid`).
+        preview_steps: control steps ahead of each preview time.
+    """
+
+    ctrl_dt: float
+    sim_dt: float
+    n_substeps: int
+    nominal_params: UAVParams
+    trajectory: Any
+    wind_model: Any
+    randomization: DomainRandomization | None
+    initial_noise: float
+    limits: ActuatorLimits
+    reward_weights: RewardWeights
+    max_tilt: float
+    max_swing: float
+    max_position_error: float
+    hover_action: np.ndarray
+    limits_array: np.ndarray
+    weights_array: np.ndarray
+    bounds_array: np.ndarray
+    nominal_grid: np.ndarray
+    preview_steps: tuple[int, ...]
+
+    @classmethod
+    def build(
+        cls,
+        trajectory: Any = "paper",
+        wind: Any = "paper",
+        params: UAVParams | Mapping | None = None,
+        ctrl_dt: float = 0.01,
+        sim_dt: float = 0.002,
+        randomize: Any = None,
+        initial_noise: float = 0.0,
+        limits: ActuatorLimits | None = None,
+        reward_weights: RewardWeights | Mapping | None = None,
+        max_tilt: float = math.radians(60.0),
+        max_swing: float = math.radians(75.0),
+        max_position_error: float = 5.0,
+    ) -> EnvConfig:
+        """Validate the `UAVPayloadEnv` arguments (except render_mode) and build the configuration.
+
+        Raises:
+            ValueError: naming the argument, for any invalid one.
+        """
+        for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+        n_sub = round(ctrl_dt / sim_dt)
+        if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
+            raise ValueError(f"ctrl_dt={ctrl_dt} must be a whole multiple of sim_dt={sim_dt}")
+        if n_sub > MAX_SUBSTEPS:
+            raise ValueError(
+                f"ctrl_dt / sim_dt = {ctrl_dt} / {sim_dt} = {n_sub} substeps, beyond the limit of "
+                f"{MAX_SUBSTEPS:,} (uav_payload_env.bounds)"
+            )
+        if not (isinstance(initial_noise, (int, float)) and math.isfinite(initial_noise) and initial_noise >= 0):
+            raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
+        if not (0 < max_tilt < math.pi / 2):
+            raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {max_tilt!r}")
+        if not (0 < max_swing < math.pi / 2):
+            raise ValueError(f"max_swing must be in (0, pi/2) rad, got {max_swing!r}")
+        if not (math.isfinite(max_position_error) and max_position_error > 0):
+            raise ValueError(f"max_position_error must be positive, got {max_position_error!r}")
+        ctrl_dt = float(ctrl_dt)
+        nominal_params = resolve_params(params, UAVParams())
+        trajectory = make_trajectory(trajectory)
+        wind_model = make_wind(wind)
+        randomization = DomainRandomization.from_spec(randomize)
+        limits = limits or ActuatorLimits()
+        if isinstance(reward_weights, Mapping):
+            reward_weights = RewardWeights(**reward_weights)
+        reward_weights = reward_weights or RewardWeights()
+        bounds_array = np.empty(N_BOUNDS)
+        bounds_array[BOUND_TILT] = max_tilt
+        bounds_array[BOUND_SWING] = max_swing
+        bounds_array[BOUND_POSITION_ERROR] = max_position_error
+        return cls(
+            ctrl_dt=ctrl_dt,
+            sim_dt=float(sim_dt),
+            n_substeps=n_sub,
+            nominal_params=nominal_params,
+            trajectory=trajectory,
+            wind_model=wind_model,
+            randomization=randomization,
+            initial_noise=float(initial_noise),
+            limits=limits,
+            reward_weights=reward_weights,
+            max_tilt=float(max_tilt),
+            max_swing=float(max_swing),
+            max_position_error=float(max_position_error),
+            hover_action=input_to_action(np.array([nominal_params.hover_thrust, 0, 0, 0]), limits),
+            limits_array=limits.as_array(),
+            weights_array=reward_weights.as_array(),
+            bounds_array=bounds_array,
+            nominal_grid=reference_grid(trajectory, ctrl_dt),  # validated here, reused at resets
+            preview_steps=preview_steps(ctrl_dt),
+        )
+
+
+# The settings both envs show as attributes, read from their `config`.
+SETTINGS = (
+    "ctrl_dt",
+    "sim_dt",
+    "n_substeps",
+    "nominal_params",
+    "trajectory",
+    "wind_model",
+    "randomization",
+    "initial_noise",
+    "limits",
+    "reward_weights",
+    "max_tilt",
+    "max_swing",
+    "max_position_error",
+    "hover_action",
+)
+
+
+class ConfigAttributes:
+    """Read-only attributes `SETTINGS` (env.ctrl_dt, env.limits, ...) of the env's `config`."""
+
+    config: EnvConfig
+
+
+for _name in SETTINGS:  # one property per setting, so the list above is the only place they are named
+    setattr(ConfigAttributes, _name, property(lambda self, _name=_name: getattr(self.config, _name)))
+del _name
