@@ -1,13 +1,18 @@
-"""The compiled plant (``_compiled``) against the reference path: the structure of M(q) it relies
-on, accelerations, drag, one RK5 step, a 20 s mission, and the batched kernel."""
+"""The compiled kernels (``uav_payload_env.kernels``) against their readable NumPy versions.
+
+The plant (``kernels.dynamics``): the structure of M(q) it relies on, accelerations, drag, one RK5
+step, a 20 s mission, and the batched kernel. The step glue (``kernels.env_step``): action
+scaling, observation, drag, termination and reward against ``actuators``, ``observation``,
+``wind.drag`` and the formulas of the ``UAVPayloadEnv`` docstring.
+"""
 
 import math
 
 import numpy as np
 import pytest
 
-from uav_payload_env import _compiled as comp
 from uav_payload_env import dynamics as dyn
+from uav_payload_env.kernels import dynamics as comp
 from uav_payload_env.params import UAVParams
 from uav_payload_env.simulation import plant_step
 from uav_payload_env.wind.drag import disturbance_forces
@@ -248,3 +253,77 @@ def test_step_kernels_reject_mismatched_shapes():
         comp.step_batch(X, U, W, P, H, 3, out, status)
     with pytest.raises(ValueError, match="winds must have shape"):
         comp.step_single(X[0], U[0], W[0], P[0], H, 3, np.empty(comp.WORK_SHAPE), out[0])
+
+
+def test_action_to_input_into_equals_actuators():
+    """Compiled clip-and-scale = actuators.action_to_input, for actions inside and outside the box
+    and limits that are not the defaults (so a swapped thrust_min / thrust_max would show)."""
+    from uav_payload_env.actuators import ActuatorLimits, action_to_input
+    from uav_payload_env.kernels.env_step import action_to_input_into
+
+    limits = ActuatorLimits(thrust_max=40.0, thrust_min=3.0, torque_max=(1.5, 2.5, 0.4))
+    rng = np.random.default_rng(4)
+    a, u = np.empty(4), np.empty(4)
+    for action in rng.uniform(-1.5, 1.5, (50, 4)):
+        assert action_to_input_into(action, limits.as_array(), a, u)
+        np.testing.assert_array_equal(a, np.clip(action, -1.0, 1.0))
+        # Same formula, evaluated in another order: equal to the last bits of the 48 N range.
+        np.testing.assert_allclose(u, action_to_input(action, limits), rtol=0.0, atol=1e-13)
+    assert not action_to_input_into(np.array([0.0, np.nan, 0.0, 0.0]), limits.as_array(), a, u)
+
+
+def test_post_step_into_equals_the_readable_definitions():
+    """Observation entries 0-28, drag, termination code and the four reward terms of one step
+    against observation.build_observation, wind.drag.disturbance_forces and the docstring's
+    reward r = -w_t ||e|| - w_s (alpha^2 + beta^2) - w_e ||a - a_hover||^2 - w_T [terminated]."""
+    from uav_payload_env.config import RewardWeights
+    from uav_payload_env.kernels.env_step import (
+        BOUND_POSITION_ERROR,
+        BOUND_SWING,
+        BOUND_TILT,
+        N_BOUNDS,
+        REASON_CODES,
+        post_step_into,
+    )
+    from uav_payload_env.observation import OBS_DIM, OBS_SCALE, build_observation
+
+    params = UAVParams()
+    weights = RewardWeights(tracking=1.5, swing=0.7, effort=0.02, termination=50.0)
+    bounds = np.empty(N_BOUNDS)
+    bounds[BOUND_TILT], bounds[BOUND_SWING], bounds[BOUND_POSITION_ERROR] = 1.0, 1.2, 2.0
+    rng = np.random.default_rng(5)
+    hover = np.array([-0.03, 0.0, 0.0, 0.0])
+    for far in (False, True):  # within the position bound, then beyond it
+        x = rng.normal(scale=0.3, size=16)
+        ref = rng.normal(scale=0.3, size=(3, 3))
+        if far:
+            ref[0] += 3.0
+        action = rng.uniform(-1, 1, 4)
+        wind = rng.normal(size=(2, 3))
+        obs, dist, terms = np.zeros(OBS_DIM, dtype=np.float32), np.empty(6), np.empty(4)
+        code, error = post_step_into(
+            x, ref, action, hover, wind, params.as_array(), weights.as_array(), bounds, comp.STATUS_OK,
+            np.array(OBS_SCALE), obs, dist, terms,
+        )  # fmt: skip
+        expected_obs = build_observation(x, ref, action, np.zeros((2, 3)), 0.0)
+        np.testing.assert_array_equal(obs[:29], expected_obs[:29])
+        np.testing.assert_allclose(dist, disturbance_forces(x[:8], x[8:], wind[0], wind[1], params), rtol=1e-14)
+        e = np.linalg.norm(ref[0] - x[:3])
+        assert error == pytest.approx(e, rel=1e-15)
+        assert REASON_CODES[code] == ("POSITION_ERROR" if far else "NONE")
+        expected_terms = [
+            -1.5 * min(e, 2.0),
+            -0.7 * (x[6] ** 2 + x[7] ** 2),
+            -0.02 * np.sum((action - hover) ** 2),
+            -50.0 if far else 0.0,
+        ]
+        np.testing.assert_allclose(terms, expected_terms, rtol=1e-14)
+    # Integration failures map to their reasons, whatever the position error.
+    for status, reason in ((comp.STATUS_TILT, "TILT"), (comp.STATUS_SWING, "PAYLOAD_SWING"),
+                           (comp.STATUS_NON_FINITE, "NON_FINITE")):  # fmt: skip
+        code, _ = post_step_into(
+            x, ref, action, hover, wind, params.as_array(), weights.as_array(), bounds, status,
+            np.array(OBS_SCALE), obs, dist, terms,
+        )  # fmt: skip
+        assert REASON_CODES[code] == reason
+        assert terms[3] == -50.0

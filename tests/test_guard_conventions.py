@@ -105,9 +105,6 @@ def test_documented_observation_size_is_the_real_one():
     env = UAVPayloadEnv()
     assert env.observation_space.shape == (36,)
     package = Path(uav_payload_env.__file__).parent
-    not_ours = {"bench.py", "bench_kernels.py"}  # the speed benchmark, maintained apart (reported)
     for path in package.rglob("*.py"):
-        if path.name in not_ours:
-            continue
         text = path.read_text()
         assert not re.search(r"\(29,\)|\(\.\.\., 29\)|Box\(-100, 100, \(29", text), path

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import uav_payload_env  # noqa: F401
-from uav_payload_env._compiled import STATUS_OK, STATUS_SWING, WORK_SHAPE, step_single
 from uav_payload_env.env import TerminationReason, UAVPayloadEnv
+from uav_payload_env.kernels.dynamics import STATUS_OK, STATUS_SWING, WORK_SHAPE, step_single
 
 SIM_DT = 0.002
 HALF_PI = math.pi / 2

@@ -10,6 +10,10 @@ Medians over repeated timings, on this machine:
   bare compiled `step_batch` at the same N;
 - PPO (stable-baselines3) training throughput on this env against a trivial constant-time env with
   the same spaces and PPO settings, so the share of training time spent in the simulator is known.
+
+The figures that need the packages built on this one (the DOBC policy of `baselines`, PPO through
+`agents`) are measured in `agents.bench_training`; this module imports it only inside the
+functions that run the benchmark.
 """
 
 from __future__ import annotations
@@ -18,28 +22,22 @@ import argparse
 import json
 import os
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
 
+from .bench_rk5 import median_seconds
+
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
-
-
-def _median_rate(run, units: float, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return units / float(np.median(times))
 
 
 def bench_env(steps: int, repeats: int) -> dict:
     import gymnasium as gym
 
     import uav_payload_env  # noqa: F401
-    from baselines.policy import BaselinePolicy
+
+    # The DOBC figure needs the baselines, which build on this package: imported when measured.
+    from agents.bench_training import dobc_steps_per_s
 
     env = gym.make("UAVPayload-v0")
     env.reset(seed=0)
@@ -54,21 +52,9 @@ def bench_env(steps: int, repeats: int) -> dict:
             if term or trunc:
                 env.reset()
 
-    policy = BaselinePolicy("dobc", env)
-
-    def dobc():
-        obs, _ = env.reset(seed=0)
-        policy.reset(1)
-        for _ in range(steps):
-            a, _ = policy.predict(obs)
-            obs, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                obs, _ = env.reset()
-                policy.reset(1)
-
     random_actions()  # warm up
-    rate_random = _median_rate(random_actions, steps, repeats)
-    rate_dobc = _median_rate(dobc, steps, repeats)
+    rate_random = steps / median_seconds(random_actions, repeats)
+    rate_dobc = dobc_steps_per_s(env, steps, repeats)
     ctrl_dt = env.unwrapped.ctrl_dt
     return {
         "env_steps_per_s_random": rate_random,
@@ -97,64 +83,10 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
             for _ in range(calls):
                 envs.step(hover)
 
-        rate = _median_rate(run, calls * n, repeats)
+        rate = calls * n / median_seconds(run, repeats)
         out[n] = {"env_steps_per_s": rate, "rk5_steps_per_s": rate * envs.unwrapped.n_substeps}
         envs.close()
     return out
-
-
-def bench_ppo(timesteps: int, repeats: int) -> dict:
-    import gymnasium as gym
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from agents.vec_env import make_sb3_vec_env
-
-    torch.set_num_threads(1)
-
-    class Trivial(gym.Env):
-        """Same spaces and episode length, no simulation: the cost of PPO itself."""
-
-        observation_space = gym.spaces.Box(-100, 100, (29,), np.float32)
-        action_space = gym.spaces.Box(-1, 1, (4,), np.float32)
-
-        def reset(self, seed=None, options=None):
-            super().reset(seed=seed)
-            self.k = 0
-            return np.zeros(29, np.float32), {}
-
-        def step(self, action):
-            self.k += 1
-            return np.zeros(29, np.float32), 0.0, False, self.k >= 2000, {}
-
-    def rate(make):
-        def run():
-            venv = make()
-            model = PPO("MlpPolicy", venv, n_steps=256, batch_size=1024, n_epochs=10, device="cpu", seed=0)
-            model.learn(timesteps)
-            venv.close()
-
-        return _median_rate(run, timesteps, repeats)
-
-    ours = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base=None, seed=0))
-    ours_residual = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base="dobc", seed=0))
-    trivial = rate(lambda: make_vec_env(Trivial, n_envs=16))
-    return {
-        "ppo_steps_per_s_uav_env": ours,
-        "ppo_steps_per_s_uav_env_dobc_residual": ours_residual,
-        "ppo_steps_per_s_trivial_env": trivial,
-        "ratio_uav_to_trivial": ours / trivial,
-        "ratio_dobc_residual_to_trivial": ours_residual / trivial,
-        "simulator_share_of_training_time": max(0.0, 1.0 - ours / trivial),
-        "settings": {
-            "n_envs": 16,
-            "n_steps": 256,
-            "batch_size": 1024,
-            "n_epochs": 10,
-            "timesteps": timesteps,
-        },
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,12 +99,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{args.out} exists; pass --overwrite to replace it")
     import numba
 
-    from uav_payload_env import _compiled
-    from uav_payload_env.bench_kernels import benchmark_rk5
+    # The training figures need agents (stable-baselines3), which builds on this package: imported
+    # only when the benchmark runs, so that importing uav_payload_env never pulls it in.
+    from agents.bench_training import bench_ppo
+    from uav_payload_env.bench_rk5 import benchmark_rk5
     from uav_payload_env.io import atomic_write_text
+    from uav_payload_env.kernels import dynamics
 
     repeats = 2 if args.quick else 5
-    compile_s = _compiled.warmup()
+    compile_s = dynamics.warmup()
     kernels = benchmark_rk5(
         n_steps=2000 if args.quick else 20000,
         n_reference_steps=200 if args.quick else 1000,

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from ._env_kernels import BOUND_POSITION_ERROR, BOUND_SWING, BOUND_TILT, N_BOUNDS
 from .actuators import ActuatorLimits, input_to_action
 from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND
+from .kernels.env_step import BOUND_POSITION_ERROR, BOUND_SWING, BOUND_TILT, N_BOUNDS
 from .observation import PREVIEW_TIMES
 from .params import UAVParams
 from .randomization import DomainRandomization
@@ -57,7 +57,7 @@ class RewardWeights:
         self.tracking, self.swing, self.effort, self.termination = map(float, (tracking, swing, effort, termination))
 
     def as_array(self) -> np.ndarray:
-        """The weights in the order of the reward terms (`_env_kernels.REWARD_TERMS`), shape (4,)."""
+        """The weights in the order of the reward terms (`kernels.env_step.REWARD_TERMS`), shape (4,)."""
         return np.array([self.tracking, self.swing, self.effort, self.termination])
 
     def to_dict(self) -> dict:
@@ -144,7 +144,7 @@ class EnvConfig:
         max_tilt, max_swing [rad], max_position_error [m]: termination bounds.
         hover_action: the action that holds the nominal hover thrust, (4,).
         limits_array: `limits.as_array()`; weights_array: `reward_weights.as_array()`;
-            bounds_array: (N_BOUNDS,) at `_env_kernels.BOUND_*`.
+            bounds_array: (N_BOUNDS,) at `kernels.env_step.BOUND_*`.
         nominal_grid: the default trajectory on the control grid (`reference_grid`).
         preview_steps: control steps ahead of each preview time.
     """

@@ -1,5 +1,10 @@
-"""Gymnasium environment wrapping the verified nonlinear RK5 model (glue only: the physics lives
-in `dynamics`, `simulation`, `wind`, `trajectories`)."""
+"""Gymnasium environment of the nonlinear RK5 model (glue only: the settings come from `config`).
+
+A step scales the action, samples the wind (`wind`), integrates the plant with the compiled
+kernels (`kernels.dynamics.step_single`, the compiled counterpart of `dynamics` and
+`simulation.plant_step`) and computes the observation, drag, termination and reward in one more
+compiled call (`kernels.env_step.post_step_into`); the reference comes from `trajectories`.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +16,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._compiled import WORK_SHAPE, step_single
-from ._env_kernels import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into
 from .actuators import ActuatorLimits, action_to_input
 from .bounds import STATE_BOUND
 from .config import ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
 from .dynamics import payload_position
+from .kernels.dynamics import WORK_SHAPE, step_single
+from .kernels.env_step import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into
 from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation, fill_preview
 from .params import UAVParams
 from .trajectories import make_trajectory
@@ -187,7 +192,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     `params` (this episode's), `last_input` (4,) [N, N m], `mission_duration` [s] (this
     episode's trajectory); the same values are in `info`, with
     `termination_reason` (a `TerminationReason`), `termination_code` (its index in
-    `_env_kernels.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
+    `kernels.env_step.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
 
     ## Version History
     * v0: initial release.

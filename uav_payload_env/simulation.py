@@ -3,7 +3,7 @@
 The plant is Eq. 14 with the disturbance d = drag (Eq. 31, sign corrected) re-evaluated at every
 RK5 stage from the stage velocities; the control input and the wind velocities are held over each
 integration step. ``simulate`` is the loop the paper describes (Section 4), on the readable NumPy
-path; the environments step the compiled equivalent (``uav_payload_env._compiled``), which the
+path; the environments step the compiled equivalent (``uav_payload_env.kernels.dynamics``), which the
 tests show equal to ``plant_step`` to round-off.
 """
 

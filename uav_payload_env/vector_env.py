@@ -2,7 +2,7 @@
 
     envs = gym.make_vec("UAVPayload-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
-The plant of all N environments advances in `uav_payload_env._compiled.step_batch` (threads over
+The plant of all N environments advances in `uav_payload_env.kernels.dynamics.step_batch` (threads over
 environments) and the observation, drag, termination and reward of all N in one more compiled
 call. Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (same random
 draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
@@ -40,8 +40,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._compiled import step_batch
-from ._env_kernels import REASON_CODES, post_step_batch
 from .actuators import action_to_input
 from .config import ConfigAttributes, EnvConfig, reference_grid
 from .dynamics import payload_position
@@ -53,6 +51,8 @@ from .env import (
     observation_space,
     sample_episode,
 )
+from .kernels.dynamics import step_batch
+from .kernels.env_step import REASON_CODES, post_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps

@@ -1,9 +1,10 @@
 """Compiled per-step glue shared by the single and the vector environment.
 
-Each function here is a compiled copy of a readable NumPy function elsewhere, and the tests check
-they agree: `action_to_input_into` (`actuators.action_to_input`), `observation_into`
-(`observation.build_observation`), the drag of `wind.drag`, and the termination and reward rules
-written out in the `UAVPayloadEnv` docstring.
+Each function here is the compiled counterpart of readable NumPy code elsewhere, and
+tests/test_compiled.py checks that they agree: `action_to_input_into` of
+`actuators.action_to_input` (with the clip to [-1, 1]), and `post_step_into` of
+`observation.build_observation` (entries 0-28), `wind.drag.disturbance_forces`, and the
+termination and reward rules written out in the `UAVPayloadEnv` docstring.
 """
 
 from __future__ import annotations
@@ -12,9 +13,9 @@ import math
 
 import numba
 
-from ._compiled import STATUS_NON_FINITE, STATUS_SWING, STATUS_TILT, drag_into
-from .actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_TORQUE_MAX
-from .observation import OBS_BOUND
+from ..actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_TORQUE_MAX
+from ..observation import OBS_BOUND
+from .dynamics import STATUS_NON_FINITE, STATUS_SWING, STATUS_TILT, drag_into
 
 __all__ = [
     "BOUND_POSITION_ERROR",
@@ -91,7 +92,7 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
         x (16,), ref (3, 3), last_action (4,), hover_action (4,), wind (2, 3) at the UAV and the
         payload, p (N_PARAMS,) (`UAVParams.as_array`), weights (4,) (`RewardWeights.as_array`,
         in the order of REWARD_TERMS), bounds (N_BOUNDS,) at BOUND_TILT, BOUND_SWING,
-        BOUND_POSITION_ERROR [rad, rad, m], status: of the integration (``_compiled.step_single``,
+        BOUND_POSITION_ERROR [rad, rad, m], status: of the integration (``kernels.dynamics.step_single``,
         which checks the tilt and swing bounds at every substep).
         Outputs: obs (36,) float32 (entries 0-28 here; the preview 29-35 by
         `observation.fill_preview`), dist (6,), terms (4,) reward terms.

@@ -1,6 +1,6 @@
-"""Throughput of the plant step: numpy reference against the compiled kernels (``_compiled``).
+"""Throughput of the plant step: numpy reference against the compiled kernels (``kernels.dynamics``).
 
-Run ``python -m uav_payload_env.bench_kernels``; it prints RK5 steps per second. Timings are
+Run ``python -m uav_payload_env.bench_rk5``; it prints RK5 steps per second. Timings are
 medians over repeats of ``time.perf_counter``; the flight is a hover in a steady wind with the
 payload swinging, which stays finite for any number of steps (checked).
 """
@@ -12,18 +12,19 @@ import time
 import numba
 import numpy as np
 
-from . import _compiled
+from .kernels import dynamics as plant
 from .params import UAVParams
 from .simulation import plant_step
 from .state import N_STATE
 
-__all__ = ["benchmark_rk5"]
+__all__ = ["benchmark_rk5", "median_seconds"]
 
 _H = 0.002  # the paper's step [s]
 _SUBSTEPS = 10  # RK5 steps per step_batch call: a 20 ms control step at h = 2 ms
 
 
-def _median_seconds(run, repeats: int) -> float:
+def median_seconds(run, repeats: int) -> float:
+    """Median wall time of `repeats` calls of `run()` [s] (time.perf_counter)."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -53,7 +54,7 @@ def benchmark_rk5(
         ``compiled_rk5``: ``step_single`` running all steps in one call (no Python per step);
         ``batch``: {N: total RK5 steps per second of ``step_batch``}; ``threads``: numba threads.
     """
-    _compiled.warmup()
+    plant.warmup()
     params = UAVParams()
     p = params.as_array()
     u = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
@@ -66,24 +67,24 @@ def benchmark_rk5(
         for _ in range(n_reference_steps):
             x = plant_step(x, u, wind, wind, params, _H)
 
-    work = np.empty(_compiled.WORK_SHAPE)
+    work = np.empty(plant.WORK_SHAPE)
     out = np.empty(N_STATE)
 
     def python_loop():
         x = x0.copy()
         for _ in range(n_steps):
-            _compiled.rk5_plant_step(x, u, wind, wind, p, _H, work, x)
+            plant.rk5_plant_step(x, u, wind, wind, p, _H, work, x)
 
     winds = np.broadcast_to(wind, (n_steps, 2, 3)).copy()
 
     def single():
-        if _compiled.step_single(x0, u, winds, p, _H, n_steps, work, out) != _compiled.STATUS_OK:
+        if plant.step_single(x0, u, winds, p, _H, n_steps, work, out) != plant.STATUS_OK:
             raise RuntimeError("benchmark flight became non-finite")
 
     result = {
-        "reference_plant_step": n_reference_steps / _median_seconds(reference, repeats),
-        "compiled_rk5_python_loop": n_steps / _median_seconds(python_loop, repeats),
-        "compiled_rk5": n_steps / _median_seconds(single, repeats),
+        "reference_plant_step": n_reference_steps / median_seconds(reference, repeats),
+        "compiled_rk5_python_loop": n_steps / median_seconds(python_loop, repeats),
+        "compiled_rk5": n_steps / median_seconds(single, repeats),
         "batch": {},
         "threads": numba.get_num_threads(),
     }
@@ -98,11 +99,11 @@ def benchmark_rk5(
 
         def batch(X=X, U=U, W=W, P=P, out_batch=out_batch, status=status, n_calls=n_calls):
             for _ in range(n_calls):
-                _compiled.step_batch(X, U, W, P, _H, _SUBSTEPS, out_batch, status)
+                plant.step_batch(X, U, W, P, _H, _SUBSTEPS, out_batch, status)
             if status.any():
                 raise RuntimeError("benchmark flight became non-finite")
 
-        seconds = _median_seconds(batch, repeats)
+        seconds = median_seconds(batch, repeats)
         result["batch"][n_env] = n_calls * n_env * _SUBSTEPS / seconds
     return result
 

@@ -1,7 +1,8 @@
 """Compiled plant: accelerations from the structure of M(q), drag, RK5 steps, batched environments.
 
-Equal to the reference path (``dynamics.accelerations``, ``simulation.plant_step``) to round-off, and
-tested so (tests/test_compiled.py). Every kernel is ``numba.njit(cache=True, nogil=True)`` and writes
+The compiled counterpart of the readable NumPy modules ``uav_payload_env.dynamics``
+(``accelerations``), ``uav_payload_env.wind.drag`` and ``uav_payload_env.simulation``
+(``plant_step``): equal to them to round-off, and tested so (tests/test_compiled.py). Every kernel is ``numba.njit(cache=True, nogil=True)`` and writes
 into arrays the caller allocates; only ``step_batch`` allocates, one work array per chunk of
 environments per call.
 
@@ -30,9 +31,9 @@ import time
 import numba
 import numpy as np
 
-from .bounds import STATE_BOUND
-from .integrators import DP5_A, DP5_B
-from .params import (
+from ..bounds import STATE_BOUND
+from ..integrators import DP5_A, DP5_B
+from ..params import (
     N_PARAMS,
     PARAM_C_D_P,
     PARAM_C_D_V,
@@ -44,7 +45,7 @@ from .params import (
     PARAM_M,
     PARAM_M_P,
 )
-from .state import N_Q, N_STATE
+from ..state import N_Q, N_STATE
 
 __all__ = [
     "STATUS_NON_FINITE",
@@ -373,7 +374,7 @@ def warmup() -> float:
     Returns:
         The seconds it took.
     """
-    from .params import UAVParams
+    from ..params import UAVParams
 
     start = time.perf_counter()
     params = UAVParams()
