@@ -30,6 +30,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -92,24 +93,17 @@ def policies_from_args(args) -> list:
     return specs
 
 
-def policy_files(spec) -> list[Path]:
-    """Every file a policy's actions depend on: model, statistics, run record, gains file."""
-    files = []
-    if spec.source.endswith(".zip"):
-        model = Path(spec.source)
-        stats = {"model.zip": "vecnormalize.npz", "best_model.zip": "best_vecnormalize.npz"}.get(model.name)
-        files.append(model)
-        if stats:
-            files.append(model.with_name(stats))
-        for folder in (model.parent, model.parent.parent):
-            if (folder / "config.json").is_file():
-                files.append(folder / "config.json")
-                break
+def policy_digest(spec) -> str | None:
+    """The digest of every file a policy's actions depend on: the bytes it was loaded from
+    (`PolicySpec.digest`: run record, model, statistics) and the tuned-gains file of its base."""
+    from agents.evaluation import file_digest
+
+    parts = [spec.digest] if spec.digest else []
     if spec.base and spec.base.endswith(("-tuned", "-oracle")):
         from baselines.gains import tuned_gains_path
 
-        files.append(tuned_gains_path("reference" if spec.base.startswith("reference") else "dobc"))
-    return [f for f in files if f.is_file()]
+        parts.append(file_digest([tuned_gains_path("reference" if spec.base.startswith("reference") else "dobc")]))
+    return ":".join(parts) or None
 
 
 # Modules that format, train or tune but do not change what an episode of a given policy gives.
@@ -135,7 +129,6 @@ def block_components(scenario: str, spec, seeds: list[int], max_steps, code: str
     import stable_baselines3
     import torch
 
-    from agents.evaluation import file_digest
     from uav_payload_env.scenarios import SCENARIOS
 
     scene = SCENARIOS[scenario]
@@ -149,8 +142,8 @@ def block_components(scenario: str, spec, seeds: list[int], max_steps, code: str
             "name": spec.name,
             "base": spec.base,
             "residual": spec.residual,
-            "files": file_digest(policy_files(spec)) if policy_files(spec) else None,
-        },  # fmt: skip
+            "files": policy_digest(spec),
+        },
         "code": code,
         "libraries": {
             "numpy": np.__version__,
@@ -158,7 +151,7 @@ def block_components(scenario: str, spec, seeds: list[int], max_steps, code: str
             "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__,
             "gymnasium": gym.__version__,
-        },  # fmt: skip
+        },
     }
 
 
@@ -215,18 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
-    from agents.rundir import RunLock, RunLockedError, clean_temporary_files
-
-    try:  # before any work: an unwritable or busy --out is refused at once
-        lock = RunLock(out, "benchmark output")
-    except (RunLockedError, OSError) as exc:
-        parser.error(f"--out {out}: {exc}")
-    clean_temporary_files(out)
-    if (out / "episodes.csv").exists() and not (out / "blocks").is_dir() and not args.overwrite:
-        parser.error(f"{out} holds benchmark results in an older format (no blocks/); pass --overwrite "
-                     "to replace them or choose another --out")  # fmt: skip
     from agents.model_io import ModelLoadError
     from agents.normalization import NormalizationError
+    from agents.rundir import RunLock, RunLockedError, clean_temporary_files
 
     try:
         specs = policies_from_args(args)
@@ -235,7 +219,19 @@ def main(argv: list[str] | None = None) -> int:
     bad = [s.name for s in specs if not re.fullmatch(r"[A-Za-z0-9_.+-]+", s.name)]
     if bad:
         parser.error(f"policy names must be letters, digits and _.+- only: {bad}")
+    try:  # before any episode: an unwritable or busy --out is refused at once
+        lock = RunLock(out, "benchmark output")
+    except (RunLockedError, OSError) as exc:
+        parser.error(f"--out {out}: {exc}")
     try:
+        if (out / "episodes.csv").exists() and not (out / "blocks").is_dir() and not args.overwrite:
+            parser.error(f"{out} holds benchmark results in an older format (no blocks/); pass --overwrite "
+                         "to replace them or choose another --out")  # fmt: skip
+        try:
+            (out / "blocks").mkdir(exist_ok=True)
+        except OSError as exc:
+            parser.error(f"--out {out}: cannot create {out / 'blocks'} ({exc})")
+        clean_temporary_files(out, recursive=True)
         return run(args, argv, out, scenarios, specs, BENCH_SEED_BASE, parser)
     finally:
         lock.release()
@@ -318,7 +314,7 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
             if traces[scenario]:
                 plot_trajectories(out, scenario, traces[scenario])
     record = {
-        "command": " ".join(["python benchmark.py", *argv]),
+        "command": shlex.join(["python", "benchmark.py", *argv]),
         "seeds": seeds,
         "scenarios": {s: SCENARIOS[s].to_dict() for s in scenarios},
         "policies": [{"name": s.name, "base": s.base, "residual": s.residual, "source": s.source} for s in specs],

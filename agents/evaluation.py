@@ -218,12 +218,20 @@ def summarize(rows: list[dict], baselines: tuple[str, ...] = ("Reference", "DOBC
                     entry[f"{key}_{tag}_pct"] = (
                         100.0 * (value - base) / base if base and value is not None else float("nan")
                     )
-        order = sorted(
-            entries, key=lambda e: (e["failed_mean"], e.get("iae_mission_mean", e.get("iae_mean", math.inf)))
-        )
+        order = sorted(entries, key=_rank_key)
         for rank, entry in enumerate(order, start=1):
             entry["rank"] = rank
     return table
+
+
+def _rank_key(entry: dict) -> tuple[float, float]:
+    """Failure rate, then mission IAE; a NaN (unknown) ranks last."""
+
+    def finite_or_inf(value) -> float:
+        return value if value is not None and math.isfinite(value) else math.inf
+
+    iae = entry.get("iae_mission_mean", entry.get("iae_mean"))
+    return finite_or_inf(entry.get("failed_mean")), finite_or_inf(iae)
 
 
 def file_digest(paths) -> str:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +33,8 @@ class PolicySpec:
         residual: keyword arguments of the residual (`residual_scale`, `include_d_hat`, ...).
         act: obs (n, d) -> actions (n, 4); None means zero residual (the baseline alone).
         source: where the policy comes from (for the run record).
+        digest: SHA-256 of the exact bytes the policy was loaded from (record, model, statistics),
+            for result fingerprints; None for a baseline.
     """
 
     name: str
@@ -39,6 +42,7 @@ class PolicySpec:
     residual: dict = field(default_factory=dict)
     act: object = None
     source: str = "baseline"
+    digest: str | None = None
 
 
 def baseline_policy(name: str, kind: str) -> PolicySpec:
@@ -61,7 +65,9 @@ class TrainedPolicy:
         return action
 
 
-_BASES = {"dobc": "dobc", "reference": "reference", "none": None}
+_BASES = {"dobc": "dobc", "reference": "reference", "dobc-tuned": "dobc-tuned", "reference-tuned": "reference-tuned",
+          "none": None}  # fmt: skip
+SNAPSHOT_ATTEMPTS = 5
 _RESIDUAL_FLAGS = ("include_d_hat", "include_base_action")
 MAX_RECORD_BYTES = 2**20  # config.json (the shipped ones: 3 kB)
 
@@ -148,11 +154,14 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
     if "hyperparameters" in record:
         config = config_from_values(algo, record["hyperparameters"], f"{config_path}: hyperparameters")
     model_path, stats_path = _model_files(run_dir, best)
-    stats = load_stats(stats_path)
-    dim = stats["obs_mean"].shape[0]
-    obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-    act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-    model = load_model(model_path, algo, observation_space=obs_space, action_space=act_space, config=config)
+    with tempfile.TemporaryDirectory(prefix="uav-policy-") as tmp:
+        digest = _snapshot(run_dir, [config_path, model_path, stats_path], Path(tmp))
+        stats = load_stats(Path(tmp) / stats_path.name)
+        dim = stats["obs_mean"].shape[0]
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        model = load_model(Path(tmp) / model_path.name, algo, observation_space=obs_space, action_space=act_space,
+                           config=config)  # fmt: skip
     label = name or (f"residual-{args['base']}" if base else "ppo-scratch")
     return PolicySpec(
         name=label,
@@ -160,4 +169,40 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         residual=residual,
         act=TrainedPolicy(model, stats),
         source=str(model_path),
+        digest=digest,
     )
+
+
+def _identity(path: Path):
+    """What changes when a file or its directory is replaced: inode, size and mtime of both."""
+    try:
+        own, parent = path.stat(), path.parent.stat()
+    except FileNotFoundError:
+        return None
+    return own.st_ino, own.st_size, own.st_mtime_ns, parent.st_ino
+
+
+def _snapshot(run_dir: Path, paths: list[Path], folder: Path) -> str:
+    """Copy `paths` into `folder` as one consistent set; returns the SHA-256 of the copied bytes.
+
+    A run that is being trained replaces its best model and statistics (as one directory) while
+    we read: the files are copied, and copied again if any of them (or its directory) changed
+    meanwhile, so the model and the statistics always come from the same step and the digest
+    describes exactly the bytes that are loaded.
+    """
+    import hashlib
+
+    for _ in range(SNAPSHOT_ATTEMPTS):
+        before = [_identity(p) for p in paths]
+        missing = [p for p, ident in zip(paths, before, strict=True) if ident is None]
+        if missing:
+            raise ModelLoadError(f"{run_dir}: {missing[0].name} does not exist (looked for {missing[0]})")
+        h = hashlib.sha256()
+        for path in paths:
+            data = path.read_bytes()
+            (folder / path.name).write_bytes(data)
+            h.update(path.name.encode())
+            h.update(data)
+        if [_identity(p) for p in paths] == before:
+            return h.hexdigest()
+    raise ModelLoadError(f"{run_dir} changed while it was read {SNAPSHOT_ATTEMPTS} times; is it being written?")

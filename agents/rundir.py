@@ -43,7 +43,9 @@ class RunLock:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.path = self.directory / ".lock"
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        if self.path.is_symlink():
+            raise RunLockedError(f"{what} {self.directory}: {self.path} is a symbolic link; remove it")
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -137,12 +139,12 @@ def recover_units(directory: str | os.PathLike) -> list[str]:
     return repairs
 
 
-def clean_temporary_files(directory: str | os.PathLike) -> list[str]:
-    """Delete the `.NAME.*.tmp` leftovers of killed atomic writes in `directory` (not recursive)."""
+def clean_temporary_files(directory: str | os.PathLike, recursive: bool = False) -> list[str]:
+    """Delete the `.NAME.*.tmp` leftovers of killed atomic writes in `directory` (and below it)."""
     directory = Path(directory)
     removed = []
     if directory.is_dir():
-        for tmp in directory.glob(".*.tmp"):
+        for tmp in directory.rglob(".*.tmp") if recursive else directory.glob(".*.tmp"):
             tmp.unlink(missing_ok=True)
             removed.append(tmp.name)
     return removed

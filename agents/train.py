@@ -23,6 +23,7 @@ import json
 import math
 import os
 import platform
+import shlex
 import signal
 import sys
 from pathlib import Path
@@ -93,7 +94,7 @@ def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[st
 
 def apply_smoke(args) -> None:
     args.timesteps = args.timesteps or 512
-    args.eval_freq = min(args.eval_freq, 256)
+    args.eval_freq = min(args.eval_freq, 512)
     args.checkpoint_freq = min(args.checkpoint_freq, 256)
     args.eval_episodes = min(args.eval_episodes, 2)
     args.max_episode_steps = args.max_episode_steps or 100
@@ -180,34 +181,53 @@ def config_from_record(parser, record: dict, path: Path):
         parser.error(str(exc))
 
 
+def _valid_recorded(action, value) -> bool:
+    """Whether a recorded value could have come from this option (type, choices, None default)."""
+    if value is None:
+        return action.default is None
+    if isinstance(action, argparse._StoreTrueAction):
+        return isinstance(value, bool)
+    if action.choices is not None:
+        return value in action.choices
+    if action.type is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if action.type is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, str)
+
+
 def restore_args(parser, args, explicit: set[str], record: dict):
     """The recorded arguments, with the operational options of this command; refuses contradictions."""
-    saved = record["args"]
+    saved, hyper = record["args"], record.get("hyperparameters") or {}
     for action in parser._actions:
         if action.dest in OPERATIONAL or action.dest == "help":
             continue
         if action.dest not in saved:
             parser.error(f"--resume: the run record has no {action.dest!r}; it was not written by this train.py")
-        if action.choices is not None and saved[action.dest] not in action.choices:
-            parser.error(f"--resume: the run record's {action.dest} {saved[action.dest]!r} is not one of "
-                         f"{list(action.choices)}")  # fmt: skip
+        if not _valid_recorded(action, saved[action.dest]):
+            parser.error(f"--resume: the run record's {action.dest} = {saved[action.dest]!r} is not a valid value "
+                         f"of {action.option_strings[0]}; the record was edited or corrupted")  # fmt: skip
     for name in sorted(explicit - OPERATIONAL):
         value = getattr(args, name)
         value = str(value) if isinstance(value, Path) else value
-        if name in saved and saved[name] != value:
+        recorded = saved.get(name)
+        if recorded is None and name in hyper:  # left to the algorithm's default, which the record holds
+            recorded = hyper[name]
+            value = [int(v) for v in value.split(",")] if name == "net_arch" and isinstance(value, str) else value
+        if recorded != value:
             parser.error(f"--resume: --{name.replace('_', '-')} {value!r} contradicts the run's recorded "
-                         f"{saved[name]!r}; drop the option to resume with the recorded settings")  # fmt: skip
+                         f"{recorded!r}; drop the option to resume with the recorded settings")  # fmt: skip
     restored = argparse.Namespace(**{k: v for k, v in saved.items() if k not in OPERATIONAL})
     for name in OPERATIONAL:
         setattr(restored, name, getattr(args, name))
     return restored
 
 
-def run_record(args, config, trainer, argv) -> dict:
+def run_record(args, config, trainer, command: str) -> dict:
     from agents.training import versions
 
     return {
-        "command": " ".join(["python train.py", *argv]),
+        "command": command,
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in OPERATIONAL},
         "algo": args.algo,
         "hyperparameters": config.to_dict(),
@@ -223,6 +243,9 @@ def run_record(args, config, trainer, argv) -> dict:
     }
 
 
+FINISHED_RUN_FILES = ("model.zip", "vecnormalize.npz", "result.json", "best_model.zip", "best_vecnormalize.npz")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -231,20 +254,61 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
+    if not args.resume:  # refuse bad options before anything is created
+        check_args(parser, _fresh_args(copy.copy(args)))
     from agents.rundir import RunLock, RunLockedError
+    from agents.training import StopControl
 
+    control = StopControl()
+
+    def request_stop(signum, _frame) -> None:
+        if control.stop_requested or not control.in_learn:
+            raise KeyboardInterrupt
+        control.stop_requested = True
+
+    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        lock = RunLock(out, "run directory")
-    except (RunLockedError, OSError) as exc:
-        parser.error(str(exc))
-    try:
-        return run(parser, args, argv, explicit, out)
+        try:
+            lock = RunLock(out, "run directory")
+        except (RunLockedError, OSError) as exc:
+            parser.error(str(exc))
+        try:
+            return run(parser, args, argv, explicit, out, control)
+        finally:
+            lock.release()
+    except KeyboardInterrupt:
+        print(interrupted_message(out), flush=True)
+        return 130
     finally:
-        lock.release()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
-def run(parser, args, argv, explicit, out: Path) -> int:
+def _fresh_args(args):
+    if args.smoke:
+        apply_smoke(args)
+    if args.timesteps is None:
+        args.timesteps = DEFAULT_TIMESTEPS[args.algo]
+    return args
+
+
+def interrupted_message(out: Path) -> str:
+    from agents.training import read_checkpoint_state
+
+    try:
+        saved = read_checkpoint_state(out)
+    except ValueError:
+        saved = None
+    if saved is None:
+        return "\ninterrupted before the first checkpoint; rerun the same command to start again"
+    resume = shlex.join(["python", "train.py", "--resume", "--out", str(out)])
+    return f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {resume}"
+
+
+def run(parser, args, argv, explicit, out: Path, control) -> int:
     """The run in the locked directory `out`: fresh, restarted, or resumed from its checkpoint."""
+    from agents.model_io import ModelLoadError
+    from agents.normalization import NormalizationError
     from agents.rundir import clean_temporary_files, recover_units
     from agents.training import Trainer, TrainingInterrupted, read_checkpoint_state, remove_run, write_json
 
@@ -257,22 +321,23 @@ def run(parser, args, argv, explicit, out: Path) -> int:
         record = json.loads(record_path.read_text()) if record_path.exists() and not args.overwrite else None
     except (ValueError, UnicodeDecodeError) as exc:
         parser.error(f"{out}: {exc}")
-    if record is not None and not isinstance(record.get("args"), dict):
+    if record is not None and not (isinstance(record, dict) and isinstance(record.get("args"), dict)):
         parser.error(f"{record_path} is not a train.py run record; rerun with --overwrite")
+    finished = [n for n in FINISHED_RUN_FILES if (out / n).exists()]
+    if state is None and finished and not args.overwrite:
+        parser.error(f"{out} holds a finished run or model files ({', '.join(finished)}) but no checkpoint to "
+                     "resume from; pass --overwrite to replace them or choose another --out")  # fmt: skip
+    command = shlex.join(["python", "train.py", *argv])
     if args.resume:
         if record is None:
             parser.error(f"--resume: {out} holds no run record (config.json) to resume")
         args = restore_args(parser, args, explicit, record)
+        command = record.get("command", command)
     elif state is not None:
         parser.error(f"{out} already holds a run (checkpoint at step {state['timesteps']:,d}); "
                      "pass --resume to continue it or --overwrite to replace it")  # fmt: skip
-    elif not args.overwrite and record is None and any((out / n).exists() for n in ("model.zip", "best_model.zip")):
-        parser.error(f"{out} holds model files of an unknown run; pass --overwrite to replace them")
     else:
-        if args.smoke:
-            apply_smoke(args)
-        if args.timesteps is None:
-            args.timesteps = DEFAULT_TIMESTEPS[args.algo]
+        args = _fresh_args(args)
     check_args(parser, args)
     if state is None:
         if record is not None:
@@ -282,38 +347,26 @@ def run(parser, args, argv, explicit, out: Path) -> int:
 
     torch.set_num_threads(args.threads)
     config = config_from_record(parser, record, record_path) if args.resume else algo_config(args)
-    trainer = Trainer(args, config, out)
+    trainer = Trainer(args, config, out, control)
     if state is not None and state["timesteps"] >= trainer.schedule.total and (out / "result.json").exists():
         print(f"{out} is complete ({state['timesteps']:,d} steps); nothing to do", flush=True)
         return 0
-    resume_cmd = f"python train.py --resume --out {out}"
-
-    def request_stop(signum, _frame) -> None:
-        if trainer.stop_requested or not trainer.in_learn:
-            raise KeyboardInterrupt
-        trainer.stop_requested = True
-
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         trainer.build(state)
         if state is None:
-            record = run_record(args, config, trainer, argv)
+            record = run_record(args, config, trainer, command)
             write_json(record_path, record)
             trainer.start_fresh()
         trainer.train(progress_bar=not args.no_progress)
         result = trainer.finish(record)
-    except (TrainingInterrupted, KeyboardInterrupt):
+    except TrainingInterrupted:
+        print(interrupted_message(out), flush=True)
+        return 130
+    except (ModelLoadError, NormalizationError) as exc:
+        parser.error(f"{out}: the checkpoint cannot be loaded: {exc}; rerun with --overwrite")
+    finally:
         if trainer.progress is not None:
             trainer.progress.close()
-        saved = read_checkpoint_state(out)
-        if saved is None:
-            print("\ninterrupted before the first checkpoint; rerun the same command to start again", flush=True)
-        else:
-            print(f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {resume_cmd}", flush=True)
-        return 130
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     print(f"wrote {out}/model.zip after {result['timesteps']:,d} steps in {result['wall_time_s']} s", flush=True)
     return 0
 

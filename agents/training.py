@@ -44,6 +44,7 @@ __all__ = [
     "EVAL_FIELDS",
     "RUN_FILES",
     "Schedule",
+    "StopControl",
     "Trainer",
     "TrainingInterrupted",
     "chunk_seed",
@@ -60,6 +61,15 @@ MAX_ENVS = 4096
 
 class TrainingInterrupted(Exception):
     """SIGINT or SIGTERM arrived; the run stopped at its last checkpoint."""
+
+
+class StopControl:
+    """Shared by the signal handler and the trainer: a stop request, and whether SB3 is learning
+    (then the step callback ends learn() cleanly; elsewhere the handler raises KeyboardInterrupt)."""
+
+    def __init__(self) -> None:
+        self.stop_requested = False
+        self.in_learn = False
 
 
 def chunk_seed(seed: int, chunk: int) -> int:
@@ -107,15 +117,38 @@ def read_checkpoint_state(run_dir: Path) -> dict | None:
         return None
     try:
         state = json.loads(path.read_text())
-        for key in ("timesteps", "chunk", "model", "vecnormalize", "rows", "best_iae", "wall_time_s"):
-            state[key]  # noqa: B018 (presence check)
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path} is corrupt ({type(exc).__name__}: {exc}); rerun with --overwrite") from None
+    checks = {
+        "timesteps": _is_count, "chunk": _is_count, "model": _is_name, "vecnormalize": _is_name,
+        "rows": lambda v: isinstance(v, list) and all(isinstance(r, dict) and _is_count(r.get("timesteps")) and
+                                                      _is_number(r.get("iae")) for r in v),
+        "best_iae": _is_number, "wall_time_s": _is_number,
+        "baseline_iae": lambda v: v is None or _is_number(v),
+        "train_returns": lambda v: isinstance(v, list) and all(_is_number(x) for x in v),
+    }  # fmt: skip
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} is corrupt (not a JSON object); rerun with --overwrite")
+    for key, valid in checks.items():
+        if key not in state or not valid(state[key]):
+            raise ValueError(f"{path} is corrupt: {key} = {state.get(key, 'missing')!r}; rerun with --overwrite")
     for key in ("model", "vecnormalize"):
         name = state[key]
-        if not isinstance(name, str) or "/" in name or not (path.parent / name).is_file():
+        if not (path.parent / name).is_file():
             raise ValueError(f"{path} names a missing checkpoint file {name!r}; rerun with --overwrite")
     return state
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_name(value) -> bool:
+    return isinstance(value, str) and "/" not in value and value not in ("", ".", "..")
 
 
 def remove_run(run_dir: Path) -> None:
@@ -207,9 +240,10 @@ class Trainer:
         args: the resolved arguments (`agents.train.build_parser`).
         config: the algorithm's hyperparameters (`agents.ppo.PPOConfig` or `agents.sac.SACConfig`).
         out: the run directory (locked by the caller).
+        control: the stop request a signal handler sets.
     """
 
-    def __init__(self, args, config, out: Path) -> None:
+    def __init__(self, args, config, out: Path, control: StopControl | None = None) -> None:
         self.args, self.config, self.out = args, config, Path(out)
         self.ckpt_dir = self.out / "checkpoints"
         rollout = config.n_steps * config.n_envs if args.algo == "ppo" else config.n_envs
@@ -222,8 +256,7 @@ class Trainer:
         self.chunk = 0
         self.elapsed_before = 0.0
         self.start = time.time()
-        self.stop_requested = False
-        self.in_learn = False
+        self.control = control or StopControl()
         self.progress = None
         self._train_returns: list[float] = []
 
@@ -290,6 +323,7 @@ class Trainer:
         self.baseline_iae = state.get("baseline_iae")
         self.elapsed_before = float(state["wall_time_s"])
         self.chunk = int(state["chunk"])
+        self._train_returns = list(state["train_returns"])
 
     def wall_time(self) -> float:
         return self.elapsed_before + time.time() - self.start
@@ -351,6 +385,7 @@ class Trainer:
             "best_iae": self.best_iae,
             "baseline_iae": self.baseline_iae,
             "wall_time_s": self.wall_time(),
+            "train_returns": self._train_returns,
         }
         write_json(self.ckpt_dir / "state.json", state)
         for old in self.ckpt_dir.glob("ckpt_*"):
@@ -406,7 +441,7 @@ class Trainer:
                 if trainer.progress is not None and self.n_calls % 64 == 0:
                     trainer.progress.n = int(self.model.num_timesteps)
                     trainer.progress.refresh()
-                return not trainer.stop_requested
+                return not trainer.control.stop_requested
 
         return Step()
 
@@ -423,20 +458,20 @@ class Trainer:
                 self.model.set_random_seed(chunk_seed(self.args.seed, self.chunk))
                 self.model._last_obs = None  # SB3 resets the environments at the start of learn()
                 frozen = self.args.algo == "ppo" and lo < self.schedule.critic_warmup
-                self.in_learn = True
+                self.control.in_learn = True
                 try:
                     with frozen_actor(self.model.policy) if frozen else contextlib.nullcontext():
                         self.model.learn(hi - lo, callback=self._callback(), reset_num_timesteps=False)
                 finally:
-                    self.in_learn = False
-                if self.stop_requested:
+                    self.control.in_learn = False
+                if self.control.stop_requested:
                     raise TrainingInterrupted
                 self.chunk += 1
                 last = self.chunk == self.schedule.n_chunks
                 if last or self.chunk % self.schedule.eval_every == 0:
                     self.record_evaluation()
                 self.checkpoint()
-                if self.stop_requested:
+                if self.control.stop_requested:
                     raise TrainingInterrupted
         finally:
             if self.progress is not None:

@@ -142,6 +142,80 @@ def test_unusable_out_is_refused_before_any_work(tmp_path, capsys):
     assert not (busy / "blocks").exists()
 
 
+def test_blocks_that_cannot_be_written_are_refused_before_any_episode(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "blocks").write_text("a file where the folder should be")
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(["--out", str(out), "--scenarios", "paper", *BASE_ARGS])
+    assert exc.value.code == 2 and "cannot create" in capsys.readouterr().err
+
+
+def test_leftover_temporary_files_in_blocks_are_removed(bench, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(bench, out)
+    stale = out / "blocks" / "paper" / ".Reference.json.abc.tmp"
+    stale.write_text("half a block")
+    assert benchmark.main(["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS]) == 0
+    assert not stale.exists()
+
+
+def test_a_policy_read_while_its_run_writes_it_is_one_consistent_pair(tmp_path):
+    """A thread keeps replacing best/ (model and statistics as one unit) with one of two pairs;
+    every load gets a model and statistics of the same pair, and the digest of those bytes."""
+    import threading
+
+    from agents.policies import load_trained_policy
+    from agents.rundir import write_unit
+
+    pairs = {}
+    for tag, folder in (("a", "residual_dobc"), ("b", "residual_reference")):
+        src = ROOT / "agents" / "pretrained" / folder
+        pairs[tag] = ((src / "best_model.zip").read_bytes(), (src / "best_vecnormalize.npz").read_bytes())
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(RESIDUAL / "config.json", run / "config.json")
+
+    def unit(tag):
+        def write(folder):
+            (folder / "model.zip").write_bytes(pairs[tag][0])
+            (folder / "vecnormalize.npz").write_bytes(pairs[tag][1])
+
+        return write
+
+    write_unit(run / "best", unit("a"))
+    expected = {}
+    for tag in pairs:
+        write_unit(run / "best", unit(tag))
+        spec = load_trained_policy(run)
+        expected[tag] = (spec.act.mean.tobytes(), spec.digest)
+    stop = threading.Event()
+
+    def writer():
+        i = 0
+        while not stop.is_set():
+            write_unit(run / "best", unit("ab"[i % 2]))
+            i += 1
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        seen = set()
+        for _ in range(12):
+            try:
+                spec = load_trained_policy(run)
+            except Exception as exc:  # a read that never got a stable set says so; it never mixes
+                assert "changed while it was read" in str(exc) or "does not exist" in str(exc)
+                continue
+            pair = (spec.act.mean.tobytes(), spec.digest)
+            assert pair in expected.values()
+            seen.add(pair)
+    finally:
+        stop.set()
+        thread.join()
+    assert seen
+
+
 def test_a_crash_never_ranks_above_a_flown_mission():
     # Policy "crashes" fails early with a small IAE; "flies" completes with a larger one.
     rows = []
@@ -154,6 +228,10 @@ def test_a_crash_never_ranks_above_a_flown_mission():
     assert lo == 0.0 and 0 < hi < 0.2  # the Wilson interval never goes below zero
     lo, hi = failure_interval(20, 20)
     assert hi == 1.0 and lo > 0.8
+    # An unknown (NaN) mission IAE ranks after every known one with the same failure rate.
+    rows = [{"scenario": "s", "policy": p, "iae": v, "iae_mission": v, "failed": 0.0}
+            for p, v in (("unknown", float("nan")), ("good", 4.0), ("worse", 5.0))]  # fmt: skip
+    assert [e["policy"] for e in sorted(summarize(rows), key=lambda e: e["rank"])] == ["good", "worse", "unknown"]
 
 
 def test_the_readme_example_runs_from_any_directory(tmp_path):

@@ -18,8 +18,9 @@ from uav_payload_env.scenarios import EVAL_SEED_BASE
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
-# Three chunks of 256 steps (2 envs x 64 steps x 2 rollouts), an evaluation and a checkpoint after each.
-TINY = ["--smoke", "--timesteps", "768", "--no-progress"]
+# Three chunks of 256 steps (2 envs x 64 steps x 2 rollouts), a checkpoint after each, an evaluation
+# after every second one and at the end (so the training returns of a chunk cross a checkpoint).
+TINY = ["--smoke", "--timesteps", "768", "--eval-freq", "512", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +66,7 @@ def test_smoke_run_writes_every_artefact(smoke_run):
     assert config["schedule"]["chunk_steps"] == 256 and config["schedule"]["total_timesteps"] == 768
     assert set(config["versions"]) >= {"torch", "stable_baselines3", "numpy"}
     rows = _eval_rows(smoke_run)
-    assert [int(r["timesteps"]) for r in rows] == [0, 256, 512, 768]
+    assert [int(r["timesteps"]) for r in rows] == [0, 512, 768]
     assert all(np.isfinite(float(r["iae"])) for r in rows)
     assert all(r["train_return"] != "" for r in rows[1:])  # the stochastic policy's return beside it
     best = json.loads((smoke_run / "best" / "meta.json").read_text())
@@ -142,7 +143,7 @@ def _resume(out: Path, extra=()):
 
 
 def test_sigint_stops_at_a_checkpoint_and_resume_gives_the_uninterrupted_model(smoke_run, tmp_path):
-    out = tmp_path / "interrupted"
+    out = tmp_path / "inter rupted"  # a space: the printed resume command must still work when pasted
     proc = _start(TINY, out)
     _wait_for(lambda: _checkpoint_steps(out) >= 256, proc)  # after the first chunk
     proc.send_signal(signal.SIGINT)
@@ -150,7 +151,7 @@ def test_sigint_stops_at_a_checkpoint_and_resume_gives_the_uninterrupted_model(s
     assert proc.returncode == 130, output[-2000:]
     assert "Traceback" not in output
     last = output.strip().splitlines()[-1]
-    assert last.startswith("interrupted; checkpoint at step") and f"python train.py --resume --out {out}" in last
+    assert last.startswith("interrupted; checkpoint at step") and f"python train.py --resume --out '{out}'" in last
     record = (out / "config.json").read_bytes()
     result = _resume(out)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
@@ -269,3 +270,116 @@ def test_help_documents_every_option():
         for flag in action.option_strings:
             assert flag in result.stdout
         assert action.help, f"{action.dest} has no help text"
+
+
+def test_sigint_during_start_up_prints_one_line(tmp_path):
+    out = tmp_path / "early"
+    proc = _start(TINY, out)
+    time.sleep(1.0)  # importing torch, building the environments
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in output, output[-2000:]
+    assert (
+        output.strip().splitlines()[-1]
+        == "interrupted before the first checkpoint; rerun the same command to start again"
+    )
+
+
+def test_a_finished_run_without_checkpoints_is_never_deleted(tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "shipped"
+    shutil.copytree(ROOT / "agents" / "pretrained" / "residual_dobc", out)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(SystemExit) as exc:
+        train.main([*TINY, "--out", str(out)])
+    assert exc.value.code == 2 and "no checkpoint to resume from" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"} == before
+
+
+def test_resume_before_the_first_checkpoint_restarts_and_keeps_the_command(smoke_run, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "restart"
+    shutil.copytree(smoke_run, out)
+    for name in ("checkpoints", "model.zip", "vecnormalize.npz", "result.json"):
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    command = json.loads((out / "config.json").read_text())["command"]
+    assert train.main(["--resume", "--out", str(out), "--no-progress"]) == 0
+    assert "starting the run from the beginning" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["command"] == command
+    _assert_same_run(smoke_run, out)
+
+
+@pytest.mark.parametrize(
+    "target, edit, message",
+    [
+        ("config.json", lambda r: r["args"].update(seed="0"), "seed = '0' is not a valid value"),
+        ("config.json", lambda r: r["args"].update(net_arch=64), "net_arch = 64 is not a valid value"),
+        ("config.json", lambda r: r["args"].update(base="pid"), "base = 'pid' is not a valid value"),
+        ("config.json", lambda r: r["hyperparameters"].update(gamma="x"), "hyperparameters"),
+        ("config.json", lambda r: [], "is not a train.py run record"),
+        ("checkpoints/state.json", lambda r: r.update(best_iae="abc"), "best_iae = 'abc'"),
+        ("checkpoints/state.json", lambda r: r.update(chunk="x"), "chunk = 'x'"),
+        ("checkpoints/state.json", lambda r: r.update(rows=5), "rows = 5"),
+        ("checkpoints/state.json", lambda r: r.update(model="../x.zip"), "model = '../x.zip'"),
+    ],
+)
+def test_edited_run_records_give_one_line_errors(smoke_run, tmp_path, capsys, target, edit, message):
+    import shutil
+
+    out = tmp_path / "edited"
+    shutil.copytree(smoke_run, out)
+    record = json.loads((out / target).read_text())
+    changed = edit(record)
+    (out / target).write_text(json.dumps(record if changed is None else changed))
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--resume", "--out", str(out)])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["ckpt_768.zip", "ckpt_768_vecnormalize.npz"])
+def test_truncated_checkpoint_files_give_one_line_errors(smoke_run, tmp_path, capsys, name):
+    import shutil
+
+    out = tmp_path / "truncated"
+    shutil.copytree(smoke_run, out)
+    (out / "result.json").unlink()  # not complete: the resume has to load the checkpoint
+    path = out / "checkpoints" / name
+    path.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--resume", "--out", str(out), "--timesteps", "768"])
+    assert exc.value.code == 2
+    assert "the checkpoint cannot be loaded" in capsys.readouterr().err
+
+
+def test_a_symlinked_lock_file_is_refused_and_its_target_kept(tmp_path, capsys):
+    victim = tmp_path / "victim"
+    victim.write_text("important data")
+    out = tmp_path / "linked"
+    out.mkdir()
+    (out / ".lock").symlink_to(victim)
+    with pytest.raises(SystemExit):
+        train.main([*TINY, "--out", str(out)])
+    assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "important data"
+
+
+def test_bad_options_create_nothing(tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        train.main(["--env", "CartPole-v1", "--out", str(out)])
+    assert not out.exists()
+
+
+def test_an_option_equal_to_the_recorded_default_is_not_a_contradiction(smoke_run, capsys):
+    # --n-envs was left to the smoke configuration (2); saying it explicitly agrees with the record.
+    assert train.main(["--resume", "--out", str(smoke_run), "--n-envs", "2", "--no-progress"]) == 0
+    assert "nothing to do" in capsys.readouterr().out
+
+
+def test_train_bases_are_the_realizable_baselines():
+    from baselines.policy import BASES
+
+    assert set(train.BASES) == (set(BASES) - {"dobc-oracle"}) | {"none"}
