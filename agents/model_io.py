@@ -29,7 +29,7 @@ import zipfile
 import zlib
 from pathlib import Path
 
-__all__ = ["MAX_DATA_BYTES", "MAX_TENSOR_BYTES", "ModelLoadError", "config_from_values", "load_model", "load_ppo"]
+__all__ = ["MAX_DATA_BYTES", "MAX_TENSOR_BYTES", "ModelLoadError", "config_from_values", "load_model"]
 
 MAX_FILE_BYTES = 2**30
 MAX_DATA_BYTES = 8 * 2**20  # the `data` entry, inflated (the shipped ones: 22 kB)
@@ -434,11 +434,6 @@ def _spaces(env, observation_space, action_space):
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
             raise ModelLoadError(f"the {label} space must be a 1-D Box, got {space}")
     return observation_space, action_space
-
-
-def load_ppo(path, env=None, observation_space=None, action_space=None, **kwargs):
-    """`load_model` for PPO."""
-    return load_model(path, "ppo", env, observation_space, action_space, **kwargs)
 
 
 def load_model(
