@@ -26,7 +26,7 @@ def rss_mib() -> float:
 @pytest.mark.slow
 def test_soak_ten_million_steps_all_wind_presets():
     presets = sorted(WIND_PRESETS)
-    per_preset = TOTAL_STEPS // len(presets) + 1
+    per_preset = -(-TOTAL_STEPS // len(presets))
     rng = np.random.default_rng(0)
     steps = episodes = 0
     memory = []
@@ -37,21 +37,31 @@ def test_soak_ten_million_steps_all_wind_presets():
         )
         obs, _ = envs.reset(seed=len(memory))
         hover = envs.unwrapped.hover_action
-        done_here = 0
-        while done_here < per_preset:
+        ctrl_dt = envs.unwrapped.ctrl_dt
+        calls = -(-per_preset // N_ENVS)
+        flown = 0  # control steps of the episodes that ended, from their own episode_time
+        done = np.zeros(N_ENVS, dtype=bool)
+        for call in range(calls):
             actions = hover + rng.normal(0.0, 0.3, (N_ENVS, 4))  # random, often enough to crash
             obs, rewards, terminated, truncated, infos = envs.step(actions)
             assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
             assert np.all(np.isfinite(infos["state"]))
-            episodes += int(np.sum(terminated | truncated))
-            done_here += N_ENVS
-        steps += done_here
+            done = terminated | truncated
+            if done.any():
+                episodes += int(np.sum(done))
+                flown += int(np.sum(np.round(infos["episode_time"][done] / ctrl_dt)))
+                if call < calls - 1:  # NEXT_STEP autoreset: the step after an episode is its reset
+                    flown += int(np.sum(done))
+        # Every env step is accounted for by an episode's own length, a reset step, or the
+        # episodes still running: the autoreset bookkeeping loses or adds no step.
+        running = int(np.sum(np.round(infos["time"][~done] / ctrl_dt)))
+        assert flown + running == calls * N_ENVS, (flown, running, calls * N_ENVS)
+        steps += calls * N_ENVS
         memory.append(rss_mib())
         envs.close()
     elapsed = time.time() - start
     print(f"\nsoak: {steps:,d} env steps, {episodes:,d} episodes, {elapsed:.0f} s, RSS per preset [MiB]: "
           + ", ".join(f"{m:.0f}" for m in memory))  # fmt: skip
-    assert steps >= TOTAL_STEPS
     assert episodes > 1000  # automatic resets were exercised
     # Flat memory: after the first preset (numba, caches), no growth beyond 50 MiB.
     assert max(memory[1:]) - memory[0] < 50.0

@@ -138,8 +138,10 @@ def test_sb3_adapter_residual_zero_equals_baseline_and_ppo_trains():
             obs, _, term, trunc, info = env.step(action)
             done = term or trunc
         assert episode["iae"] == pytest.approx(info["iae"], rel=1e-9)
-    # A few hundred PPO steps on the adapter.
-    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 4, base="dobc", seed=0)
+    # A few hundred PPO steps on the adapter, with episodes cut at 50 steps: PPO's episode record
+    # (filled from the adapter's info["episode"]) holds every env's episode, none longer than the
+    # limit, with a finite return.
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 4, base="dobc", seed=0, env_kwargs={"max_episode_steps": 50})
     model = PPO(
         "MlpPolicy",
         VecNormalize(venv),
@@ -149,4 +151,6 @@ def test_sb3_adapter_residual_zero_equals_baseline_and_ppo_trains():
         policy_kwargs={"net_arch": [8]},
     )
     model.learn(256)
-    assert model.num_timesteps >= 256
+    lengths = [episode["l"] for episode in model.ep_info_buffer]
+    assert len(lengths) >= 4 and all(1 <= length <= 50 for length in lengths), lengths
+    assert all(np.isfinite(episode["r"]) for episode in model.ep_info_buffer)

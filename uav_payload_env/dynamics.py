@@ -26,7 +26,6 @@ __all__ = [
     "bias_vector",
     "energy",
     "generalized_forces",
-    "input_matrix",
     "disturbance_matrix",
     "mass_matrix",
     "payload_position",
@@ -116,12 +115,6 @@ def generalized_forces(q: np.ndarray, u: np.ndarray, d: np.ndarray, params: UAVP
         out,
     )
     return out
-
-
-def input_matrix(q: np.ndarray, params: UAVParams) -> np.ndarray:
-    """B(q) of Eq. 13, shape (8, 4): column k is Q for u = e_k."""
-    zeros_d = np.zeros(6)
-    return np.column_stack([generalized_forces(q, e, zeros_d, params) for e in np.eye(4)])
 
 
 def disturbance_matrix(q: np.ndarray, params: UAVParams) -> np.ndarray:

@@ -28,7 +28,6 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "N_CORE",
     "OBS_BOUND",
     "OBS_DIM",
     "OBS_FIELDS",
@@ -58,7 +57,6 @@ OBS_FIELDS: dict[str, tuple[int, int, float]] = {
     "progress": (35, 36, 1.0),
 }
 OBS_DIM = 36
-N_CORE = 29  # entries filled by the compiled step kernels; the rest by `fill_preview`
 PREVIEW_TIMES = (0.5, 1.0)  # [s] ahead of t
 OBS_SCALE = np.ones(OBS_DIM)
 for _start, _stop, _scale in OBS_FIELDS.values():

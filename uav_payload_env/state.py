@@ -11,11 +11,6 @@ N_STATE = 16
 N_INPUT = 4
 N_DIST = 6
 
-COORDINATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "alpha", "beta")
-STATE_NAMES = COORDINATE_NAMES + tuple(f"{n}_dot" for n in COORDINATE_NAMES)
-INPUT_NAMES = ("U1", "U2", "U3", "U4")
-DISTURBANCE_NAMES = ("d_v_i", "d_v_j", "d_v_k", "d_p_i", "d_p_j", "d_p_k")
-
 Q = slice(0, 8)
 QD = slice(8, 16)
 POS = slice(0, 3)
