@@ -348,3 +348,25 @@ def test_dobc_through_env_equals_reproduction_at_same_control_period(baseline_ep
     for kind, info in baseline_episodes.items():
         for key in ("IAE", "ISE", "ITAE"):
             assert info[key.lower()] == pytest.approx(expected[kind][key], rel=1e-4)
+
+
+def test_env_arguments_are_the_configuration_builders():
+    """UAVPayloadEnv spells its arguments out (its public signature) and hands them to
+    EnvConfig.build, the one validation: the two signatures keep the same names and defaults."""
+    import inspect
+
+    from uav_payload_env.config import EnvConfig
+    from uav_payload_env.vector_env import UAVPayloadVectorEnv
+
+    env_parameters = dict(inspect.signature(UAVPayloadEnv.__init__).parameters)
+    env_parameters.pop("self")
+    env_parameters.pop("render_mode")
+    build_parameters = inspect.signature(EnvConfig.build).parameters
+    assert list(env_parameters) == list(build_parameters)
+    for name, parameter in env_parameters.items():
+        assert parameter.default == build_parameters[name].default, name
+    # The vector env takes the same settings, through the same builder.
+    envs = UAVPayloadVectorEnv(num_envs=2, ctrl_dt=0.02, max_swing=1.0)
+    assert (envs.ctrl_dt, envs.n_substeps, envs.max_swing) == (0.02, 10, 1.0)
+    with pytest.raises(TypeError):
+        UAVPayloadVectorEnv(num_envs=2, no_such_setting=1)
