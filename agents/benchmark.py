@@ -107,7 +107,17 @@ def policy_digest(spec) -> str | None:
 
 
 # Modules that format, train or tune but do not change what an episode of a given policy gives.
-_NOT_IN_EPISODES = {"benchmark.py", "report.py", "train.py", "training.py", "tune.py", "bench.py", "bench_kernels.py"}
+_NOT_IN_EPISODES = {
+    "benchmark.py",
+    "report.py",
+    "train.py",
+    "training.py",
+    "tune.py",
+    "bench.py",
+    "bench_rk5.py",
+    "bench_training.py",
+    "thread_rates.py",
+}
 
 
 def code_digest() -> str:
