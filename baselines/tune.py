@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import inspect
 import json
 import math
 import multiprocessing
@@ -294,6 +293,7 @@ class Config:
     max_episode_steps: int | None
     out: str
     progress: bool
+    pruner: str = "median"
 
 
 def open_storage(url: str):
@@ -310,13 +310,17 @@ def open_storage(url: str):
             import psycopg  # noqa: F401
         except ImportError:
             url = "postgresql+psycopg2://" + url[len("postgresql://") :]
-    # A worker that dies: after the grace period its trial is failed and retried once.
-    retry = optuna.storages.RetryFailedTrialCallback(max_retry=1)
-    names = inspect.signature(optuna.storages.RDBStorage).parameters
-    key = "heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names else "failed_trial_callback"
-    return optuna.storages.RDBStorage(
-        url, engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=30, grace_period=120, **{key: retry}
-    )
+    # A worker that dies: after the grace period its trial is failed and retried once. Optuna
+    # >= 4.9 renamed the callback; both names are experimental features (warnings silenced).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):
+            retry = {"heartbeat_stale_trial_callback": optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1)}
+        else:
+            retry = {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)}
+        return optuna.storages.RDBStorage(
+            url, engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=30, grace_period=120, **retry
+        )
 
 
 def _constraints(trial) -> list[float]:
@@ -339,9 +343,11 @@ def _sampler(name: str, seed: int):
     raise ValueError(f"unknown sampler {name!r}")
 
 
-def _pruner():
+def _pruner(name: str = "median"):
     import optuna
 
+    if name == "none":
+        return optuna.pruners.NopPruner()
     return optuna.pruners.MedianPruner(n_startup_trials=8, n_warmup_steps=0)
 
 
@@ -365,7 +371,7 @@ def open_study(config: Config, seed: int | None = None):
         storage=open_storage(config.storage),
         study_name=config.study_name,
         sampler=_sampler(config.sampler, config.seed if seed is None else seed),
-        pruner=_pruner(),
+        pruner=_pruner(config.pruner),
         direction="maximize",
         load_if_exists=True,
     )
@@ -465,6 +471,7 @@ def _worker_seed(seed: int, index: int, n_existing: int) -> int:
 
 def run_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> dict:
     """One worker process: run up to n_trials trials on the shared study until the deadline."""
+    import numba
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -474,15 +481,23 @@ def run_worker(config: Config, index: int, n_trials: int, deadline: float | None
     study = open_study(config, seed=_worker_seed(config.seed, index, n_existing))
     mine: list[int] = []
     timeout = None if deadline is None else max(0.0, deadline - time.time())
-    if n_trials > 0 and (timeout is None or timeout > 0):
-        study.optimize(
-            _objective(config, episodes, worker),
-            n_trials=n_trials,
-            timeout=timeout,
-            catch=(ValueError, FloatingPointError),
-            callbacks=[lambda s, t: mine.append(t.number)],
-            show_progress_bar=config.progress and index == 0,
-        )
+    # One numba thread per worker: a trial's kernels are short (32 rows), and on a busy machine a
+    # thread pool waiting at every step's barrier made one trial 6 s instead of 1.3 s; parallelism
+    # comes from --n-workers.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        if n_trials > 0 and (timeout is None or timeout > 0):
+            study.optimize(
+                _objective(config, episodes, worker),
+                n_trials=n_trials,
+                timeout=timeout,
+                catch=(ValueError, FloatingPointError),
+                callbacks=[lambda s, t: mine.append(t.number)],
+                show_progress_bar=config.progress and index == 0,
+            )
+    finally:
+        numba.set_num_threads(threads)
     best = choose_best(study)
     summary = {"worker": worker, "index": index, "trials": mine, "best_trial": None if best is None else best.number}
     folder = Path(config.out) / "workers"
@@ -492,9 +507,6 @@ def run_worker(config: Config, index: int, n_trials: int, deadline: float | None
 
 
 def _spawned_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
-    import numba
-
-    numba.set_num_threads(1)  # one process per core: no thread oversubscription
     run_worker(config, index, n_trials, deadline, n_existing)
 
 
@@ -573,7 +585,9 @@ def write_outputs(
             "storage": _hide_password(config.storage),
             "sampler": config.sampler,
             "seed": config.seed,
-            "pruner": f"median (n_startup_trials=8) on the mean return at 1/{N_REPORTS} .. 3/{N_REPORTS} of the mission",
+            "pruner": "none"
+            if config.pruner == "none"
+            else f"median (n_startup_trials=8) on the mean return at 1/{N_REPORTS} .. 3/{N_REPORTS} of the mission",
             "objective": "maximize the mean episode return (tracking + swing + effort + termination)",
             "constraints": CONSTRAINTS,
             "choice": "the best value among complete trials meeting the constraints (baselines.tune.choose_best)",
@@ -709,6 +723,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--base", choices=("dobc", "reference"), default="dobc")
     p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    p.add_argument("--pruner", choices=("median", "none"), default="median")
     p.add_argument("--n-trials", type=int, default=None, help="trials this command adds (default 400; smoke 4)")
     p.add_argument("--timeout", type=float, default=780.0, help="stop starting trials after this many seconds")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (each worker and resumed run derives its own)")
@@ -753,6 +768,7 @@ def main(argv: list[str] | None = None) -> int:
         max_episode_steps=max_steps,
         out=str(out),
         progress=not args.no_progress,
+        pruner=args.pruner,
     )
     if args.plot_only:
         study = open_study(config)

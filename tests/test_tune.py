@@ -1,0 +1,338 @@
+"""The gains tuner (baselines/tune.py), tuned-gains files (baselines/gains.py) and the oracle bound.
+
+Equality checks here are exact (array_equal): a gains file stores each float as the shortest repr
+that reads back to the same double, and the policies compared run the same code on the same
+inputs, so there is no round-off to allow for.
+"""
+
+import copy
+import glob
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uav_payload_env  # noqa: F401  (registers the ids)
+from agents.vec_env import SB3VectorEnv
+from baselines import tune
+from baselines.controllers import ControllerGains
+from baselines.gains import GainsFileError, ObserverDesign, TunedGains, load_tuned_gains, tuned_gains_path
+from baselines.observer import PAPER_L, design_gain
+from baselines.policy import BASES, BaselinePolicy
+
+REPO = Path(__file__).resolve().parent.parent
+optuna = pytest.importorskip("optuna")
+
+
+def _study(out: Path, base: str = "dobc"):
+    from optuna.storages.journal import JournalFileBackend
+
+    storage = optuna.storages.JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    return optuna.load_study(study_name=f"{base}-gains", storage=storage)
+
+
+def _episode(base, env_id="UAVPayloadRandomized-v0", n=2, steps=150, seed=3_000_000, **env_kwargs):
+    """States of n episodes of `steps` control steps under a base (name or BaselinePolicy)."""
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs)
+    env = vec.unwrapped
+    venv = SB3VectorEnv(env, base=base if not callable(base) else base(env))
+    venv.seed(seed)
+    venv.reset()
+    states = [env.states.copy()]
+    for _ in range(steps):
+        venv.step(np.zeros((n, 4), dtype=np.float32))
+        states.append(env.states.copy())
+    return np.array(states)
+
+
+# ---------------------------------------------------------------------------------------------
+# The tuner.
+
+
+def test_smoke_run_writes_study_and_gains_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    args = ["--smoke", "--out", str(out), "--no-progress", "--n-trials", "3"]
+    assert tune.main(args) == 0
+    study = _study(out)
+    assert len(study.trials) == 3
+    assert study.trials[0].params == tune.default_params("dobc")  # trial 0 is the default
+    tuned = load_tuned_gains(out / "dobc.json")
+    best = tune.choose_best(study)
+    assert tuned.gains == tune.params_to_gains(best.params)
+    assert tuned.record["best"]["trial"] == best.number
+    assert tuned.record["study"]["command"] == "python -m baselines.tune " + " ".join(args)
+    for key in ("iae", "ise", "itae", "max_swing_deg", "control_effort", "failures"):
+        assert key in study.trials[0].user_attrs
+    assert (out / "dobc_study.png").stat().st_size > 0
+    assert tune.main(args) == 0  # the same command again: the same study, three more trials
+    study = _study(out)
+    assert len(study.trials) == 6
+    assert [t.number for t in study.trials] == list(range(6))
+    assert sum(t.params == tune.default_params("dobc") for t in study.trials) == 1
+
+
+def test_default_params_give_the_default_gains_exactly():
+    assert tune.params_to_gains(tune.default_params("dobc")) == ControllerGains()
+    assert tune.params_to_observer("dobc", tune.default_params("dobc")) == ObserverDesign("paper")
+    assert tune.params_to_observer("reference", tune.default_params("reference")) is None
+
+
+def test_study_refuses_other_settings(tmp_path):
+    out = tmp_path / "run"
+    assert tune.main(["--smoke", "--out", str(out), "--no-progress", "--n-trials", "1"]) == 0
+    with pytest.raises(SystemExit, match="episodes"):
+        tune.main(["--smoke", "--out", str(out), "--no-progress", "--n-trials", "1", "--episodes", "3"])
+
+
+def test_choose_best_keeps_the_constraints():
+    """Best return among trials with no failure and a swing at most 2 deg above trial 0's."""
+    study = optuna.create_study(direction="maximize")
+    for value, rate, swing in (
+        (-400.0, 0.0, 12.0),
+        (-10.0, 0.25, 12.0),
+        (-20.0, 0.0, 14.5),
+        (-50.0, 0.0, 13.9),
+        (-60.0, 0.0, 11.0),
+    ):
+        trial = study.ask()
+        trial.set_user_attr("failure_rate", rate)
+        trial.set_user_attr("max_swing_deg", swing)
+        study.tell(trial, value)
+    assert tune.choose_best(study).number == 3  # 1 had failures, 2 swings 2.5 deg more than 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Tuned gains files.
+
+
+@pytest.mark.parametrize("base", ["dobc", "reference"])
+def test_shipped_gains_load_and_equal_the_explicit_gains(base):
+    data = json.loads(tuned_gains_path(base).read_text())
+    explicit = ControllerGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["gains"].items()})
+    kwargs = {}
+    if base == "dobc":
+        obs = data["observer"]
+        L = PAPER_L if obs["design"] == "paper" else design_gain(bandwidth=np.array(obs["bandwidth"]))
+        kwargs["observer_gain"] = L
+    loaded = _episode(f"{base}-tuned")
+    written_out = _episode(lambda env: BaselinePolicy(base, env, gains=explicit, **kwargs))
+    assert np.array_equal(loaded, written_out)
+    also = _episode(lambda env: BaselinePolicy(base, env, gains="tuned"))
+    assert np.array_equal(loaded, also)
+    assert not np.array_equal(loaded, _episode(base))  # the tuned gains are not the default
+
+
+def test_tuned_bases_are_accepted_everywhere():
+    from agents.vec_env import make_sb3_vec_env
+
+    for base in BASES:
+        venv = make_sb3_vec_env("UAVPayload-v0", 2, base=base, env_kwargs={"max_episode_steps": 3})
+        venv.reset()
+        venv.step(np.zeros((2, 4), dtype=np.float32))
+    with pytest.raises(ValueError, match="unknown baseline"):
+        BaselinePolicy("dobc-tunned")
+    with pytest.raises(ValueError, match="uses the tuned gains"):
+        BaselinePolicy("dobc-tuned", gains="default")
+
+
+def _good_file() -> dict:
+    return TunedGains("dobc", ControllerGains(), ObserverDesign("bandwidth", (5.0,) * 6)).to_dict()
+
+
+def _without(data, *keys):
+    data = copy.deepcopy(data)
+    target = data
+    for k in keys[:-1]:
+        target = target[k]
+    del target[keys[-1]]
+    return data
+
+
+def _with(data, value, *keys):
+    data = copy.deepcopy(data)
+    target = data
+    for k in keys[:-1]:
+        target = target[k]
+    target[keys[-1]] = value
+    return data
+
+
+BAD_FILES = {
+    "missing gains key": (lambda d: _without(d, "gains", "kd4_passive"), "gains.kd4_passive"),
+    "missing observer": (lambda d: _without(d, "observer"), "'observer'"),
+    "negative gain": (lambda d: _with(d, -1.0, "gains", "kp3_passive", 1), r"gains.kp3_passive\[1\] must be positive"),
+    "zero gain": (lambda d: _with(d, 0, "gains", "kp1_active", 0), r"gains.kp1_active\[0\] must be positive"),
+    "NaN gain": (lambda d: _with(d, float("nan"), "gains", "kd2_active", 2), r"gains.kd2_active\[2\] must be finite"),
+    "infinite tilt": (lambda d: _with(d, float("inf"), "gains", "max_tilt"), "gains.max_tilt must be finite"),
+    "tilt beyond 90 deg": (lambda d: _with(d, 2.0, "gains", "max_tilt"), "gains.max_tilt must be below"),
+    "string gain": (lambda d: _with(d, "6.0", "gains", "kp1_active", 0), r"gains.kp1_active\[0\] must be a number"),
+    "bool gain": (lambda d: _with(d, True, "gains", "kp4_passive", 0), r"gains.kp4_passive\[0\] must be a number"),
+    "wrong length": (lambda d: _with(d, [1.0, 2.0], "gains", "kp1_active"), "gains.kp1_active must be a list of 4"),
+    "not a list": (lambda d: _with(d, 3.0, "gains", "kp3_passive"), "gains.kp3_passive must be a list of 2"),
+    "unknown gain": (lambda d: _with(d, [1.0], "gains", "kp5"), "unknown field 'gains.kp5'"),
+    "negative bandwidth": (
+        lambda d: _with(d, -5.0, "observer", "bandwidth", 3),
+        r"observer.bandwidth\[3\] must be positive",
+    ),
+    "missing bandwidth": (lambda d: _without(d, "observer", "bandwidth"), "observer.bandwidth"),
+    "unknown design": (lambda d: _with(d, "lqr", "observer", "design"), "observer.design"),
+    "wrong base": (lambda d: _with(d, "pid", "base"), "base must be"),
+    "wrong format": (lambda d: _with(d, "something else", "format"), "format must be"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_gains_file_is_refused_naming_the_field(tmp_path, case):
+    edit, message = BAD_FILES[case]
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(edit(_good_file())))  # Python writes NaN and Infinity, as a hand edit might
+    with pytest.raises(GainsFileError, match=message):
+        load_tuned_gains(path)
+    with pytest.raises(GainsFileError, match=message):
+        BaselinePolicy("dobc", gains=path)
+
+
+def test_unreadable_gains_files_are_refused(tmp_path):
+    with pytest.raises(GainsFileError, match="cannot read"):
+        load_tuned_gains(tmp_path / "absent.json")
+    (tmp_path / "cut.json").write_text(json.dumps(_good_file())[:50])
+    with pytest.raises(GainsFileError, match="not valid JSON"):
+        load_tuned_gains(tmp_path / "cut.json")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(GainsFileError, match="JSON object"):
+        load_tuned_gains(tmp_path / "list.json")
+
+
+def test_gains_file_round_trips(tmp_path):
+    tuned = TunedGains("dobc", tune.params_to_gains(tune.default_params("dobc") | {"xy_omega": 3.3}))
+    tuned = TunedGains(tuned.base, tuned.gains, ObserverDesign("bandwidth", (7.1, 7.1, 3.0, 7.1, 7.1, 3.0)))
+    back = load_tuned_gains(tuned.write(tmp_path / "g.json"))
+    assert back == tuned
+
+
+# ---------------------------------------------------------------------------------------------
+# The oracle bound.
+
+
+CALM = {"wind": "none", "params": {"C_d_v": 0.0, "C_d_p": 0.0}}
+
+
+def test_oracle_in_a_disturbance_free_env_equals_dobc_tuned_without_estimate():
+    """No wind and zero drag: the true disturbance is 0, so the oracle is the DOBC-tuned control
+    law with d = 0, bit for bit. DOBC-tuned itself differs slightly: its observer is linear
+    (Eq. 17), so on a manoeuvre it reads the model's nonlinearity as a (small) disturbance."""
+    tuned = load_tuned_gains("dobc")
+    oracle = _episode("dobc-oracle", "UAVPayload-v0", steps=300, **CALM)
+    law_without_estimate = _episode(
+        lambda env: BaselinePolicy("reference", env, gains=tuned.gains), "UAVPayload-v0", steps=300, **CALM
+    )
+    assert np.array_equal(oracle, law_without_estimate)
+    dobc_tuned = _episode("dobc-tuned", "UAVPayload-v0", steps=300, **CALM)
+    # Same flight to within centimetres over 3 s (the estimate of the nonlinearity is small).
+    assert np.max(np.abs(oracle[:, :, :3] - dobc_tuned[:, :, :3])) < 0.05
+
+
+def test_oracle_at_hover_without_disturbance_equals_dobc_tuned():
+    """At the hover equilibrium the linear observer is exact, its estimate stays 0 to round-off and
+    DOBC-tuned and the oracle fly the same (to 1e-9 m: round-off over 2 s)."""
+    hover = {"trajectory": {"type": "hover", "duration": 2.0}}
+    oracle = _episode("dobc-oracle", "UAVPayload-v0", steps=200, **CALM, **hover)
+    dobc = _episode("dobc-tuned", "UAVPayload-v0", steps=200, **CALM, **hover)
+    np.testing.assert_allclose(oracle, dobc, rtol=0, atol=1e-9)
+
+
+def test_oracle_uses_the_environments_disturbance():
+    vec = gym.make_vec("UAVPayload-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    env = vec.unwrapped
+    venv = SB3VectorEnv(env, base="dobc-oracle")
+    venv.seed(5)
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.zeros((2, 4), dtype=np.float32))
+    assert np.array_equal(venv.base.d_hat, env.disturbances)
+    assert np.all(np.abs(env.disturbances[:, :2]) > 0.1)  # the paper's wind: a real drag
+    with pytest.raises(ValueError, match="needs the true disturbance"):
+        BaselinePolicy("dobc-oracle", env).predict(np.zeros((2, *env.single_observation_space.shape), np.float32))
+
+
+# ---------------------------------------------------------------------------------------------
+# Two workers on one PostgreSQL study.
+
+
+def _postgres_bin() -> Path | None:
+    candidates = sorted(glob.glob("/usr/lib/postgresql/*/bin/pg_ctl"))
+    found = shutil.which("pg_ctl")
+    if found:
+        candidates.append(found)
+    for c in candidates:
+        path = Path(c).resolve().parent
+        if (path / "initdb").exists() and (path / "postgres").exists():
+            return path
+    return None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def postgres_url():
+    """A throwaway PostgreSQL server on loopback (run as the postgres user when we are root)."""
+    bindir = _postgres_bin()
+    if bindir is None:
+        pytest.skip("no PostgreSQL server binaries (initdb, pg_ctl, postgres) installed: apt-get install postgresql")
+    pytest.importorskip("psycopg2", reason="psycopg2 (the tune extra) is needed to talk to PostgreSQL")
+    root = Path(tempfile.mkdtemp(prefix="uav_pg_"))
+    as_user: list[str] = []
+    if os.geteuid() == 0:  # PostgreSQL refuses to run as root
+        shutil.chown(root, "postgres")
+        as_user = ["runuser", "-u", "postgres", "--"]
+    port = _free_port()
+    data, log = root / "data", root / "server.log"
+
+    def run(*cmd):
+        subprocess.run([*as_user, *map(str, cmd)], check=True, capture_output=True, timeout=120)
+
+    run(bindir / "initdb", "-D", data, "-A", "trust", "-U", "postgres", "--no-sync")
+    options = f"-h 127.0.0.1 -p {port} -k {root} -c fsync=off"
+    run(bindir / "pg_ctl", "-D", data, "-o", options, "-l", log, "-w", "-t", "60", "start")
+    try:
+        yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
+    finally:
+        run(bindir / "pg_ctl", "-D", data, "-m", "fast", "-w", "stop")
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_two_workers_share_one_postgresql_study(postgres_url, tmp_path):
+    out = tmp_path / "run"
+    n_trials = 8
+    cmd = [
+        sys.executable, "-m", "baselines.tune", "--smoke", "--no-progress", "--storage", postgres_url,
+        "--study-name", "shared", "--n-workers", "2", "--n-trials", str(n_trials), "--out", str(out),
+    ]  # fmt: skip
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    study = optuna.load_study(study_name="shared", storage=tune.open_storage(postgres_url))
+    trials = study.trials
+    assert [t.number for t in trials] == list(range(n_trials))  # none lost
+    assert all(t.state.is_finished() and t.state.name != "FAIL" for t in trials)
+    workers = [json.loads(p.read_text()) for p in sorted((out / "workers").glob("*.json"))]
+    assert len(workers) == 2
+    ran = [n for w in workers for n in w["trials"]]
+    assert sorted(ran) == list(range(n_trials))  # each trial run by exactly one worker: none duplicated
+    assert all(w["trials"] for w in workers)  # both worked on the study
+    assert {t.user_attrs["worker"] for t in trials} == {w["worker"] for w in workers}
+    best = tune.choose_best(study).number
+    assert [w["best_trial"] for w in workers] == [best, best]  # the best trial is seen by both
+    assert load_tuned_gains(out / "dobc.json").record["best"]["trial"] == best
+    assert "postgresql://postgres@127.0.0.1" in load_tuned_gains(out / "dobc.json").record["study"]["storage"]
