@@ -22,8 +22,8 @@ import numba
 import numpy as np
 from numba import prange
 
-from uav_payload_env import _jit
 from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
+from uav_payload_env.kernels import generated_model
 from uav_payload_env.params import UAVParams
 from uav_payload_env.state import N_DIST, N_INPUT, N_Q, N_STATE
 
@@ -157,9 +157,9 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
     """
     q = x[:N_Q]
     qd = x[N_Q:]
-    _jit.mass_matrix_flat(q, p, M)
-    _jit.bias_vector(q, qd, p, h)
-    _jit.generalized_forces(q, zeros_u, d_hat, p, Q_d)  # E(q) d_hat
+    generated_model.mass_matrix_flat(q, p, M)
+    generated_model.bias_vector(q, qd, p, h)
+    generated_model.generalized_forces(q, zeros_u, d_hat, p, Q_d)  # E(q) d_hat
     m, g, m_p = p[0], p[4], p[5]
     hover_thrust = -(m + m_p) * g
 
