@@ -16,10 +16,8 @@ class PPOConfig:
 
     The defaults fine-tune a warm-started residual (`agents.warmstart`): a small learning rate and
     target KL, and little exploration noise (exp(-2.5) = 0.08 action units, 0.8% of the authority
-    at residual_scale 0.1). With larger steps (learning rate 1e-4, log std -1) PPO moved the cloned
-    policy away from its start and lowered the return on held-out episodes in every run of
-    docs/training.md. `ortho_init` gives the action layer a 0.01 gain, so without a warm start the
-    initial mean residual is ~0.
+    at residual_scale 0.1); why these values is in docs/training.md. `ortho_init` gives the action
+    layer a 0.01 gain, so without a warm start the initial mean residual is ~0.
     """
 
     n_envs: int = 16

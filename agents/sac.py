@@ -1,10 +1,7 @@
 """SAC (stable-baselines3) for residual learning: the off-policy alternative to `agents.ppo`.
 
-Recorded in docs/training.md: started at a zero residual, SAC improved the Reference controller on
-the paper mission and DOBC on the deterministic and turbulent paper mission within 40k steps, then
-collapsed as its entropy coefficient decayed; on the randomized training task it only degraded
-DOBC. train.py's default is PPO with a warm start (`agents.warmstart`); SAC stays available with
-`--algo sac`, started at a zero residual.
+`train.py --algo sac` starts it at a zero residual (no warm start); how it compared with PPO is
+recorded in docs/training.md.
 """
 
 from __future__ import annotations

@@ -1,10 +1,7 @@
 """Warm start of a residual policy: behaviour cloning of a hand-written prior, then critic warm-up.
 
-Recorded in docs/training.md: started at a zero residual, PPO's and SAC's policies drifted away
-from DOBC on the randomized task in every configuration tried, although a residual as simple as a
-PD on the position error lowers DOBC's IAE by 30% there. Residual reinforcement learning from a
-zero residual has to discover that direction through exploration noise that the attitude loop
-filters out. The warm start hands it over instead:
+The warm start hands the policy a known-good direction instead of leaving it to exploration
+(why: docs/training.md):
 
 1. `PDResidualPrior`: a residual torque proportional to the horizontal position and velocity
    error (a stiffer outer loop on top of the baseline's). It reads only the environment's
@@ -12,7 +9,7 @@ filters out. The warm start hands it over instead:
 2. `behaviour_clone`: roll the prior out on the training environments (through their
    VecNormalize, whose observation statistics it updates as training would) and fit the policy's
    mean action to the prior's by least squares. The policy then starts as "baseline + prior".
-3. `warm_up_critic`: train with the actor frozen, so that the value function is fitted to the
+3. `frozen_actor` / `warm_up_critic`: train with the actor frozen, so that the value function is fitted to the
    cloned policy before the first policy-gradient step uses it (a random critic's advantages
    would move the policy at random).
 
