@@ -272,7 +272,7 @@ def test_help_documents_every_option():
         assert action.help, f"{action.dest} has no help text"
 
 
-def test_sigint_during_start_up_prints_one_line(tmp_path):
+def test_sigint_before_the_first_checkpoint_then_the_same_command_gives_the_uninterrupted_model(smoke_run, tmp_path):
     out = tmp_path / "early"
     proc = _start(TINY, out)
     time.sleep(1.0)  # importing torch, building the environments
@@ -283,6 +283,8 @@ def test_sigint_during_start_up_prints_one_line(tmp_path):
         output.strip().splitlines()[-1]
         == "interrupted before the first checkpoint; rerun the same command to start again"
     )
+    assert train.main([*TINY, "--out", str(out)]) == 0
+    _assert_same_run(smoke_run, out)
 
 
 def test_a_finished_run_without_checkpoints_is_never_deleted(tmp_path, capsys):
