@@ -24,7 +24,8 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from baselines.policy import BaselinePolicy
-from uav_payload_env.vector_env import EPISODE_KEYS, UAVPayloadVectorEnv
+from uav_payload_env.metrics import EPISODE_METRIC_KEYS
+from uav_payload_env.vector_env import UAVPayloadVectorEnv
 
 from .residual import augment_observation, combine, residual_authority
 
@@ -130,7 +131,7 @@ class SB3VectorEnv(VecEnv):
                 terminal = final_obs[i]
                 if self.base is not None and new_obs.shape[1] > terminal.shape[0]:
                     terminal = np.concatenate([terminal, previous[i, terminal.shape[0] :]])
-                info = {key: float(final[key][i]) for key in EPISODE_KEYS}
+                info = {key: float(final[key][i]) for key in EPISODE_METRIC_KEYS}
                 info["terminal_observation"] = terminal
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
                 info["termination_code"] = int(final["termination_code"][i])

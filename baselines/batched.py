@@ -1,11 +1,13 @@
 """The baselines of Section 3 evaluated on N environments at once (numba kernels over arrays).
 
-`control_law_batch` is `ReferenceController.control_law` (Eqs. 22-30) applied to each row of
-(N, 16) states, `BatchedObserver` is N copies of `DisturbanceObserver` (Eqs. 17-18), and
-`BatchedReferenceController` / `BatchedDOBCController` are N copies of the scalar controllers with
-per-environment reset, so an autoresetting vector environment can reset some environments while
-the others keep their observer state. The equations, guard rails and integration scheme are the
-scalar ones; tests/test_batched.py checks the batch against a loop of the scalar classes.
+This module is the one implementation of the control law and of the observer. `control_law_batch`
+is the law of Eqs. 22-30 (described in `baselines.controllers`) applied to each row of (N, 16)
+states, `BatchedObserver` is N observers of Eqs. 17-18 (described in `baselines.observer`), and
+`BatchedReferenceController` / `BatchedDOBCController` are N controllers with per-environment
+reset, so an autoresetting vector environment can reset some environments while the others keep
+their observer state. The one-environment `ReferenceController`, `DOBCController` and
+`DisturbanceObserver` are these with N = 1. tests/test_batched.py checks them against the readable
+NumPy version of the equations in tests/reference_controllers.py.
 
 Two implementation notes. The 5 x 5 solve of the thrust channel is Gaussian elimination with
 partial pivoting, as LAPACK's dgesv that numpy calls, with an exactly zero pivot treated as
@@ -22,24 +24,23 @@ import numba
 import numpy as np
 from numba import prange
 
+from uav_payload_env.actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_TORQUE_MAX, N_LIMITS, ActuatorLimits
 from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
 from uav_payload_env.kernels import generated_model
-from uav_payload_env.params import UAVParams
+from uav_payload_env.linearize import linearize
+from uav_payload_env.params import N_PARAMS, PARAM_G, PARAM_M, PARAM_M_P, UAVParams
 from uav_payload_env.state import N_DIST, N_INPUT, N_Q, N_STATE
 
-from .controllers import ActuatorLimits, ControllerGains
-from .observer import DisturbanceObserver
+from .gains import PAPER_L, ControllerGains
 
 __all__ = [
     "N_GAIN_ENTRIES",
-    "N_LIMIT_ENTRIES",
     "BatchedDOBCController",
     "BatchedObserver",
     "BatchedOracleController",
     "BatchedReferenceController",
     "control_law_batch",
     "gains_as_array",
-    "limits_as_array",
 ]
 
 # Layout of gains_as_array: K1..K4 of the active channels (z, phi, theta, psi), K1..K4 of the
@@ -48,10 +49,6 @@ _KP1, _KP2, _KD1, _KD2 = 0, 4, 8, 12
 _KP3, _KP4, _KD3, _KD4 = 16, 18, 20, 22
 _MAX_TILT = 24
 N_GAIN_ENTRIES = 25
-# Layout of limits_as_array: thrust_max, thrust_min, torque_max (3).
-_THRUST_MAX, _THRUST_MIN, _TORQUE_MAX = 0, 1, 2
-N_LIMIT_ENTRIES = 5
-_N_PARAMS = 9  # UAVParams.as_array()
 
 _TWO_PI = 2.0 * math.pi
 
@@ -76,11 +73,6 @@ def gains_as_array(gains: ControllerGains) -> np.ndarray:
         ],
         dtype=np.float64,
     )
-
-
-def limits_as_array(limits: ActuatorLimits) -> np.ndarray:
-    """ActuatorLimits packed for `control_law_batch`: (thrust_max, thrust_min, *torque_max) (5,)."""
-    return np.array([limits.thrust_max, limits.thrust_min, *limits.torque_max], dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -151,7 +143,9 @@ def _solve_third_unknown(A, b):
 
 @numba.njit(cache=True, nogil=True)
 def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs, zeros_u, u, att):
-    """ReferenceController.control_law (Eqs. 22-30) for one state; writes u (4,) and att (3,).
+    """The control law (Eqs. 22-30) for one state; writes u (4,) and att (3,).
+
+    p is `UAVParams.as_array()`, k `gains_as_array`, lim `ActuatorLimits.as_array()`.
 
     M (64,), h (8,), Q_d (8,), A (5, 5), rhs (5,) are scratch; zeros_u is (4,) zeros.
     """
@@ -160,7 +154,7 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
     generated_model.mass_matrix_flat(q, p, M)
     generated_model.bias_vector(q, qd, p, h)
     generated_model.generalized_forces(q, zeros_u, d_hat, p, Q_d)  # E(q) d_hat
-    m, g, m_p = p[0], p[4], p[5]
+    m, g, m_p = p[PARAM_M], p[PARAM_G], p[PARAM_M_P]
     hover_thrust = -(m + m_p) * g
 
     # z channel (Eq. 25) and its exact linearization: unknowns (x_dd, y_dd, a_dd, b_dd, U1).
@@ -185,7 +179,7 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
     U1, singular = _solve_third_unknown(A, rhs)
     if singular or not math.isfinite(U1):
         U1 = hover_thrust
-    U1 = min(max(U1, -lim[_THRUST_MAX]), -lim[_THRUST_MIN])
+    U1 = min(max(U1, -lim[LIMIT_THRUST_MAX]), -lim[LIMIT_THRUST_MIN])
 
     # Passive x, y (Eqs. 26-28), then the attitude references (Eqs. 29-30).
     eta_x = ref[2, 0] + (
@@ -213,7 +207,7 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
     for j in range(3):
         row = (3 + j) * N_Q
         torque = M[row + 3] * eta0 + M[row + 4] * eta1 + M[row + 5] * eta2 + h[3 + j] - Q_d[3 + j]
-        u[1 + j] = _clip(torque, -lim[_TORQUE_MAX + j], lim[_TORQUE_MAX + j])
+        u[1 + j] = _clip(torque, -lim[LIMIT_TORQUE_MAX + j], lim[LIMIT_TORQUE_MAX + j])
 
 
 @numba.njit(parallel=True, cache=True)
@@ -258,7 +252,7 @@ def _observer_update_kernel(
     D,
     n_chunks,
 ):
-    """DisturbanceObserver.update for the active rows; D (N, 6) gets every row's estimate.
+    """The observer update (Eqs. 17-18 over one sample period) for the active rows; D (N, 6) gets every row's estimate.
 
     z (N, 6) and x_last (N, 16) are updated in place for the active rows. Between the samples the
     state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
@@ -375,15 +369,15 @@ def control_law_batch(
     yaw_reference: float | np.ndarray = 0.0,
     attitude_reference_out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """`ReferenceController.control_law` (Eqs. 22-30) for N states at once.
+    """The control law (Eqs. 22-30) for N states at once.
 
     Args:
         X: states (N, 16) (Eq. 14).
         R: references (N, 3, 3): desired position, velocity, acceleration per row [m, m/s, m/s^2].
         D_hat: disturbance estimates (d_v, d_p) (N, 6) [N]; zeros for the Reference controller.
-        params: `UAVParams.as_array()`, shape (9,) shared or (N, 9) per environment.
+        params: `UAVParams.as_array()`, shape (N_PARAMS,) shared or (N, N_PARAMS) per environment.
         gains_array: `gains_as_array(gains)`, shape (25,).
-        limits_array: `limits_as_array(limits)`, shape (5,).
+        limits_array: `ActuatorLimits.as_array()`, shape (N_LIMITS,).
         yaw_reference: psi_d [rad], scalar or shape (N,).
         attitude_reference_out: optional float64 (N, 3) array that receives
             (phi_d, theta_d, psi_d) of Eqs. 29-30 [rad].
@@ -398,9 +392,9 @@ def control_law_batch(
     X = np.ascontiguousarray(X)
     R = _float_array("R", R, (n, 3, 3))
     D_hat = _float_array("D_hat", D_hat, (n, N_DIST))
-    P = _per_env("params", params, n, (_N_PARAMS,))
+    P = _per_env("params", params, n, (N_PARAMS,))
     k = _float_array("gains_array", gains_array, (N_GAIN_ENTRIES,))
-    lim = _float_array("limits_array", limits_array, (N_LIMIT_ENTRIES,))
+    lim = _float_array("limits_array", limits_array, (N_LIMITS,))
     yaw = _per_env("yaw_reference", yaw_reference, n).reshape(-1)
     if attitude_reference_out is None:
         att = np.empty((n, 3))
@@ -427,14 +421,18 @@ def control_law_batch(
 
 
 class BatchedObserver:
-    """N disturbance observers (Eqs. 17-18) on the nominal model, as `DisturbanceObserver`.
+    """N disturbance observers (Eqs. 17-18, integrated as `baselines.observer` describes).
 
     Each environment has its own internal state z (N, 6) and last sample x (N, 16); all share
     params, L, sim_dt and max_estimate.
 
     Args:
         n_envs: N.
-        Other arguments as `DisturbanceObserver`.
+        params: physical parameters of the model the observers assume (the nominal one).
+        L: observer gain (6, 16); default `PAPER_L` (Eq. 32).
+        sim_dt: integration step [s] (the plant's, 2 ms in the paper).
+        max_estimate: bound on |d_hat| per component [N]; the estimate is clipped to it and the
+            internal state is kept consistent, so a wild transient cannot wind the observer up.
     """
 
     def __init__(
@@ -446,10 +444,23 @@ class BatchedObserver:
         max_estimate: float = 100.0,
     ) -> None:
         self.n_envs = _n_envs(n_envs)
-        model = DisturbanceObserver(params, L, sim_dt, max_estimate)  # validates the arguments
-        self.params, self.L = model.params, model.L
-        self.sim_dt, self.max_estimate = model.sim_dt, model.max_estimate
-        self.F, self.G_x, self.G_u, self.u_hover = model.F, model.G_x, model.G_u, model.u_hover
+        self.params = params or UAVParams()
+        self.L = np.array(PAPER_L if L is None else L, dtype=float)
+        if self.L.shape != (N_DIST, N_STATE) or not np.all(np.isfinite(self.L)):
+            raise ValueError(f"L must be a finite array of shape (6, 16), got shape {self.L.shape}")
+        if not (np.isfinite(sim_dt) and sim_dt > 0):
+            raise ValueError(f"sim_dt must be positive, got {sim_dt!r}")
+        if not (np.isfinite(max_estimate) and max_estimate > 0):
+            raise ValueError(f"max_estimate must be positive, got {max_estimate!r}")
+        self.sim_dt = float(sim_dt)
+        self.max_estimate = float(max_estimate)
+        A, B_u, B_d = linearize(self.params)
+        self.A, self.B_u, self.B_d = A, B_u, B_d
+        self.u_hover = np.array([self.params.hover_thrust, 0.0, 0.0, 0.0])
+        # z_dot = F z + G_x x + G_u (u - u*), the terms of Eq. 17 regrouped.
+        self.F = -self.L @ B_d
+        self.G_x = -self.L @ B_d @ self.L - self.L @ A
+        self.G_u = -self.L @ B_u
         self.z = np.zeros((self.n_envs, N_DIST))
         self._x = np.zeros((self.n_envs, N_STATE))
 
@@ -531,7 +542,8 @@ class BatchedObserver:
 
 
 class BatchedReferenceController:
-    """N copies of `ReferenceController` (the paper's "Reference" case), evaluated in one call.
+    """The paper's "Reference" controller (Section 3 without disturbance compensation) for N
+    environments, evaluated in one call.
 
     Call it as ``U = controller(t, X, R)`` with X (N, 16), R (N, 3, 3) and t a scalar or (N,)
     per-environment times [s]; U (N, 4) in N and N m. Construction resets every environment.
@@ -544,7 +556,6 @@ class BatchedReferenceController:
         yaw_reference: psi_d [rad], scalar or (N,).
     """
 
-    uses_observer = False
     needs_disturbance = False
 
     def __init__(
@@ -563,7 +574,7 @@ class BatchedReferenceController:
         self.yaw_reference = np.broadcast_to(yaw, (self.n_envs,)).copy()
         self._params_array = self.params.as_array()
         self._gains_array = gains_as_array(self.gains)
-        self._limits_array = limits_as_array(self.limits)
+        self._limits_array = self.limits.as_array()
         n = self.n_envs
         self.last_attitude_reference = np.zeros((n, 3))
         self._t = np.zeros(n)
@@ -611,8 +622,24 @@ class BatchedReferenceController:
         t = np.broadcast_to(_per_env("t", t, n).reshape(-1), (n,))
         if applied_input is not None:
             applied_input = _float_array("applied_input", applied_input, (n, N_INPUT))
-        D_hat = self._estimate(t, X, applied_input)
-        U = control_law_batch(
+        U = self.control_law(X, R, self._estimate(t, X, applied_input))
+        self._t[:] = t
+        self._u[:] = U
+        self._fresh[:] = False
+        return U
+
+    def control_law(self, X: np.ndarray, R: np.ndarray, D_hat: np.ndarray) -> np.ndarray:
+        """Eqs. 22-30 with this controller's model, gains, limits and yaw reference, no memory.
+
+        Args:
+            X: states (N, 16).
+            R: references (N, 3, 3): desired position, velocity, acceleration.
+            D_hat: disturbance estimates (d_v, d_p) (N, 6) [N].
+
+        Returns:
+            U (N, 4) [N, N m]; `last_attitude_reference` (N, 3) receives (phi_d, theta_d, psi_d).
+        """
+        return control_law_batch(
             X,
             R,
             D_hat,
@@ -622,17 +649,14 @@ class BatchedReferenceController:
             self.yaw_reference,
             self.last_attitude_reference,
         )
-        self._t[:] = t
-        self._u[:] = U
-        self._fresh[:] = False
-        return U
 
     def _estimate(self, t, X, applied_input) -> np.ndarray:
         return np.zeros((self.n_envs, N_DIST))
 
 
 class BatchedDOBCController(BatchedReferenceController):
-    """N copies of `DOBCController` (the paper's "Observed" case), evaluated in one call.
+    """The paper's "Observed" controller (Section 3 with the observer of Section 2.4) for N
+    environments, evaluated in one call.
 
     At each call the observer of every environment that was called before since its reset is
     advanced over dt = t - t_previous under the input applied in between (this controller's own
@@ -644,8 +668,6 @@ class BatchedDOBCController(BatchedReferenceController):
             (Eq. 32) on the nominal model.
         Other arguments as `BatchedReferenceController`.
     """
-
-    uses_observer = True
 
     def __init__(
         self,
@@ -668,7 +690,7 @@ class BatchedDOBCController(BatchedReferenceController):
         super().__init__(n_envs, params, gains, limits, yaw_reference)
 
     def _reset_estimator(self, X0: np.ndarray | None, mask: np.ndarray) -> None:
-        # As DOBCController.reset: without X0 the observer starts from the first sample instead.
+        # Without X0 the observer starts from the first sample instead.
         self.observer.reset(np.zeros((self.n_envs, N_STATE)) if X0 is None else X0, mask)
         self._needs_init[mask] = X0 is None
 
@@ -707,7 +729,6 @@ class BatchedOracleController(BatchedReferenceController):
     Args: as `BatchedReferenceController`.
     """
 
-    uses_observer = False
     needs_disturbance = True
 
     def __call__(self, t, X, R, applied_input=None, disturbance=None) -> np.ndarray:

@@ -1,4 +1,8 @@
-"""Tuned controller gains: the JSON files in `baselines/tuned/`, written by `baselines.tune`.
+"""Gains of the baselines: the paper's defaults, the observer gain design, and the tuned files.
+
+`ControllerGains` (Eqs. 25 and 28) and `PAPER_L` (Eq. 32) are the hand-chosen gains; `design_gain`
+places the observer's error-decay rates instead. The tuned gains are the JSON files in
+`baselines/tuned/`, written by `baselines.tune`:
 
     tuned = load_tuned_gains("dobc")              # baselines/tuned/dobc.json
     tuned.gains                                   # a ControllerGains
@@ -14,7 +18,7 @@ File layout (JSON object):
     base: "dobc" or "reference": the controller the gains were tuned for
     gains: the fields of ControllerGains (lists of 4 or 2 numbers, max_tilt in rad)
     observer: {"design": "paper"} (Eq. 32's L), {"design": "bandwidth", "bandwidth": [6 rates,
-        rad/s]} (`baselines.observer.design_gain`), or null (Reference: no observer)
+        rad/s]} (`design_gain`), or null (Reference: no observer)
     study, best, default, validation, versions: the record of how the gains were found
 """
 
@@ -27,21 +31,99 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_payload_env.linearize import linearize
 from uav_payload_env.params import UAVParams
-
-from .controllers import ControllerGains
-from .observer import PAPER_L, design_gain
+from uav_payload_env.state import N_DIST, N_STATE
 
 __all__ = [
     "FORMAT",
+    "PAPER_L",
     "TUNED_DIR",
+    "ControllerGains",
     "GainsFileError",
     "ObserverDesign",
     "TunedGains",
+    "design_gain",
     "gains_to_dict",
     "load_tuned_gains",
     "tuned_gains_path",
 ]
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of Eqs. 25 and 28: eta = K1 tanh(K2 e) + K3 tanh(K4 e_dot) per channel.
+
+    The small-signal PD gains are K1 K2 and K3 K4; K1 and K3 bound the commanded acceleration.
+    Active channels (z, phi, theta, psi): z at omega_n = 2.5 rad/s, zeta = 1 (kp 6.25, kd 5, each
+    term bounded at 6 m/s^2); attitude at omega_n = 12 rad/s, zeta = 0.9 (kp 144, kd 21.6), fast
+    against the position loop. Passive (x, y): omega_n = 1.0 rad/s, zeta = 1 (kp 1, kd 2), well
+    below the payload swing mode sqrt(g (m + m_p) / (m l)) = 2.4 rad/s so the position loop does
+    not excite it, with each term bounded at 3 m/s^2 (about 17 deg of tilt).
+    """
+
+    kp1_active: tuple = (6.0, 60.0, 60.0, 30.0)
+    kp2_active: tuple = (6.25 / 6.0, 144.0 / 60.0, 144.0 / 60.0, 36.0 / 30.0)
+    kd1_active: tuple = (6.0, 60.0, 60.0, 30.0)
+    kd2_active: tuple = (5.0 / 6.0, 21.6 / 60.0, 21.6 / 60.0, 12.0 / 30.0)
+    kp3_passive: tuple = (3.0, 3.0)
+    kp4_passive: tuple = (1.0 / 3.0, 1.0 / 3.0)
+    kd3_passive: tuple = (3.0, 3.0)
+    kd4_passive: tuple = (2.0 / 3.0, 2.0 / 3.0)
+    max_tilt: float = math.radians(35.0)
+
+    def __post_init__(self) -> None:
+        for name in ("kp1_active", "kp2_active", "kd1_active", "kd2_active"):
+            self._check(name, 4)
+        for name in ("kp3_passive", "kp4_passive", "kd3_passive", "kd4_passive"):
+            self._check(name, 2)
+        if not (0 < self.max_tilt < math.pi / 2):
+            raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {self.max_tilt!r}")
+
+    def _check(self, name: str, n: int) -> None:
+        values = tuple(float(v) for v in getattr(self, name))
+        if len(values) != n or not all(0 < v < math.inf for v in values):
+            raise ValueError(f"ControllerGains.{name} must be {n} positive finite numbers, got {getattr(self, name)!r}")
+        object.__setattr__(self, name, values)
+
+
+# Eq. 32: only the velocity columns (x_dot, y_dot, z_dot, alpha_dot, beta_dot) are non-zero.
+PAPER_L = np.zeros((N_DIST, N_STATE))
+PAPER_L[:, [8, 9, 10, 14, 15]] = np.array(
+    [
+        [15.0, 7.0, 3.0, 3.0, 1.0],
+        [10.0, 15.0, 20.0, 5.0, 2.0],
+        [-7.0, 12.0, 10.0, -2.0, 3.0],
+        [5.0, 3.0, -6.0, 8.0, 10.0],
+        [-6.0, -10.0, 3.0, -10.0, 13.0],
+        [5.0, -20.0, 5.0, 8.0, -2.0],
+    ]
+)
+PAPER_L.setflags(write=False)
+
+
+def design_gain(params: UAVParams | None = None, bandwidth: float | np.ndarray = 8.0) -> np.ndarray:
+    """Observer gain L = Lambda pinv(B_d) for chosen error-decay rates [rad/s].
+
+    B_d has rank 5 (d_v,k and d_p,k both reach only z_ddot, through 1/(m + m_p)), so -L B_d =
+    -Lambda P with P the projector onto the observable disturbance directions: each observable
+    error component decays at its rate in `bandwidth` and the split of the vertical force between
+    UAV and payload is not observable (eigenvalue 0, estimated half and half). With a scalar
+    bandwidth all five non-zero eigenvalues equal -bandwidth.
+
+    Args:
+        params: physical parameters (default: the paper's).
+        bandwidth: decay rate(s) > 0, scalar or shape (6,) per disturbance component.
+
+    Returns:
+        L, shape (6, 16), non-zero only in the velocity columns.
+    """
+    lam = np.broadcast_to(np.asarray(bandwidth, dtype=float), (N_DIST,))
+    if not np.all(np.isfinite(lam)) or np.any(lam <= 0):
+        raise ValueError(f"bandwidth must be positive and finite, got {bandwidth!r}")
+    _, _, B_d = linearize(params or UAVParams())
+    return np.diag(lam) @ np.linalg.pinv(B_d)
+
 
 FORMAT = "uav-payload-env controller gains"
 VERSION = 1

@@ -10,7 +10,7 @@ control law with the tuned DOBC gains fed the true disturbance instead of the ob
 an upper bound, not a realizable controller; it needs `command(obs, disturbance=...)`, which
 `agents.vec_env.SB3VectorEnv` supplies).
 
-`predict` works on one observation (29,) or a batch (n, 29) from a vector env; each row gets its
+`predict` works on one observation (36,) or a batch (n, 36) from a vector env; each row gets its
 own controller (and observer). The controllers act from the observation alone
 (`uav_payload_env.observation.observation_to_state`): the state, the reference and the last
 applied action, which the DOBC observer needs as the input held over the last control period.
@@ -28,8 +28,7 @@ from uav_payload_env.observation import observation_to_state
 from uav_payload_env.params import UAVParams
 
 from .batched import BatchedDOBCController, BatchedObserver, BatchedOracleController, BatchedReferenceController
-from .controllers import ControllerGains
-from .gains import TunedGains, load_tuned_gains
+from .gains import ControllerGains, TunedGains, load_tuned_gains
 
 __all__ = ["BASELINES", "BASES", "BaselinePolicy", "resolve_base"]
 
@@ -148,7 +147,7 @@ class BaselinePolicy:
         """Physical command u (n, 4) or (4,) [N, N m] for the observation(s).
 
         Args:
-            obs: observation(s) (29,) or (n, 29).
+            obs: observation(s) (36,) or (n, 36).
             episode_start: booleans (n,): rows that start a new episode with this observation.
             disturbance: the true disturbance (d_v, d_p) (n, 6) or (6,) [N] at the observed
                 states; required by "dobc-oracle", ignored by the others.

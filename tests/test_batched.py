@@ -1,9 +1,11 @@
-"""Batched baselines (baselines/batched.py) against a loop of the scalar controllers and observer.
+"""The compiled baselines (baselines/batched.py) against the readable NumPy equations of
+tests/reference_controllers.py, and the one-environment classes against the batch.
 
-Tolerances. The batch and the scalar code evaluate the same expressions; they differ only in the
+Tolerances. The kernels and the reference evaluate the same equations; they differ only in the
 order of floating-point operations (the 5 x 5 thrust solve is Gaussian elimination in the kernel
-and LAPACK's blocked LU in numpy, the matrix products are summed in other orders, numba's and
-numpy's tanh may differ in the last bit). Each of those is a few ulps times the condition number
+and LAPACK's blocked LU in numpy, the matrix products are summed in other orders, the observer's
+Eq. 17 is regrouped as F z + G_x x + G_u (u - u*), numba's and numpy's tanh may differ in the
+last bit). Each of those is a few ulps times the condition number
 of the thrust system, below 1e2 for the tilts sampled here, so agreement to 1e-12 relative (or
 1e-12 of the actuator range, absolute) leaves two orders of magnitude of margin.
 """
@@ -12,17 +14,16 @@ import math
 
 import numpy as np
 import pytest
+import reference_controllers as reference
 
 from baselines.batched import (
     N_GAIN_ENTRIES,
-    N_LIMIT_ENTRIES,
     BatchedDOBCController,
     BatchedObserver,
     BatchedReferenceController,
     _remainder_two_pi,
     control_law_batch,
     gains_as_array,
-    limits_as_array,
 )
 from baselines.controllers import (
     ActuatorLimits,
@@ -31,6 +32,7 @@ from baselines.controllers import (
     ReferenceController,
 )
 from baselines.observer import DisturbanceObserver
+from uav_payload_env.actuators import N_LIMITS
 from uav_payload_env.params import UAVParams
 from uav_payload_env.simulation import plant_step
 from uav_payload_env.trajectories import paper_mission
@@ -58,39 +60,28 @@ def random_cases(rng, n):
     return X, R, D
 
 
-def scalar_loop(controller, X, R, D):
-    U, att = [], []
-    for x, r, d in zip(X, R, D, strict=True):
-        U.append(controller.control_law(x, r, d))
-        att.append(controller.last_attitude_reference)
-    return np.array(U), np.array(att)
+def reference_loop(X, R, D, params=P, gains=None, limits=None, yaw=0.0):
+    """The readable control law row by row: U (N, 4) and the attitude references (N, 3)."""
+    gains, limits = gains or ControllerGains(), limits or ActuatorLimits()
+    rows = [reference.control_law(x, r, d, params, gains, limits, yaw) for x, r, d in zip(X, R, D, strict=True)]
+    return np.array([u for u, _ in rows]), np.array([a for _, a in rows])
 
 
-def test_control_law_batch_equals_the_scalar_control_law_row_by_row():
+def test_control_law_batch_equals_the_reference_control_law_row_by_row():
     rng = np.random.default_rng(1)
     X, R, D = random_cases(rng, 400)
-    scalar = ReferenceController(P)
-    U_ref, att_ref = scalar_loop(scalar, X, R, D)
+    gains, lim = ControllerGains(), ActuatorLimits()
+    U_ref, att_ref = reference_loop(X, R, D)
     att = np.empty((len(X), 3))
-    U = control_law_batch(
-        X,
-        R,
-        D,
-        P.as_array(),
-        gains_as_array(scalar.gains),
-        limits_as_array(scalar.limits),
-        0.0,
-        att,
-    )
+    U = control_law_batch(X, R, D, P.as_array(), gains_as_array(gains), lim.as_array(), 0.0, att)
     np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
     np.testing.assert_allclose(att, att_ref, rtol=RTOL, atol=1e-14)
     # The cases cover unsaturated commands, both thrust bounds, the torque bounds and the tilt clip.
-    lim = scalar.limits
     inside = np.all((lim.lower < U) & (lim.upper > U), axis=1)
     assert 20 < inside.sum() < len(U) - 20
     assert np.any(U[:, 0] == -lim.thrust_max) and np.any(U[:, 0] == -lim.thrust_min)
     assert np.any(np.abs(U[:, 1:]) == lim.torque_max)
-    assert np.any(np.isclose(np.abs(att[:, :2]), scalar.gains.max_tilt, rtol=1e-12))
+    assert np.any(np.isclose(np.abs(att[:, :2]), gains.max_tilt, rtol=1e-12))
 
 
 def test_per_environment_params_yaw_and_other_gains_and_limits():
@@ -103,28 +94,27 @@ def test_per_environment_params_yaw_and_other_gains_and_limits():
     yaw = rng.uniform(-4, 4, n)
     U_ref, att_ref = [], []
     for i in range(n):
-        scalar = ReferenceController(params[i], gains, limits, yaw_reference=yaw[i])
-        U_ref.append(scalar.control_law(X[i], R[i], D[i]))
-        att_ref.append(scalar.last_attitude_reference)
+        u, a = reference.control_law(X[i], R[i], D[i], params[i], gains, limits, yaw[i])
+        U_ref.append(u)
+        att_ref.append(a)
     att = np.empty((n, 3))
     P_rows = np.array([p.as_array() for p in params])
-    U = control_law_batch(X, R, D, P_rows, gains_as_array(gains), limits_as_array(limits), yaw, att)
+    U = control_law_batch(X, R, D, P_rows, gains_as_array(gains), limits.as_array(), yaw, att)
     np.testing.assert_allclose(U, np.array(U_ref), rtol=RTOL, atol=ATOL)
     np.testing.assert_allclose(att, np.array(att_ref), rtol=RTOL, atol=1e-14)
 
 
 def test_non_finite_states_take_the_same_guard_rails():
     """An infinite rate makes the solve non-finite: U1 falls back to hover thrust, as in the
-    scalar code; NaN propagates to the torques in both."""
+    reference; NaN propagates to the torques in both."""
     X = np.zeros((3, 16))
     X[0, 8] = np.inf
     X[1, 13] = np.inf
     X[2, 3] = np.nan
     R, D = np.zeros((3, 3, 3)), np.zeros((3, 6))
-    scalar = ReferenceController(P)
     with np.errstate(invalid="ignore"):
-        U_ref, _ = scalar_loop(scalar, X, R, D)
-    U = control_law_batch(X, R, D, P.as_array(), gains_as_array(scalar.gains), limits_as_array(scalar.limits))
+        U_ref, _ = reference_loop(X, R, D)
+    U = control_law_batch(X, R, D, P.as_array(), gains_as_array(ControllerGains()), ActuatorLimits().as_array())
     np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
     assert U[0, 0] == P.hover_thrust
 
@@ -143,19 +133,19 @@ def test_remainder_is_exactly_math_remainder():
         assert _remainder_two_pi(x) == math.remainder(x, 2 * math.pi), x
 
 
-def test_observer_batch_equals_the_scalar_observer():
+def test_observer_batch_equals_the_reference_observer():
     """Steps not a multiple of sim_dt (round(2.5) = 2 substeps), per-environment dt, the clip at
     max_estimate and the reset of a non-finite estimate."""
     rng = np.random.default_rng(4)
     n = 5
     batch = BatchedObserver(n, P, max_estimate=3.0)
-    scalars = [DisturbanceObserver(P, max_estimate=3.0) for _ in range(n)]
+    readable = [reference.Observer(P, max_estimate=3.0) for _ in range(n)]
     X = rng.normal(size=(n, 16)) * 0.1
     d0 = rng.uniform(-1, 1, (n, 6))
     batch.reset(X, d_hat0=d0)
-    for i, s in enumerate(scalars):
+    for i, s in enumerate(readable):
         s.reset(X[i], d0[i])
-    np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in scalars], rtol=RTOL, atol=1e-13)
+    np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in readable], rtol=RTOL, atol=1e-13)
     dt = np.array([0.002, 0.005, 0.01, 0.0013, 0.02])
     for k in range(40):
         X = X + rng.normal(size=(n, 16)) * 0.02
@@ -163,8 +153,8 @@ def test_observer_batch_equals_the_scalar_observer():
             X[3, 9] = np.inf  # non-finite sample: that estimate restarts from 0
         U = P.hover_thrust * np.array([1, 0, 0, 0]) + rng.normal(size=(n, 4))
         D = batch.update(X, U, dt)
-        with np.errstate(invalid="ignore"):  # the scalar observer warns about the inf sample
-            D_ref = np.array([s.update(X[i], U[i], dt[i]) for i, s in enumerate(scalars)])
+        with np.errstate(invalid="ignore"):  # the reference observer warns about the inf sample
+            D_ref = np.array([s.update(X[i], U[i], dt[i]) for i, s in enumerate(readable)])
         np.testing.assert_allclose(D, D_ref, rtol=RTOL, atol=1e-12)
         if k == 20:
             np.testing.assert_array_equal(D[3], 0.0)
@@ -197,17 +187,17 @@ def test_partial_reset_only_touches_the_masked_environments():
     assert np.all(obs.z[~mask] != z[~mask])
 
 
-def test_dobc_batch_with_resets_at_different_times_equals_scalar_controllers():
+def test_dobc_batch_with_resets_at_different_times_equals_reference_controllers():
     """An autoresetting vector env: envs 0 and 2 restart mid-run (their clocks restart at 0; env 2
     without an initial state, so its observer starts from the first sample), env 3 is driven with
     an applied input that differs from the controller's output (a residual policy)."""
     n, dt = 4, 0.01
     rng = np.random.default_rng(6)
     batch = BatchedDOBCController(n, P, yaw_reference=0.2)
-    scalars = [DOBCController(P, yaw_reference=0.2) for _ in range(n)]
+    readable = [reference.Controller(P, yaw_reference=0.2, observer=reference.Observer(P)) for _ in range(n)]
     X = rng.normal(size=(n, 16)) * 0.05
     batch.reset(X)
-    for i, s in enumerate(scalars):
+    for i, s in enumerate(readable):
         s.reset(X[i])
     t = np.zeros(n)
     mission = paper_mission()
@@ -218,20 +208,20 @@ def test_dobc_batch_with_resets_at_different_times_equals_scalar_controllers():
             X0 = rng.normal(size=(n, 16)) * 0.05
             batch.reset(X0, np.array([True, False, False, False]))
             batch.reset(mask=np.array([False, False, True, False]))
-            scalars[0].reset(X0[0])
-            scalars[2].reset()
+            readable[0].reset(X0[0])
+            readable[2].reset()
             t[[0, 2]] = 0.0
         R = np.stack([mission.evaluate(ti) for ti in t])
         applied = None
         if k % 3 == 2:
             applied = U + residual
         U = batch(t, X, R, applied_input=applied)
-        U_ref = np.array([s(t[i], X[i], R[i], None if applied is None else applied[i]) for i, s in enumerate(scalars)])
+        U_ref = np.array([s(t[i], X[i], R[i], None if applied is None else applied[i]) for i, s in enumerate(readable)])
         np.testing.assert_allclose(U, U_ref, rtol=RTOL, atol=ATOL)
-        np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in scalars], rtol=RTOL, atol=1e-11)
+        np.testing.assert_allclose(batch.d_hat, [s.d_hat for s in readable], rtol=RTOL, atol=1e-11)
         np.testing.assert_allclose(
             batch.last_attitude_reference,
-            [s.last_attitude_reference for s in scalars],
+            [s.last_attitude_reference for s in readable],
             rtol=RTOL,
             atol=1e-14,
         )
@@ -239,22 +229,21 @@ def test_dobc_batch_with_resets_at_different_times_equals_scalar_controllers():
         t = t + dt
 
 
-def test_reference_batch_equals_scalar_reference_controllers():
+def test_reference_batch_equals_reference_controllers():
     rng = np.random.default_rng(7)
     n = 8
     X, R, _ = random_cases(rng, n)
     batch = BatchedReferenceController(n, P)
     U_ref = []
     for i in range(n):
-        s = ReferenceController(P)
-        s.reset()
+        s = reference.Controller(P)
         U_ref.append(s(0.0, X[i], R[i]))
     np.testing.assert_allclose(batch(0.0, X, R), np.array(U_ref), rtol=RTOL, atol=ATOL)
 
 
-def test_closed_loop_batched_dobc_equals_four_scalar_dobc_controllers():
+def test_closed_loop_batched_dobc_equals_four_reference_dobc_controllers():
     """Four copies of the plant in the paper's wind, different initial states, 2 s of the mission at
-    ctrl_dt = 10 ms and sim_dt = 2 ms: once under the batch, once under four scalar controllers."""
+    ctrl_dt = 10 ms and sim_dt = 2 ms: once under the batch, once under four readable controllers."""
     n, sim_dt, ctrl_dt = 4, 0.002, 0.01
     substeps = round(ctrl_dt / sim_dt)
     wind = np.array(P.wind)
@@ -278,10 +267,12 @@ def test_closed_loop_batched_dobc_equals_four_scalar_dobc_controllers():
         return np.array(commands), np.array(estimates), X
 
     class Loop:
-        """The four scalar controllers behind the batch's call signature."""
+        """The four readable controllers behind the batch's call signature."""
 
         def __init__(self):
-            self.controllers = [DOBCController(P, sim_dt=sim_dt) for _ in range(n)]
+            self.controllers = [
+                reference.Controller(P, observer=reference.Observer(P, sim_dt=sim_dt)) for _ in range(n)
+            ]
             for c, x0 in zip(self.controllers, X0, strict=True):
                 c.reset(x0)
 
@@ -309,7 +300,7 @@ def _law_args(n=3):
         D_hat=np.zeros((n, 6)),
         params=P.as_array(),
         gains_array=gains_as_array(ControllerGains()),
-        limits_array=limits_as_array(ActuatorLimits()),
+        limits_array=ActuatorLimits().as_array(),
         yaw_reference=0.0,
         attitude_reference_out=np.empty((n, 3)),
     )
@@ -326,7 +317,7 @@ def _law_args(n=3):
         ("params", np.zeros(8)),
         ("params", np.zeros((2, 9))),
         ("gains_array", np.zeros(N_GAIN_ENTRIES - 1)),
-        ("limits_array", np.zeros(N_LIMIT_ENTRIES + 1)),
+        ("limits_array", np.zeros(N_LIMITS + 1)),
         ("yaw_reference", np.zeros(2)),
         ("attitude_reference_out", np.empty((3, 2))),
         ("attitude_reference_out", np.empty((3, 3), dtype=np.float32)),
@@ -372,3 +363,55 @@ def test_observer_and_controllers_reject_wrong_shapes():
     ctrl(0.0, X, R)
     with pytest.raises(ValueError, match="t must increase"):
         ctrl(0.0, X, R)
+
+
+def test_one_environment_dobc_equals_the_batch_from_the_first_call_without_reset():
+    """Both constructors reset, so a first call without reset() starts the observer from the first
+    sample in both (it used not to in the one-environment class: a 6 N different first command).
+    The one-environment class is the batch with N = 1, so the results are equal bit for bit."""
+    rng = np.random.default_rng(9)
+    one = DOBCController(P, yaw_reference=0.1)
+    batch = BatchedDOBCController(1, P, yaw_reference=0.1)
+    readable = reference.Controller(P, yaw_reference=0.1, observer=reference.Observer(P))
+    mission = paper_mission()
+    x = np.zeros(16)
+    x[:3] = [0.5, -0.3, -1.0]
+    x[8:11] = [0.4, -0.2, 0.1]
+    u = np.zeros(4)
+    for k in range(20):
+        t = 0.01 * k
+        r = mission.evaluate(t)
+        applied = None if k % 4 != 3 else u + [-0.3, 0.01, 0.0, 0.0]  # a residual on the last command
+        u = one(t, x, r, applied_input=applied)
+        U = batch(t, x[None], r[None], applied_input=None if applied is None else applied[None])
+        np.testing.assert_array_equal(u, U[0])
+        np.testing.assert_array_equal(one.d_hat, batch.d_hat[0])
+        np.testing.assert_array_equal(one.disturbance_estimate(t, x), batch.d_hat[0])
+        np.testing.assert_array_equal(one.last_attitude_reference, batch.last_attitude_reference[0])
+        np.testing.assert_allclose(u, readable(t, x, r, applied), rtol=RTOL, atol=ATOL)
+        x = x + rng.normal(size=16) * 0.01
+    assert np.max(np.abs(one.disturbance_estimate(t, x))) > 0.1  # a real estimate, not zeros
+
+
+def test_one_environment_classes_are_the_batch_with_one_row():
+    rng = np.random.default_rng(10)
+    X, R, D = random_cases(rng, 20)
+    gains = ControllerGains(kp3_passive=(2.0, 2.5), max_tilt=0.5)
+    one = ReferenceController(P, gains, yaw_reference=0.3)
+    att = np.empty((len(X), 3))
+    U = control_law_batch(X, R, D, P.as_array(), gains_as_array(gains), ActuatorLimits().as_array(), 0.3, att)
+    for i in range(len(X)):
+        np.testing.assert_array_equal(one.control_law(X[i], R[i], D[i]), U[i])
+        np.testing.assert_array_equal(one.last_attitude_reference, att[i])
+    np.testing.assert_array_equal(one.disturbance_estimate(0.0, X[0]), np.zeros(6))
+
+    obs, batch = DisturbanceObserver(P, max_estimate=5.0), BatchedObserver(1, P, max_estimate=5.0)
+    obs.reset(X[0] * 0.01, d_hat0=D[0] * 0.01)
+    batch.reset(X[:1] * 0.01, d_hat0=D[0] * 0.01)
+    for k in range(1, 10):
+        u = P.hover_thrust * np.array([1, 0, 0, 0]) + rng.normal(size=4)
+        np.testing.assert_array_equal(
+            obs.update(X[k] * 0.01, u, 0.005), batch.update(X[k : k + 1] * 0.01, u[None], 0.005)[0]
+        )
+        np.testing.assert_array_equal(obs.z, batch.z[0])
+        np.testing.assert_array_equal(obs.d_hat, batch.d_hat[0])
