@@ -327,3 +327,22 @@ def test_post_step_into_equals_the_readable_definitions():
         )  # fmt: skip
         assert REASON_CODES[code] == reason
         assert terms[3] == -50.0
+
+
+def test_preview_into_equals_fill_preview_bit_for_bit():
+    """The compiled preview (entries 29-35) from a reference grid against observation.fill_preview,
+    including entries clipped at +-OBS_BOUND and a progress past 1."""
+    from uav_payload_env.kernels.env_step import preview_into
+    from uav_payload_env.observation import OBS_BOUND, OBS_DIM, fill_preview
+
+    rng = np.random.default_rng(11)
+    grid = rng.normal(scale=30.0, size=(80, 3, 3))
+    grid[40, 0, 0] = 5 * OBS_BOUND
+    steps = np.array([10, 25], dtype=np.int64)
+    for k, progress in ((0, 0.0), (15, 0.3), (30, 1.7), (54, 250.0)):
+        x = rng.normal(scale=20.0, size=16)
+        compiled = np.zeros(OBS_DIM, dtype=np.float32)
+        readable = np.zeros(OBS_DIM, dtype=np.float32)
+        preview_into(compiled, x, grid, k, steps, progress)
+        fill_preview(readable, x[:3], grid[k + steps, 0], progress)
+        assert compiled.tobytes() == readable.tobytes()

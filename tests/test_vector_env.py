@@ -154,3 +154,46 @@ def test_sb3_adapter_residual_zero_equals_baseline_and_ppo_trains():
     lengths = [episode["l"] for episode in model.ep_info_buffer]
     assert len(lengths) >= 4 and all(1 <= length <= 50 for length in lengths), lengths
     assert all(np.isfinite(episode["r"]) for episode in model.ep_info_buffer)
+
+
+def _rollout(env_id: str, general_only: bool, monkeypatch) -> tuple[list, int]:
+    """Observations, rewards, flags and info arrays of 3 envs over 260 random steps (episodes of
+    100 steps, so autoresets happen), and how many steps took the one-call path."""
+    calls = {"common": 0}
+    common = UAVPayloadVectorEnv._advance_common
+
+    def counted(self, *args):
+        calls["common"] += 1
+        return common(self, *args)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(UAVPayloadVectorEnv, "_advance_common", counted)
+        if general_only:
+            patch.setattr(UAVPayloadVectorEnv, "_common_case", lambda self, resetting: False)
+        venv = make_vec(env_id, 3, max_episode_steps=100)
+        out = [venv.reset(seed=5)[0]]
+        rng = np.random.default_rng(1)
+        hover = venv.unwrapped.hover_action
+        for _ in range(260):
+            obs, rewards, term, trunc, infos = venv.step(hover + rng.uniform(-0.3, 0.3, (3, 4)))
+            out += [obs, rewards, term, trunc]
+            out += [infos[key] for key in sorted(infos) if infos[key].dtype != object]
+    return out, calls["common"]
+
+
+@pytest.mark.parametrize(
+    "env_id",
+    [
+        "UAVPayload-v0",  # constant wind
+        "UAVPayloadHover-v0",  # random-constant wind plus a gust
+        "UAVPayloadTurbulence-v0",  # Dryden turbulence
+    ],
+)
+def test_one_call_step_equals_the_general_path_bit_for_bit(env_id, monkeypatch):
+    """The compiled one-call step (`kernels.vector_step`) gives the bits of the general NumPy path."""
+    fast, n_common = _rollout(env_id, False, monkeypatch)
+    general, n_general_common = _rollout(env_id, True, monkeypatch)
+    assert n_general_common == 0 and n_common >= 200  # all but the steps with a reset
+    assert len(fast) == len(general)
+    for a, b in zip(fast, general, strict=True):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes()

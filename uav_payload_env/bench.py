@@ -7,9 +7,14 @@ Medians over repeated timings, on this machine:
 - `env.step` through `gym.make("UAVPayload-v0")` at the default 10 ms control period, with random
   actions and with the DOBC policy in the loop, and the real-time factor;
 - the native vector env for N = 1, 16, 256, 1024, 4096 (env steps/s and RK5 steps/s), and the
-  bare compiled `step_batch` at the same N;
+  bare compiled `step_batch` at the same N (all threads, 10 substeps), and in turns with each
+  vector env timing on that env's N, substeps and threads (`fraction_of_plant_kernel`);
 - PPO (stable-baselines3) training throughput on this env against a trivial constant-time env with
   the same spaces and PPO settings, so the share of training time spent in the simulator is known.
+
+Every `*steps_per_s` figure has a `*steps_per_s_ratio_to_numpy` beside it: the figure over the
+NumPy reference's RK5 steps/s measured in the same run, so runs under different load compare
+(tests/test_speed_bench.py asserts the targets on these ratios).
 
 The figures that need the packages built on this one (the DOBC policy of `baselines`, PPO through
 `agents`) are measured in `agents.bench_training`; this module imports it only inside the
@@ -29,6 +34,7 @@ import numpy as np
 from .bench_rk5 import median_seconds
 
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
+QUICK_VECTOR_SIZES = (1, 16, 1024)  # 1024: the size of the speed targets (tests/test_speed_bench.py)
 
 
 def bench_env(steps: int, repeats: int) -> dict:
@@ -66,27 +72,74 @@ def bench_env(steps: int, repeats: int) -> dict:
 
 
 def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
+    """Native vector env steps per second at each N, and the plant kernel alone in its conditions.
+
+    The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
+    vector env, timed in turns with it (one vector-env timing, one kernel timing, repeated), so
+    a change in the machine's load hits both alike; `fraction_of_plant_kernel` is their ratio.
+    """
     import gymnasium as gym
+    import numba
 
     import uav_payload_env  # noqa: F401
+    from uav_payload_env.kernels.dynamics import step_batch
 
     out = {}
     for n in sizes:
         envs = gym.make_vec("UAVPayload-v0", num_envs=n, vectorization_mode="vector_entry_point")
         envs.reset(seed=0)
-        hover = np.tile(envs.unwrapped.hover_action.astype(np.float32), (n, 1))
+        venv = envs.unwrapped
+        hover = np.tile(venv.hover_action.astype(np.float32), (n, 1))
         calls = max(20, total_steps // n)
         for _ in range(3):
             envs.step(hover)
+        plant = (venv.states.copy(), venv.last_inputs.copy(), venv._W.copy(), venv._P.copy())
+        plant_out = np.empty_like(plant[0])
+        status = np.empty(n, dtype=np.int8)
 
         def run(envs=envs, hover=hover, calls=calls):
             for _ in range(calls):
                 envs.step(hover)
 
-        rate = calls * n / median_seconds(run, repeats)
-        out[n] = {"env_steps_per_s": rate, "rk5_steps_per_s": rate * envs.unwrapped.n_substeps}
+        def kernel(plant=plant, plant_out=plant_out, status=status, calls=calls, venv=venv):
+            caller_threads = numba.get_num_threads()
+            numba.set_num_threads(venv.num_threads)
+            try:
+                for _ in range(calls):
+                    step_batch(*plant, venv.sim_dt, venv.n_substeps, plant_out, status)
+            finally:
+                numba.set_num_threads(caller_threads)
+
+        kernel()  # warm up
+        env_seconds, kernel_seconds = [], []
+        for _ in range(repeats):
+            env_seconds.append(median_seconds(run, 1))
+            kernel_seconds.append(median_seconds(kernel, 1))
+        rate = calls * n / float(np.median(env_seconds))
+        kernel_rate = calls * n * venv.n_substeps / float(np.median(kernel_seconds))
+        out[n] = {
+            "env_steps_per_s": rate,
+            "rk5_steps_per_s": rate * venv.n_substeps,
+            "plant_kernel_rk5_steps_per_s": kernel_rate,
+            "fraction_of_plant_kernel": rate * venv.n_substeps / kernel_rate,
+            "num_threads": venv.num_threads,
+        }
         envs.close()
     return out
+
+
+def add_ratios_to_numpy(figures: dict, reference: float) -> dict:
+    """Beside every figure whose key names steps per second (`*steps_per_s*`: a number, or a dict
+    of numbers by N) in `figures` and its sub-dicts, `<key>_ratio_to_numpy`: the figure over
+    `reference` (the NumPy reference's RK5 steps/s in the same run). Changes figures in place and
+    returns it."""
+    for key, value in list(figures.items()):
+        if "steps_per_s" in str(key):
+            ratio = {n: rate / reference for n, rate in value.items()} if isinstance(value, dict) else value / reference
+            figures[f"{key}_ratio_to_numpy"] = ratio
+        elif isinstance(value, dict):
+            add_ratios_to_numpy(value, reference)
+    return figures
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,11 +159,11 @@ def main(argv: list[str] | None = None) -> int:
     from uav_payload_env.io import atomic_write_text
     from uav_payload_env.kernels import dynamics
 
-    repeats = 2 if args.quick else 5
+    repeats = 3 if args.quick else 5
     compile_s = dynamics.warmup()
     kernels = benchmark_rk5(
         n_steps=2000 if args.quick else 20000,
-        n_reference_steps=200 if args.quick else 1000,
+        n_reference_steps=300 if args.quick else 1000,
         batch_sizes=(1, 16) if args.quick else VECTOR_SIZES,
         repeats=repeats,
     )
@@ -130,10 +183,11 @@ def main(argv: list[str] | None = None) -> int:
         },
         "env": bench_env(500 if args.quick else 10000, repeats),
         "vector_env": bench_vector(
-            2000 if args.quick else 100_000, min(repeats, 3), (1, 16) if args.quick else VECTOR_SIZES
+            2000 if args.quick else 100_000, 5 if args.quick else 3, QUICK_VECTOR_SIZES if args.quick else VECTOR_SIZES
         ),
         "ppo": bench_ppo(2048 if args.quick else 32768, 1 if args.quick else 3),
     }
+    add_ratios_to_numpy(result, kernels["reference_plant_step"])
     atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     r, e, p = result["rk5"], result["env"], result["ppo"]
     print(
@@ -141,12 +195,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"gym.make('UAVPayload-v0').step: {e['env_steps_per_s_random']:,.0f}/s random actions "
-        f"({e['real_time_factor_random']:.0f}x real time), {e['env_steps_per_s_dobc']:,.0f}/s with DOBC "
-        f"({e['real_time_factor_dobc']:.0f}x)"
+        f"({e['real_time_factor_random']:.0f}x real time, {e['env_steps_per_s_random_ratio_to_numpy']:.1f}x NumPy), "
+        f"{e['env_steps_per_s_dobc']:,.0f}/s with DOBC ({e['real_time_factor_dobc']:.0f}x, "
+        f"{e['env_steps_per_s_dobc_ratio_to_numpy']:.1f}x NumPy)"
     )
     for n, v in result["vector_env"].items():
         print(
-            f"vector env N={n:>5}: {v['env_steps_per_s']:>12,.0f} env steps/s, {v['rk5_steps_per_s']:>12,.0f} RK5 steps/s"
+            f"vector env N={n:>5}: {v['env_steps_per_s']:>12,.0f} env steps/s, {v['rk5_steps_per_s']:>12,.0f} RK5 steps/s "
+            f"({v['rk5_steps_per_s_ratio_to_numpy']:,.0f}x NumPy, {v['fraction_of_plant_kernel']:.2f} of the plant kernel alone)"
         )
     print(
         f"PPO: {p['ppo_steps_per_s_uav_env']:,.0f} steps/s on this env, {p['ppo_steps_per_s_trivial_env']:,.0f} on a "

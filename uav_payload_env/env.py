@@ -21,7 +21,7 @@ from .bounds import STATE_BOUND
 from .config import ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
 from .dynamics import payload_position
 from .kernels.dynamics import WORK_SHAPE, step_single
-from .kernels.env_step import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into
+from .kernels.env_step import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into, preview_into
 from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation, fill_preview
 from .params import UAVParams
 from .trajectories import make_trajectory
@@ -257,6 +257,8 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         self._wind_cache = None
         self._ctrl_step = 0
         self._ref_grid = self.config.nominal_grid
+        self._preview_steps = np.array(self.config.preview_steps, dtype=np.int64)
+        self._max_preview = int(self._preview_steps.max())
         self._work = np.empty(WORK_SHAPE)
         self._x_next = np.empty(16)
 
@@ -344,12 +346,11 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
             self.disturbance,
             terms,
         )
-        fill_preview(
-            obs,
-            x[:3],
-            self._preview(self._ctrl_step),
-            self.time / self._episode_trajectory.duration,
-        )
+        progress = self.time / self._episode_trajectory.duration
+        if self._ctrl_step + self._max_preview < len(self._ref_grid):  # the common case, compiled
+            preview_into(obs, x, self._ref_grid, self._ctrl_step, self._preview_steps, progress)
+        else:
+            fill_preview(obs, x[:3], self._preview(self._ctrl_step), progress)
         reason = _REASONS[code]
         terminated = code != 0
         self._needs_reset = terminated

@@ -2,9 +2,15 @@
 
     envs = gym.make_vec("UAVPayload-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
-The plant of all N environments advances in `uav_payload_env.kernels.dynamics.step_batch` (threads over
-environments) and the observation, drag, termination and reward of all N in one more compiled
-call. Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (same random
+In the common case (no environment resets in the step, all on the shared reference grid with the
+preview inside it) the whole step is one compiled call, `kernels.vector_step.vector_step_batch`:
+the held or sampled wind, the RK5 plant, the reference and preview, observation, drag,
+termination, reward terms and the episode-metric sample, with the arrays updated in place; the
+time-varying winds (gust, Dryden, ...) are sampled for all rows at once just before it
+(`wind.batched`). Other steps take the general path: the plant in
+`uav_payload_env.kernels.dynamics.step_batch` and the observation, drag, termination and reward
+in `kernels.env_step.post_step_batch`, with NumPy around them (any trajectory, any wind model).
+Both paths give the same bits (tests/test_vector_env.py). Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (same random
 draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
 envs with the same seeds give the same trajectories (tests/test_vector_env.py).
 
@@ -53,6 +59,7 @@ from .env import (
 )
 from .kernels.dynamics import step_batch
 from .kernels.env_step import REASON_CODES, post_step_batch
+from .kernels.vector_step import vector_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps
@@ -188,7 +195,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
         self._trajectories = [self.trajectory] * n
         # The reference on the control grid t_k = k ctrl_dt, shared by the envs on the default trajectory.
-        self._shared_grid = self.config.nominal_grid
+        self._shared_grid = np.ascontiguousarray(self.config.nominal_grid, dtype=np.float64)
+        self._preview_steps = np.array(self.config.preview_steps, dtype=np.int64)
+        self._max_preview = int(self._preview_steps.max())
         self._durations = np.full(n, self.trajectory.duration)
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
@@ -304,44 +313,18 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         active = ~resetting
         a = np.clip(actions, -1.0, 1.0)
         u = action_to_input(a, self.limits)
-        W = self._W
-        W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
-        rows = np.flatnonzero(active & ~self._invariant)
-        if rows.size:  # steps s+1 .. s+n of the time-varying winds, all rows at once
-            block = self._wind_sampler.sample(
-                rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
-            )
-            W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
+        effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
         caller_threads = numba.get_num_threads()  # thread-local: restored for the caller's kernels
-        numba.set_num_threads(self.num_threads)
+        if caller_threads != self.num_threads:  # setting it takes a lock: only when it changes
+            numba.set_num_threads(self.num_threads)
         try:
-            step_batch(
-                self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
-                self.max_tilt, self.max_swing,
-            )  # fmt: skip
+            if self._common_case(resetting):
+                obs, terms = self._advance_common(a, u, effort)
+            else:
+                obs, terms = self._advance_general(a, u, effort, active)
         finally:
-            numba.set_num_threads(caller_threads)
-        X = self.states
-        X[active] = self._X_next[active]
-        self._sim_step[active] += self.n_substeps
-        self._ctrl_step[active] += 1
-        self.last_actions[active] = a[active]
-        self.last_inputs[active] = u[active]
-        shared = active & self._on_shared_grid & (self._ctrl_step < self._shared_grid.shape[0])
-        self.references[shared] = self._shared_grid[self._ctrl_step[shared]]
-        for i in np.flatnonzero(active & ~shared):
-            self.references[i] = self._reference(i, self._ctrl_step[i])
-        if rows.size:
-            self.winds[rows] = block[:, self.n_substeps - 1, None, :]
-        obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
-        terms = np.zeros((self.num_envs, 4))
-        status = np.where(active, self._status, 0).astype(np.int8)
-        post_step_batch(
-            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self.config.weights_array,
-            self.config.bounds_array, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons,
-            self._errors,
-        )  # fmt: skip
-        self._observe(np.flatnonzero(active), obs)
+            if caller_threads != self.num_threads:
+                numba.set_num_threads(caller_threads)
         reasons = np.where(active, self._reasons, 0)
         terms[resetting] = 0.0
         rewards = terms.sum(axis=1)
@@ -349,9 +332,6 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         truncated = np.zeros(self.num_envs, dtype=bool)
         if self.max_episode_steps is not None:
             truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
-        # Episode metrics of the active rows.
-        effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
-        self._recorder.add(active, self._ctrl_step * self.ctrl_dt, self._errors, self._swings(), effort)
         done = terminated | truncated
         infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
         if done.any():
@@ -390,6 +370,81 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         else:
             self._autoreset = done
         return obs, rewards, terminated, truncated, infos
+
+    def _sample_time_varying(self, active: np.ndarray) -> np.ndarray:
+        """Fill self._W for the active rows whose wind varies in time (steps s+1 .. s+n), and
+        advance their self.winds to step s+n; returns those rows."""
+        rows = np.flatnonzero(active & ~self._invariant)
+        if rows.size:  # all rows at once
+            block = self._wind_sampler.sample(
+                rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
+            )
+            self._W[rows, 0] = self.winds[rows]
+            self._W[rows, 1:] = block[:, : self.n_substeps - 1, None, :]
+            self.winds[rows] = block[:, self.n_substeps - 1, None, :]
+        return rows
+
+    def _common_case(self, resetting: np.ndarray) -> bool:
+        """Whether this step can run as one `vector_step_batch` call: no environment resets in it,
+        and every one tracks the shared reference grid with its preview inside the grid."""
+        return (
+            not resetting.any()
+            and bool(self._on_shared_grid.all())
+            and int(self._ctrl_step.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
+        )
+
+    def _advance_common(self, a: np.ndarray, u: np.ndarray, effort: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The step of all environments in one compiled call (`kernels.vector_step`); returns the
+        observations and the reward terms."""
+        self._sample_time_varying(np.ones(self.num_envs, dtype=bool))
+        obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
+        terms = np.empty((self.num_envs, 4))
+        self.last_actions[:] = a
+        self.last_inputs[:] = u
+        rec = self._recorder
+        vector_step_batch(
+            self.states, self.last_inputs, self.last_actions, self._W, self.winds, self._invariant, self._P,
+            self.sim_dt, self.n_substeps, self.max_tilt, self.max_swing, self._ctrl_step, self._sim_step,
+            self._shared_grid, self._preview_steps, self.ctrl_dt, self._durations, self.references,
+            self.hover_action, self.config.weights_array, self.config.bounds_array, OBS_SCALE_ARRAY, obs,
+            self.disturbances, terms, self._reasons, self._errors, self._status, effort, rec.t0, rec.last_t,
+            rec.last_norm, rec.count, rec.sums, rec.max_norm, rec.max_swing, rec.effort,
+        )  # fmt: skip
+        return obs, terms
+
+    def _advance_general(
+        self, a: np.ndarray, u: np.ndarray, effort: np.ndarray, active: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The step of the active environments in NumPy around the compiled plant and post-step
+        kernels (any wind, trajectory and reset pattern); returns the observations and the reward terms."""
+        W = self._W
+        W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
+        self._sample_time_varying(active)
+        step_batch(
+            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
+            self.max_tilt, self.max_swing,
+        )  # fmt: skip
+        X = self.states
+        X[active] = self._X_next[active]
+        self._sim_step[active] += self.n_substeps
+        self._ctrl_step[active] += 1
+        self.last_actions[active] = a[active]
+        self.last_inputs[active] = u[active]
+        shared = active & self._on_shared_grid & (self._ctrl_step < self._shared_grid.shape[0])
+        self.references[shared] = self._shared_grid[self._ctrl_step[shared]]
+        for i in np.flatnonzero(active & ~shared):
+            self.references[i] = self._reference(i, self._ctrl_step[i])
+        obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
+        terms = np.zeros((self.num_envs, 4))
+        status = np.where(active, self._status, 0).astype(np.int8)
+        post_step_batch(
+            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self.config.weights_array,
+            self.config.bounds_array, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons,
+            self._errors,
+        )  # fmt: skip
+        self._observe(np.flatnonzero(active), obs)
+        self._recorder.add(active, self._ctrl_step * self.ctrl_dt, self._errors, self._swings(), effort)
+        return obs, terms
 
     # ------------------------------------------------------------------ infos
     def _infos_arrays(self) -> dict:

@@ -7,7 +7,8 @@ computes the same thing compiled sits here under the same role name, and tests c
 |---|---|---|
 | `kernels.dynamics`: accelerations, drag, RK5 steps, `step_single`, `step_batch` | `dynamics`, `wind.drag`, `simulation.plant_step` | tests/test_compiled.py |
 | `kernels.generated_model`: the generated M(q), h(q, q_dot), Q | `_generated_model` (written by tools/derive_model.py) | tests/test_compiled.py |
-| `kernels.env_step`: action scaling, observation, drag, termination and reward of a step | `actuators`, `observation`, `wind.drag`, the `UAVPayloadEnv` docstring | tests/test_compiled.py |
+| `kernels.env_step`: action scaling, observation, preview, drag, termination and reward of a step | `actuators`, `observation`, `wind.drag`, the `UAVPayloadEnv` docstring | tests/test_compiled.py |
+| `kernels.vector_step`: the vector env's whole step in one call (common case) | the general path of `vector_env.UAVPayloadVectorEnv.step`, `metrics.EpisodeRecorder.add` | tests/test_vector_env.py |
 
 The Dryden turbulence step (`wind.models.dryden_step`) has no NumPy twin: it is the one
 implementation, compiled so that the single and the vector env share its arithmetic.

@@ -4,7 +4,8 @@ Each function here is the compiled counterpart of readable NumPy code elsewhere,
 tests/test_compiled.py checks that they agree: `action_to_input_into` of
 `actuators.action_to_input` (with the clip to [-1, 1]), and `post_step_into` of
 `observation.build_observation` (entries 0-28), `wind.drag.disturbance_forces`, and the
-termination and reward rules written out in the `UAVPayloadEnv` docstring.
+termination and reward rules written out in the `UAVPayloadEnv` docstring, and `preview_into`
+of `observation.fill_preview` on a reference grid.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ __all__ = [
     "action_to_input_into",
     "post_step_batch",
     "post_step_into",
+    "preview_into",
 ]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -121,6 +123,17 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
     terms[_TERM_EFFORT] = -weights[_TERM_EFFORT] * effort
     terms[_TERM_TERMINATION] = -weights[_TERM_TERMINATION] if reason != _REASON_NONE else 0.0
     return reason, error
+
+
+@numba.njit(**_JIT)
+def preview_into(obs, position, grid, k, preview_steps, progress):
+    """The preview entries 29-35 of obs (float32 (36,)) as `observation.fill_preview`, from the
+    reference grid (K, 3, 3): r_d at steps k + preview_steps (all < K) minus position (3,) [m],
+    then progress = t / duration clipped to [0, OBS_BOUND]."""
+    for j in range(preview_steps.shape[0]):
+        for c in range(3):
+            obs[29 + 3 * j + c] = min(max(grid[k + preview_steps[j], 0, c] - position[c], -OBS_BOUND), OBS_BOUND)
+    obs[35] = min(max(progress, 0.0), OBS_BOUND)
 
 
 @numba.njit(parallel=False, **_JIT)

@@ -1,0 +1,109 @@
+"""The native vector env's whole step in one compiled call, for its common case.
+
+`vector_step_batch` does, for each of N environments, what `UAVPayloadVectorEnv.step` does in
+NumPy on its general path, with the same arithmetic in the same order (so the same bits): the
+wind held over the substeps (time-invariant winds) or taken from the sampled block, the RK5
+integration (`dynamics._integrate`, as `step_batch`), the reference and its preview from the
+shared reference grid, observation, drag, termination and reward terms (`env_step.post_step_into`),
+and one sample of the episode metrics (the arithmetic of `metrics.EpisodeRecorder.add`).
+
+The common case is every environment active (none resetting this step) and on the shared grid
+with the preview inside it; the vector env checks that and otherwise takes its general path.
+tests/test_vector_env.py checks both paths against the single env.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .dynamics import _BATCH_CHUNKS, WORK_SHAPE, _integrate
+from .env_step import post_step_into, preview_into
+
+__all__ = ["vector_step_batch"]
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@numba.njit(**_JIT, inline="always")
+def _maximum(a, b):
+    """np.maximum for two floats (a NaN in either gives NaN)."""
+    if a != a or b != b:
+        return a + b
+    return a if a >= b else b
+
+
+@numba.njit(**_JIT)
+def _step_one(
+    i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step, grid,
+    preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors,
+    status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+):  # fmt: skip
+    if invariant[i]:  # the same field at every substep; the other rows arrive filled
+        for s in range(W.shape[1]):
+            for p in range(2):
+                for c in range(3):
+                    W[i, s, p, c] = winds[i, p, c]
+    status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, X[i], max_tilt, max_swing)
+    sim_step[i] += n_substeps
+    ctrl_step[i] += 1
+    k = ctrl_step[i]
+    for r in range(3):
+        for c in range(3):
+            R[i, r, c] = grid[k, r, c]
+    reasons[i], errors[i] = post_step_into(
+        X[i], R[i], A[i], hover_action, winds[i], P[i], weights, bounds, status[i], scale, OBS[i], DIST[i], TERMS[i]
+    )
+    preview_into(OBS[i], X[i], grid, k, preview_steps, k * ctrl_dt / durations[i])
+    # One sample of the episode metrics (EpisodeRecorder.add, Eqs. 33-35).
+    t = k * ctrl_dt
+    dt = t - last_t[i]
+    n_new = errors[i]
+    n_old = last_norm[i]
+    sums[i, 0] += dt * (n_new + n_old) / 2.0
+    sums[i, 1] += dt * (n_new * n_new + n_old * n_old) / 2.0  # numpy squares by multiplying
+    sums[i, 2] += dt * ((t - t0[i]) * n_new + (last_t[i] - t0[i]) * n_old) / 2.0
+    last_t[i] = t
+    last_norm[i] = n_new
+    max_norm[i] = _maximum(max_norm[i], n_new)
+    swing = _maximum(abs(X[i, 6]), abs(X[i, 7]))
+    max_swing_rec[i] = _maximum(max_swing_rec[i], swing)
+    effort_sum[i] += effort[i]
+    count[i] += 1
+
+
+@numba.njit(parallel=True, **_JIT)
+def vector_step_batch(
+    X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid, preview_steps,
+    ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors, status, effort,
+    t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+):  # fmt: skip
+    """One control step of N active environments on the shared reference grid, in place.
+
+    Args:
+        X (N, 16) states, updated; U (N, 4) inputs [N, N m]; A (N, 4) clipped actions (the new
+        last actions); W (N, n_substeps, 2, 3) the substep winds: the rows that are not
+        `invariant` hold theirs on entry, the invariant rows get `winds` at every substep;
+        winds (N, 2, 3) the wind at the UAV and the payload after the step (the time-varying
+        rows: already advanced); invariant (N,) bool; P (N, 9) parameters; h [s], n_substeps; max_tilt, max_swing [rad];
+        ctrl_step, sim_step (N,) int64, advanced; grid (K, 3, 3) the shared reference grid, with
+        ctrl_step + 1 + max(preview_steps) < K for every row; preview_steps (n_preview,) int64;
+        ctrl_dt [s]; durations (N,) [s].
+        Outputs as `post_step_batch`: R (N, 3, 3) references, OBS (N, 36) float32 (all
+        entries), DIST (N, 6), TERMS (N, 4), reasons (N,) int64, errors (N,); status (N,) int8
+        of the integration.
+        effort (N,) the control-effort increments ||a - a_hover||^2 ctrl_dt [s], and the
+        `EpisodeRecorder` arrays t0, last_t, last_norm, count, sums (N, 3), max_norm,
+        max_swing, effort, advanced by one sample.
+    """
+    n = X.shape[0]
+    n_chunks = min(n, _BATCH_CHUNKS)
+    for chunk in numba.prange(n_chunks):
+        work = np.empty(WORK_SHAPE)
+        for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            _step_one(
+                i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
+                grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS,
+                reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,
+                effort_sum,
+            )  # fmt: skip
