@@ -76,7 +76,9 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
 
     The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
     vector env, timed in turns with it (one vector-env timing, one kernel timing, repeated), so
-    a change in the machine's load hits both alike; `fraction_of_plant_kernel` is their ratio.
+    a change in the machine's load hits both alike; `fraction_of_plant_kernel` is the ratio of
+    their median rates (on the loaded 2-core host it still moved over 0.73-0.89 between runs
+    of the same code).
     """
     import gymnasium as gym
     import numba
@@ -183,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "env": bench_env(500 if args.quick else 10000, repeats),
         "vector_env": bench_vector(
-            2000 if args.quick else 100_000, 5 if args.quick else 3, QUICK_VECTOR_SIZES if args.quick else VECTOR_SIZES
+            2000 if args.quick else 100_000, 7 if args.quick else 3, QUICK_VECTOR_SIZES if args.quick else VECTOR_SIZES
         ),
         "ppo": bench_ppo(2048 if args.quick else 32768, 1 if args.quick else 3),
     }
