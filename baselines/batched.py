@@ -13,7 +13,7 @@ Two implementation notes. The 5 x 5 solve of the thrust channel is Gaussian elim
 partial pivoting, as LAPACK's dgesv that numpy calls, with an exactly zero pivot treated as
 numpy's LinAlgError. The parallel loops run over one chunk of rows per thread, so each thread
 allocates its scratch arrays (M, h, the 5 x 5 system, the RK5 stages) once per call and not once
-per row.
+per row; a call that one block would do runs in the calling thread.
 """
 
 from __future__ import annotations
@@ -210,112 +210,131 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
         u[1 + j] = _clip(torque, -lim[LIMIT_TORQUE_MAX + j], lim[LIMIT_TORQUE_MAX + j])
 
 
+@numba.njit(cache=True, nogil=True)
+def _control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, first, stop):
+    """Rows first..stop-1 of U (N, 4) and att (N, 3); P is (1, 9) or (N, 9), yaw is (1,) or (N,).
+
+    The scratch arrays are allocated once for the block of rows.
+    """
+    M = np.empty(N_Q * N_Q)
+    h = np.empty(N_Q)
+    Q_d = np.empty(N_Q)
+    A = np.empty((5, 5))
+    rhs = np.empty(5)
+    zeros_u = np.zeros(N_INPUT)
+    for i in range(first, stop):
+        p = P[i if P.shape[0] > 1 else 0]
+        psi_d = yaw[i if yaw.shape[0] > 1 else 0]
+        _control_law_row(X[i], R[i], D_hat[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i])
+
+
 @numba.njit(parallel=True, cache=True)
 def _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
-    """Rows of U (N, 4) and att (N, 3); P is (1, 9) or (N, 9), yaw is (1,) or (N,).
+    """`_control_law_rows` over n_chunks blocks of rows, one per thread.
 
-    n_chunks: number of row blocks, one per thread (numba.get_num_threads() inside a kernel
-    would keep it from being cached).
+    n_chunks: numba.get_num_threads() inside a kernel would keep it from being cached.
     """
     n = X.shape[0]
     for c in prange(n_chunks):
-        M = np.empty(N_Q * N_Q)
-        h = np.empty(N_Q)
-        Q_d = np.empty(N_Q)
-        A = np.empty((5, 5))
-        rhs = np.empty(5)
-        zeros_u = np.zeros(N_INPUT)
-        for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            p = P[i if P.shape[0] > 1 else 0]
-            psi_d = yaw[i if yaw.shape[0] > 1 else 0]
-            _control_law_row(X[i], R[i], D_hat[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i])
+        _control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, c * n // n_chunks, (c + 1) * n // n_chunks)
 
 
-@numba.njit(parallel=True, cache=True)
-def _observer_update_kernel(
-    z,
-    x_last,
-    X_new,
-    U,
-    dt,
-    active,
-    F,
-    G_x,
-    G_u,
-    L,
-    u_hover,
-    sim_dt,
-    max_estimate,
-    a,
-    b,
-    c,
-    D,
-    n_chunks,
+@numba.njit(cache=True, nogil=True)
+def _observer_update_rows(
+    z, x_last, X_new, U, dt, active, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, first, stop
 ):
     """The observer update (Eqs. 17-18 over one sample period) for the active rows; D (N, 6) gets every row's estimate.
 
     z (N, 6) and x_last (N, 16) are updated in place for the active rows. Between the samples the
     state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
-    (a, b, c) is the DP5 tableau; n_chunks as in `_control_law_kernel`.
+    (a, b, c) is the DP5 tableau. Rows first..stop-1.
     """
-    n = z.shape[0]
-    for chunk in prange(n_chunks):
-        stages = np.empty((6, N_DIST))
-        zs = np.empty(N_DIST)
-        forcing = np.empty(N_DIST)  # G_x x_old + G_u (u - u*)
-        forcing_rate = np.empty(N_DIST)  # G_x slope
-        for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
-            if active[i]:
-                dt_i = dt[i]
-                n_sub = max(1, round(dt_i / sim_dt))
-                step = dt_i / n_sub
-                for r in range(N_DIST):
-                    acc = 0.0
-                    rate = 0.0
-                    for j in range(N_STATE):
-                        acc += G_x[r, j] * x_last[i, j]
-                        rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
-                    for j in range(N_INPUT):
-                        acc += G_u[r, j] * (U[i, j] - u_hover[j])
-                    forcing[r] = acc
-                    forcing_rate[r] = rate
-                for s in range(n_sub):
-                    t0 = s * step
-                    for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
-                        for r in range(N_DIST):
-                            acc = 0.0
-                            for j in range(stage):
-                                acc += a[stage, j] * stages[j, r]
-                            zs[r] = z[i, r] + step * acc
-                        t = t0 + c[stage] * step
-                        for r in range(N_DIST):
-                            acc = forcing[r] + forcing_rate[r] * t
-                            for j in range(N_DIST):
-                                acc += F[r, j] * zs[j]
-                            stages[stage, r] = acc
+    stages = np.empty((6, N_DIST))
+    zs = np.empty(N_DIST)
+    forcing = np.empty(N_DIST)  # G_x x_old + G_u (u - u*)
+    forcing_rate = np.empty(N_DIST)  # G_x slope
+    for i in range(first, stop):
+        if active[i]:
+            dt_i = dt[i]
+            n_sub = max(1, round(dt_i / sim_dt))
+            step = dt_i / n_sub
+            for r in range(N_DIST):
+                acc = 0.0
+                rate = 0.0
+                for j in range(N_STATE):
+                    acc += G_x[r, j] * x_last[i, j]
+                    rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
+                for j in range(N_INPUT):
+                    acc += G_u[r, j] * (U[i, j] - u_hover[j])
+                forcing[r] = acc
+                forcing_rate[r] = rate
+            for s in range(n_sub):
+                t0 = s * step
+                for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
                     for r in range(N_DIST):
                         acc = 0.0
-                        for j in range(6):
-                            acc += b[j] * stages[j, r]
-                        z[i, r] += step * acc
-                for j in range(N_STATE):
-                    x_last[i, j] = X_new[i, j]
-            finite = True
-            for r in range(N_DIST):
-                acc = z[i, r]
-                for j in range(N_STATE):
-                    acc += L[r, j] * x_last[i, j]
-                D[i, r] = acc
-                finite = finite and math.isfinite(acc)
-            if active[i]:
+                        for j in range(stage):
+                            acc += a[stage, j] * stages[j, r]
+                        zs[r] = z[i, r] + step * acc
+                    t = t0 + c[stage] * step
+                    for r in range(N_DIST):
+                        acc = forcing[r] + forcing_rate[r] * t
+                        for j in range(N_DIST):
+                            acc += F[r, j] * zs[j]
+                        stages[stage, r] = acc
                 for r in range(N_DIST):
-                    # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
-                    d = _clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
-                    D[i, r] = d
-                    acc = d
-                    for j in range(N_STATE):
-                        acc -= L[r, j] * x_last[i, j]
-                    z[i, r] = acc
+                    acc = 0.0
+                    for j in range(6):
+                        acc += b[j] * stages[j, r]
+                    z[i, r] += step * acc
+            for j in range(N_STATE):
+                x_last[i, j] = X_new[i, j]
+        finite = True
+        for r in range(N_DIST):
+            acc = z[i, r]
+            for j in range(N_STATE):
+                acc += L[r, j] * x_last[i, j]
+            D[i, r] = acc
+            finite = finite and math.isfinite(acc)
+        if active[i]:
+            for r in range(N_DIST):
+                # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
+                d = _clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
+                D[i, r] = d
+                acc = d
+                for j in range(N_STATE):
+                    acc -= L[r, j] * x_last[i, j]
+                z[i, r] = acc
+
+
+@numba.njit(parallel=True, cache=True)
+def _observer_update_kernel(
+    z, x_last, X_new, U, dt, active, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, n_chunks
+):
+    """`_observer_update_rows` over n_chunks blocks of rows, one per thread (as `_control_law_kernel`)."""
+    n = z.shape[0]
+    for chunk in prange(n_chunks):
+        _observer_update_rows(
+            z,
+            x_last,
+            X_new,
+            U,
+            dt,
+            active,
+            F,
+            G_x,
+            G_u,
+            L,
+            u_hover,
+            sim_dt,
+            max_estimate,
+            a,
+            b,
+            c,
+            D,
+            chunk * n // n_chunks,
+            (chunk + 1) * n // n_chunks,
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -348,9 +367,15 @@ def _mask(mask, n: int) -> np.ndarray:
     return m
 
 
-def _n_chunks(n: int) -> int:
-    """Row blocks for the parallel kernels: one per numba thread, none empty."""
-    return min(n, numba.get_num_threads())
+def _run_rows(rows, kernel, n: int, *args) -> None:
+    """rows(*args, 0, n) in this thread when one block would do (N = 1 or one numba thread), so a
+    one-environment call pays no thread-pool dispatch; else kernel(*args, n_chunks) with one block
+    of rows per numba thread, none empty. Both run the same row code."""
+    n_chunks = min(n, numba.get_num_threads())
+    if n_chunks == 1:
+        rows(*args, 0, n)
+    else:
+        kernel(*args, n_chunks)
 
 
 def _n_envs(n_envs) -> int:
@@ -412,7 +437,7 @@ def control_law_batch(
                 f"({n}, 3), got {getattr(att, 'dtype', type(att))} {np.shape(att)}"
             )
     U = np.empty((n, N_INPUT))
-    _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, _n_chunks(n))
+    _run_rows(_control_law_rows, _control_law_kernel, n, X, R, D_hat, P, k, lim, yaw, U, att)
     return U
 
 
@@ -518,7 +543,10 @@ class BatchedObserver:
         if not np.all(np.isfinite(dt[m]) & (dt[m] > 0)):
             raise ValueError(f"dt must be positive and finite in the updated rows, got {dt[m]}")
         D = np.empty((n, N_DIST))
-        _observer_update_kernel(
+        _run_rows(
+            _observer_update_rows,
+            _observer_update_kernel,
+            n,
             self.z,
             self._x,
             X_new,
@@ -536,7 +564,6 @@ class BatchedObserver:
             DP5_B,
             DP5_C,
             D,
-            _n_chunks(n),
         )
         return D
 

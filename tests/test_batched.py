@@ -415,3 +415,33 @@ def test_one_environment_classes_are_the_batch_with_one_row():
         )
         np.testing.assert_array_equal(obs.z, batch.z[0])
         np.testing.assert_array_equal(obs.d_hat, batch.d_hat[0])
+
+
+def test_one_row_calls_in_the_calling_thread_equal_the_parallel_kernel_bit_for_bit():
+    """A call that one block of rows would do skips the thread pool; the row code is the same, so
+    each row alone equals that row of a many-row (parallel, with two or more numba threads) call."""
+    rng = np.random.default_rng(11)
+    n = 16
+    X, R, D = random_cases(rng, n)
+    args = (P.as_array(), gains_as_array(ControllerGains()), ActuatorLimits().as_array(), 0.2)
+    att = np.empty((n, 3))
+    U = control_law_batch(X, R, D, *args, att)
+    for i in range(n):
+        att_i = np.empty((1, 3))
+        np.testing.assert_array_equal(
+            control_law_batch(X[i : i + 1], R[i : i + 1], D[i : i + 1], *args, att_i), U[i : i + 1]
+        )
+        np.testing.assert_array_equal(att_i, att[i : i + 1])
+    batch, singles = BatchedObserver(n, P), [BatchedObserver(1, P) for _ in range(n)]
+    X0 = rng.normal(size=(n, 16)) * 0.1
+    batch.reset(X0)
+    for i, s in enumerate(singles):
+        s.reset(X0[i : i + 1])
+        s.z[:] = batch.z[i]  # the reset's product X0 L^T may round differently for 1 and 16 rows (BLAS)
+    for _ in range(5):
+        X1 = X0 + rng.normal(size=(n, 16)) * 0.02
+        U_applied = P.hover_thrust * np.array([1, 0, 0, 0]) + rng.normal(size=(n, 4))
+        D_batch = batch.update(X1, U_applied, 0.01)
+        for i, s in enumerate(singles):
+            np.testing.assert_array_equal(s.update(X1[i : i + 1], U_applied[i : i + 1], 0.01), D_batch[i : i + 1])
+        X0 = X1
