@@ -498,12 +498,27 @@ def run_worker(config: Config, index: int, n_trials: int, deadline: float | None
             )
     finally:
         numba.set_num_threads(threads)
+    _wait_for_running_trials(study)
     best = choose_best(study)
     summary = {"worker": worker, "index": index, "trials": mine, "best_trial": None if best is None else best.number}
     folder = Path(config.out) / "workers"
     folder.mkdir(parents=True, exist_ok=True)
     (folder / f"{worker}.json").write_text(json.dumps(summary) + "\n")
     return summary
+
+
+def _wait_for_running_trials(study, limit_s: float = 300.0, poll_s: float = 0.25) -> None:
+    """Wait until no trial of the shared study is running (other workers' last trials), so that
+    every worker reports the best trial of the finished study, not of the moment it stopped. A
+    worker that died leaves its trial running until Optuna's heartbeat fails it (2 min): bounded."""
+    import optuna
+
+    end = time.time() + limit_s
+    while time.time() < end:
+        running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+        if not running:
+            return
+        time.sleep(poll_s)
 
 
 def _spawned_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
