@@ -30,6 +30,7 @@ from uav_payload_env.kernels import generated_model
 from uav_payload_env.linearize import linearize
 from uav_payload_env.params import N_PARAMS, PARAM_G, PARAM_M, PARAM_M_P, UAVParams
 from uav_payload_env.state import N_DIST, N_INPUT, N_Q, N_STATE
+from uav_payload_env.vector_env import AUTO_THREADS_MIN_ENVS
 
 from .gains import PAPER_L, ControllerGains
 
@@ -368,10 +369,15 @@ def _mask(mask, n: int) -> np.ndarray:
 
 
 def _run_rows(rows, kernel, n: int, *args) -> None:
-    """rows(*args, 0, n) in this thread when one block would do (N = 1 or one numba thread), so a
-    one-environment call pays no thread-pool dispatch; else kernel(*args, n_chunks) with one block
-    of rows per numba thread, none empty. Both run the same row code."""
-    n_chunks = min(n, numba.get_num_threads())
+    """rows(*args, 0, n) in this thread when one block would do, so a call pays no thread-pool
+    dispatch; else kernel(*args, n_chunks) with one block of rows per numba thread, none empty.
+    Both run the same row code, so the results do not depend on the choice.
+
+    One block: N = 1, one numba thread, or fewer rows than the vector env's threshold for threads
+    (`uav_payload_env.vector_env.AUTO_THREADS_MIN_ENVS`): on a busy 2-core machine, waking the
+    thread pool at every step made a batch of 16 DOBC commands take milliseconds (the residual
+    training adapter stepped at 1,052 env steps/s with it, N = 16), as it did for the plant."""
+    n_chunks = 1 if n < AUTO_THREADS_MIN_ENVS else min(n, numba.get_num_threads())
     if n_chunks == 1:
         rows(*args, 0, n)
     else:
