@@ -67,7 +67,7 @@ class TrainedPolicy:
 
 _BASES = {"dobc": "dobc", "reference": "reference", "dobc-tuned": "dobc-tuned", "reference-tuned": "reference-tuned",
           "none": None}  # fmt: skip
-SNAPSHOT_ATTEMPTS = 5
+SNAPSHOT_ATTEMPTS = 20
 _RESIDUAL_FLAGS = ("include_d_hat", "include_base_action")
 MAX_RECORD_BYTES = 2**20  # config.json (the shipped ones: 3 kB)
 
@@ -153,9 +153,8 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
     config = None
     if "hyperparameters" in record:
         config = config_from_values(algo, record["hyperparameters"], f"{config_path}: hyperparameters")
-    model_path, stats_path = _model_files(run_dir, best)
     with tempfile.TemporaryDirectory(prefix="uav-policy-") as tmp:
-        digest = _snapshot(run_dir, [config_path, model_path, stats_path], Path(tmp))
+        model_path, stats_path, digest = _snapshot(run_dir, best, config_path, Path(tmp))
         stats = load_stats(Path(tmp) / stats_path.name)
         dim = stats["obs_mean"].shape[0]
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
@@ -182,27 +181,39 @@ def _identity(path: Path):
     return own.st_ino, own.st_size, own.st_mtime_ns, parent.st_ino
 
 
-def _snapshot(run_dir: Path, paths: list[Path], folder: Path) -> str:
-    """Copy `paths` into `folder` as one consistent set; returns the SHA-256 of the copied bytes.
+def _snapshot(run_dir: Path, best: bool, config_path: Path, folder: Path) -> tuple[Path, Path, str]:
+    """Copy the record, the model and its statistics into `folder` as one consistent set.
 
-    A run that is being trained replaces its best model and statistics (as one directory) while
-    we read: the files are copied, and copied again if any of them (or its directory) changed
+    Returns (model path, statistics path, SHA-256 of the copied bytes). A run that is being
+    trained replaces its best model and statistics (one directory, two renames) while we read:
+    the files are chosen and copied again if any of them (or its directory) changed or vanished
     meanwhile, so the model and the statistics always come from the same step and the digest
     describes exactly the bytes that are loaded.
     """
     import hashlib
+    import time
 
-    for _ in range(SNAPSHOT_ATTEMPTS):
+    missing = None
+    for attempt in range(SNAPSHOT_ATTEMPTS):
+        if attempt:
+            time.sleep(0.01 * attempt)
+        model_path, stats_path = _model_files(run_dir, best)
+        paths = [config_path, model_path, stats_path]
         before = [_identity(p) for p in paths]
-        missing = [p for p, ident in zip(paths, before, strict=True) if ident is None]
-        if missing:
-            raise ModelLoadError(f"{run_dir}: {missing[0].name} does not exist (looked for {missing[0]})")
+        missing = next((p for p, ident in zip(paths, before, strict=True) if ident is None), None)
+        if missing is not None:
+            continue
         h = hashlib.sha256()
-        for path in paths:
-            data = path.read_bytes()
-            (folder / path.name).write_bytes(data)
-            h.update(path.name.encode())
-            h.update(data)
+        try:
+            for path in paths:
+                data = path.read_bytes()
+                (folder / path.name).write_bytes(data)
+                h.update(path.name.encode())
+                h.update(data)
+        except FileNotFoundError:
+            continue
         if [_identity(p) for p in paths] == before:
-            return h.hexdigest()
+            return model_path, stats_path, h.hexdigest()
+    if missing is not None:
+        raise ModelLoadError(f"{run_dir}: {missing.name} does not exist (looked for {missing})")
     raise ModelLoadError(f"{run_dir} changed while it was read {SNAPSHOT_ATTEMPTS} times; is it being written?")
