@@ -34,10 +34,11 @@ __all__ = [
 ]
 
 
-def as_action_function(policy):
-    """A function obs (n, d) -> actions (n, 4) from a callable, an SB3-style `predict`, or None (zeros)."""
+def as_action_function(policy, action_dim: int = 4):
+    """A function obs (n, d) -> actions (n, action_dim) from a callable, an SB3-style `predict`, or
+    None (zeros)."""
     if policy is None:
-        return lambda obs: np.zeros((obs.shape[0], 4), dtype=np.float32)
+        return lambda obs: np.zeros((obs.shape[0], action_dim), dtype=np.float32)
     if hasattr(policy, "predict"):
 
         def act(obs):
@@ -71,7 +72,7 @@ def evaluate_episodes(venv, policy, seeds, max_steps: int | None = None, on_step
     seeds = [int(s) for s in seeds]
     if len(seeds) != n:
         raise ValueError(f"need {n} seeds, got {len(seeds)}")
-    act = as_action_function(policy)
+    act = as_action_function(policy, venv.action_space.shape[0])
     if seeds == list(range(seeds[0], seeds[0] + n)):
         venv.seed(seeds[0])  # SB3's VecEnv.seed: environment i resets with seed + i
     else:

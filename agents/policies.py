@@ -19,6 +19,7 @@ import numpy as np
 
 from .model_io import ModelLoadError, config_from_values, load_model
 from .normalization import load_stats
+from .residual import MAX_ACTION_REPEAT, RESIDUALS
 
 __all__ = ["PolicySpec", "TrainedPolicy", "baseline_policy", "load_trained_policy"]
 
@@ -68,7 +69,7 @@ class TrainedPolicy:
 _BASES = {"dobc": "dobc", "reference": "reference", "dobc-tuned": "dobc-tuned", "reference-tuned": "reference-tuned",
           "none": None}  # fmt: skip
 SNAPSHOT_ATTEMPTS = 20
-_RESIDUAL_FLAGS = ("include_d_hat", "include_base_action")
+_RESIDUAL_FLAGS = ("include_d_hat", "include_base_action", "include_d_hat_rate")
 MAX_RECORD_BYTES = 2**20  # config.json (the shipped ones: 3 kB)
 
 
@@ -94,10 +95,10 @@ def _check_residual(residual, base, config_path: Path) -> dict:
     """The residual keyword arguments of the record, each checked (`agents.residual.ResidualWrapper`)."""
     if not isinstance(residual, dict):
         raise ModelLoadError(f"{config_path}: residual must be a JSON object, got {residual!r}")
-    if base is None:
-        if residual:
-            raise ModelLoadError(f"{config_path}: residual must be empty for args.base 'none', got {residual!r}")
-        return {}
+    if base is None and set(residual) - {"action_repeat"}:
+        raise ModelLoadError(
+            f"{config_path}: residual may only hold action_repeat for args.base 'none', got {residual!r}"
+        )
     for key, value in residual.items():
         if key == "residual_scale":
             scales = value if isinstance(value, list) and len(value) == 4 else [value]
@@ -106,6 +107,21 @@ def _check_residual(residual, base, config_path: Path) -> dict:
                 for v in scales
             ):
                 raise ModelLoadError(f"{config_path}: residual.residual_scale must be in (0, 1], got {value!r}")
+        elif key == "residual":
+            if value not in RESIDUALS:
+                raise ModelLoadError(
+                    f"{config_path}: residual.residual must be one of {sorted(RESIDUALS)}, got {value!r}"
+                )
+        elif key in ("setpoint_scale", "accel_scale"):
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+            ):
+                raise ModelLoadError(f"{config_path}: residual.{key} must be a positive number, got {value!r}")
+        elif key == "action_repeat":
+            if not (isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ACTION_REPEAT):
+                raise ModelLoadError(
+                    f"{config_path}: residual.action_repeat must be an integer in [1, {MAX_ACTION_REPEAT}], got {value!r}"
+                )
         elif key in _RESIDUAL_FLAGS:
             if not isinstance(value, bool):
                 raise ModelLoadError(f"{config_path}: residual.{key} must be a boolean, got {value!r}")
@@ -158,7 +174,8 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         stats = load_stats(Path(tmp) / stats_path.name)
         dim = stats["obs_mean"].shape[0]
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        act_dim = RESIDUALS[residual.get("residual", "torque")] if base else 4
+        act_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
         model = load_model(Path(tmp) / model_path.name, algo, observation_space=obs_space, action_space=act_space,
                            config=config)  # fmt: skip
     label = name or (f"residual-{args['base']}" if base else "ppo-scratch")

@@ -33,6 +33,7 @@ from agents.rundir import thread_count
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
 MAX_TRAIN_SEED = 100_000
 BASES = ("dobc", "reference", "dobc-tuned", "reference-tuned", "none")  # baselines.policy.BASES, less the oracle
+OBS_EXTRAS = ("none", "dhat", "base", "both", "dhat-rate")
 # Options that say how to run, not what is trained: not part of the run record's identity.
 OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads", "env_threads"}
 
@@ -52,11 +53,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
     p.add_argument("--residual-scale", type=float, default=0.1, help="residual authority, fraction per channel")
-    p.add_argument("--obs-extras", choices=("none", "dhat", "base", "both"), default="none",
-                   help="append the observer's d_hat and/or the base command to the observation")  # fmt: skip
+    p.add_argument("--residual", choices=("torque", "setpoint", "accel"), default="torque",
+                   help="where the residual enters the baseline (agents.residual): its input, the position "
+                        "and velocity setpoint it tracks, or its reference acceleration")  # fmt: skip
+    p.add_argument("--setpoint-scale", type=float, default=0.1,
+                   help="setpoint residual: m of position (and m/s of velocity) shift per action unit")  # fmt: skip
+    p.add_argument("--accel-scale", type=float, default=1.0,
+                   help="accel residual: m/s^2 of reference acceleration per action unit")  # fmt: skip
+    p.add_argument("--action-repeat", type=int, default=1,
+                   help="control steps each action is held for (the agent acts at 1/k of the control rate)")  # fmt: skip
+    p.add_argument("--obs-extras", choices=OBS_EXTRAS, default="none",
+                   help="append the observer's d_hat, its rate (dhat-rate: both) and/or the base command")  # fmt: skip
     p.add_argument("--warm-start", choices=("pd", "none"), default=None,
-                   help="pd: behaviour-clone the PD residual prior, then warm up the critic "
-                        "(default: pd for a PPO residual, none otherwise)")  # fmt: skip
+                   help="pd: behaviour-clone the PD residual prior, then warm up the critic (default: none, "
+                        "the residual starts at zero)")  # fmt: skip
     p.add_argument("--prior-kp", type=float, default=1.5, help="PD prior: action units per m of position error")
     p.add_argument("--prior-kd", type=float, default=1.5, help="PD prior: action units per m/s of velocity error")
     p.add_argument("--bc-steps", type=int, default=128_000, help="environment steps of prior rollouts to clone")
@@ -64,12 +74,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default: config)")
     p.add_argument("--log-std-init", type=float, default=None, help="initial log std of the policy")
     p.add_argument("--gamma", type=float, default=None, help="discount factor (default: config)")
+    p.add_argument("--gae-lambda", type=float, default=None, help="PPO: GAE lambda (default: config)")
+    p.add_argument("--n-epochs", type=int, default=None, help="PPO: epochs per rollout (default: config)")
+    p.add_argument("--target-kl", type=float, default=None, help="PPO: early-stopping KL (default: config)")
     p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment")
     p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size")
     p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many steps (rounded to whole checkpoint chunks)")  # fmt: skip
-    p.add_argument("--eval-episodes", type=int, default=16, help="held-out evaluation episodes (seeds)")
+    p.add_argument("--eval-episodes", type=int, default=64,
+                   help="held-out evaluation episodes (seeds 1,000,000 + i, the same at every evaluation)")  # fmt: skip
     p.add_argument("--checkpoint-freq", type=int, default=50_000,
                    help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
     p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
@@ -113,7 +127,8 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
                          f"available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")  # fmt: skip
         parser.error(f"--env {args.env!r} is not registered; available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")
     for name in ("timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "threads", "n_envs", "n_steps",
-                 "batch_size", "max_episode_steps", "bc_steps"):  # fmt: skip
+                 "batch_size", "max_episode_steps", "bc_steps", "n_epochs", "setpoint_scale", "accel_scale",
+                 "action_repeat", "target_kl"):  # fmt: skip
         value = getattr(args, name)
         if value is not None and value <= 0:
             parser.error(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -125,6 +140,18 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         parser.error(f"--residual-scale must be in (0, 1], got {args.residual_scale}")
     if args.learning_rate is not None and not (0 < args.learning_rate < 1):
         parser.error(f"--learning-rate must be in (0, 1), got {args.learning_rate}")
+    for name in ("setpoint_scale", "accel_scale", "target_kl"):
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            parser.error(f"--{name.replace('_', '-')} must be finite, got {value}")
+    if args.action_repeat > 100:
+        parser.error(f"--action-repeat must be at most 100, got {args.action_repeat}")
+    if args.gae_lambda is not None and not (0 < args.gae_lambda <= 1):
+        parser.error(f"--gae-lambda must be in (0, 1], got {args.gae_lambda}")
+    if args.algo == "sac" and any(getattr(args, n) is not None for n in ("gae_lambda", "n_epochs", "target_kl")):
+        parser.error("--gae-lambda, --n-epochs and --target-kl are PPO options")
+    if args.base == "none" and args.residual != "torque":
+        parser.error(f"--residual {args.residual} needs a baseline (--base none commands the UAV directly)")
     if args.gamma is not None and not (0 < args.gamma < 1):
         parser.error(f"--gamma must be in (0, 1), got {args.gamma}")
     if args.log_std_init is not None and not math.isfinite(args.log_std_init):
@@ -139,9 +166,11 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
     if args.resume and args.overwrite:
         parser.error("--resume and --overwrite exclude each other")
     if args.warm_start is None:
-        args.warm_start = "pd" if args.algo == "ppo" and args.base != "none" else "none"
-    if args.warm_start == "pd" and (args.algo != "ppo" or args.base == "none"):
-        parser.error("--warm-start pd needs --algo ppo and a baseline (--base dobc or reference)")
+        args.warm_start = "none"
+    if args.warm_start == "pd" and (args.algo != "ppo" or args.base == "none" or args.residual != "torque"):
+        parser.error(
+            "--warm-start pd needs --algo ppo, a baseline and --residual torque (the prior is a torque residual)"
+        )
     for name in ("prior_kp", "prior_kd"):
         value = getattr(args, name)
         if not math.isfinite(value) or value < 0:
@@ -159,12 +188,16 @@ def algo_config(args):
 
     config = SACConfig()
     if args.algo == "ppo":
-        config = PPOConfig() if args.base != "none" else PPOConfig.from_scratch()
+        if args.base == "none":
+            config = PPOConfig.from_scratch()
+        else:
+            config = PPOConfig.warm_started() if args.warm_start == "pd" else PPOConfig()
     if args.smoke and args.algo == "ppo":
         config.n_envs, config.n_steps, config.batch_size, config.n_epochs = 2, 64, 64, 2
     if args.smoke and args.algo == "sac":
         config.n_envs, config.batch_size, config.learning_starts, config.buffer_size = 2, 32, 64, 10_000
-    for name in ("n_envs", "n_steps", "batch_size", "learning_rate", "log_std_init", "gamma"):
+    for name in ("n_envs", "n_steps", "batch_size", "learning_rate", "log_std_init", "gamma", "gae_lambda",
+                 "n_epochs", "target_kl"):  # fmt: skip
         if getattr(args, name) is not None:
             setattr(config, name, getattr(args, name))
     if args.net_arch is not None:

@@ -70,6 +70,8 @@ class StopControl:
     def __init__(self) -> None:
         self.stop_requested = False
         self.in_learn = False
+        # Called with (eval row, baseline IAE) after each evaluation (agents.tune: pruning).
+        self.on_evaluation = None
 
 
 def chunk_seed(seed: int, chunk: int) -> int:
@@ -233,6 +235,47 @@ def plot_learning_curve(path: Path, rows: list[dict], baseline_iae, title: str, 
     atomic_write_bytes(path, buffer.getvalue())
 
 
+def zero_mean_action(model) -> None:
+    """Start a PPO residual at exactly zero: the mean action layer's weights and bias set to 0.
+
+    Its step-0 policy is then the baseline alone, bit for bit (the deterministic residual is 0),
+    so the best checkpoint by held-out IAE is never worse than the baseline on those seeds. The
+    layer's gradient does not vanish (it is the hidden features), so learning starts at once;
+    the hidden layers receive gradient from the first update on.
+    """
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
+def residual_kwargs_of(args) -> dict:
+    """The keyword arguments of `agents.vec_env.SB3VectorEnv` for train.py's arguments."""
+    if args.base == "none":
+        repeat = getattr(args, "action_repeat", 1)
+        return {} if repeat == 1 else {"action_repeat": repeat}
+    extras = args.obs_extras
+    kwargs = {
+        "residual_scale": args.residual_scale,
+        "include_d_hat": extras in ("dhat", "both", "dhat-rate"),
+        "include_base_action": extras in ("base", "both"),
+    }
+    # Keys a run of the second session did not have are written only when not at their defaults,
+    # so that its records and fingerprints stay as they were.
+    residual = getattr(args, "residual", "torque")
+    if residual != "torque":
+        kwargs["residual"] = residual
+        kwargs["setpoint_scale" if residual == "setpoint" else "accel_scale"] = (
+            args.setpoint_scale if residual == "setpoint" else args.accel_scale
+        )
+    if getattr(args, "action_repeat", 1) != 1:
+        kwargs["action_repeat"] = args.action_repeat
+    if extras == "dhat-rate":
+        kwargs["include_d_hat_rate"] = True
+    return kwargs
+
+
 class Trainer:
     """One run: environments, model, evaluation history, checkpoints.
 
@@ -262,14 +305,7 @@ class Trainer:
 
     # -- set-up --------------------------------------------------------------------------------
     def residual_kwargs(self) -> dict:
-        args = self.args
-        if args.base == "none":
-            return {}
-        return {
-            "residual_scale": args.residual_scale,
-            "include_d_hat": args.obs_extras in ("dhat", "both"),
-            "include_base_action": args.obs_extras in ("base", "both"),
-        }
+        return residual_kwargs_of(self.args)
 
     def make_envs(self, n_envs: int, seed: int | None):
         from .vec_env import make_sb3_vec_env
@@ -366,6 +402,8 @@ class Trainer:
             f"[eval] steps {row['timesteps']:>9,d}  IAE {metrics['iae']:.3f}  ISE {metrics['ise']:.3f}  "
             f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best IAE {self.best_iae:.3f})"
         )
+        if self.control.on_evaluation is not None:
+            self.control.on_evaluation(row, self.baseline_iae)
 
     def checkpoint(self) -> None:
         """Checkpoint at a chunk boundary; state.json, written last, is the commit point."""
@@ -423,6 +461,8 @@ class Trainer:
         if self.args.warm_start == "pd":
             extra["warm_start"] = self.warm_start()
             write_json(self.out / "warm_start.json", extra["warm_start"])
+        elif self.args.base != "none" and self.args.algo == "ppo":
+            zero_mean_action(self.model)
         self.record_evaluation()
         self.checkpoint()
         return extra

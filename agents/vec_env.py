@@ -27,7 +27,7 @@ from baselines.policy import BaselinePolicy
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
 from uav_payload_env.vector_env import UAVPayloadVectorEnv
 
-from .residual import augment_observation, combine, residual_authority
+from .residual import ObservationExtras, ResidualInterface, check_action_repeat, observation_space_with
 
 __all__ = ["SB3VectorEnv", "make_sb3_vec_env"]
 
@@ -41,7 +41,9 @@ class SB3VectorEnv(VecEnv):
             ("reference", "dobc", "reference-tuned", "dobc-tuned", "dobc-oracle") or a
             BaselinePolicy. The oracle is given the vector env's `disturbances` (N, 6) [N], the
             wind drag (d_v, d_p) at the current states and winds, at every step.
-        residual_scale, include_d_hat, include_base_action: as `agents.residual.ResidualWrapper`.
+        residual, residual_scale, setpoint_scale, accel_scale, action_repeat, include_d_hat,
+            include_base_action, include_d_hat_rate: as `agents.residual.ResidualWrapper`.
+            action_repeat also applies without a base (the agent's action is held).
     """
 
     def __init__(
@@ -51,28 +53,33 @@ class SB3VectorEnv(VecEnv):
         residual_scale: float | np.ndarray = 0.1,
         include_d_hat: bool = False,
         include_base_action: bool = False,
+        residual: str = "torque",
+        setpoint_scale: float | np.ndarray = 0.1,
+        accel_scale: float | np.ndarray = 1.0,
+        action_repeat: int = 1,
+        include_d_hat_rate: bool = False,
     ) -> None:
         from gymnasium.vector import AutoresetMode
 
         venv.autoreset_mode = AutoresetMode.SAME_STEP
         self.venv = venv
         self.base = None
+        self.interface = None
+        self.extras = None
+        self.action_repeat = check_action_repeat(action_repeat)
         obs_space = venv.single_observation_space
-        self.include_d_hat = bool(include_d_hat) and base is not None
-        self.include_base_action = bool(include_base_action) and base is not None
+        action_space = venv.single_action_space
         if base is not None:
             self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, venv)
-            scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
-            if not np.all(np.isfinite(scale)) or np.any(scale <= 0) or np.any(scale > 1):
-                raise ValueError(f"residual_scale must be in (0, 1] per channel, got {residual_scale!r}")
-            self.residual_scale = scale
-            self.step_size = scale * residual_authority(venv.limits)
-            extra = 6 * self.include_d_hat + 4 * self.include_base_action
-            low = np.concatenate([obs_space.low, np.full(extra, -100.0, np.float32)])
-            high = np.concatenate([obs_space.high, np.full(extra, 100.0, np.float32)])
-            obs_space = gym.spaces.Box(low, high, dtype=np.float32)
-        super().__init__(venv.num_envs, obs_space, venv.single_action_space)
-        self._actions = np.zeros((self.num_envs, 4), dtype=np.float32)
+            self.interface = ResidualInterface.make(residual, venv.limits, residual_scale, setpoint_scale, accel_scale)
+            self.residual_scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
+            self.step_size = self.interface.scale if residual == "torque" else None
+            self.extras = ObservationExtras(self.base, venv.limits, venv.ctrl_dt, include_d_hat, include_base_action,
+                                            include_d_hat_rate)  # fmt: skip
+            obs_space = observation_space_with(obs_space, self.extras.size)
+            action_space = gym.spaces.Box(-1.0, 1.0, (self.interface.action_dim,), np.float32)
+        super().__init__(venv.num_envs, obs_space, action_space)
+        self._actions = np.zeros((self.num_envs, action_space.shape[0]), dtype=np.float32)
         self._u_base = np.zeros((self.num_envs, 4))
         self._returns = np.zeros(self.num_envs)
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)
@@ -85,15 +92,8 @@ class SB3VectorEnv(VecEnv):
         # The oracle's disturbance: UAVPayloadVectorEnv.disturbances, which also holds the new
         # episode's initial value in rows that were just reset (info["disturbance"] does not).
         disturbance = self.venv.disturbances if self.base.needs_disturbance else None
-        self._u_base = self.base.command(obs, episode_start=episode_start, disturbance=disturbance)
-        return augment_observation(
-            obs,
-            self.base.d_hat,
-            self._u_base,
-            self.venv.limits,
-            self.include_d_hat,
-            self.include_base_action,
-        )
+        self.base.observe(obs, episode_start=episode_start, disturbance=disturbance)
+        return self.extras(obs, episode_start)
 
     def reset(self):
         seeds = self._seeds
@@ -110,41 +110,58 @@ class SB3VectorEnv(VecEnv):
         self._actions = np.asarray(actions)
 
     def env_actions(self, actions: np.ndarray) -> np.ndarray:
-        """The vector env's actions for the agent's `actions` (the residual combined with the base)."""
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 4)
+        """The vector env's actions for the agent's `actions` (the residual combined with the base)
+        at the current observations."""
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_space.shape[0])
         if self.base is None:
             return actions
-        return combine(self._u_base, actions, self.step_size, self.venv.limits)
+        env_actions, self._u_base = self.interface.command(self.base, actions, self.venv.limits)
+        return env_actions
 
     def step_wait(self):
-        obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions))
-        dones = terminated | truncated
-        self._returns += rewards
-        self._lengths += 1
+        n = self.num_envs
+        total = np.zeros(n)
+        ended = np.zeros(n, dtype=bool)  # rows whose episode ended in this agent step: held
+        info_list = [{} for _ in range(n)]
         previous = self._last_obs
-        new_obs = self._observe(obs, dones)
-        info_list = [{} for _ in range(self.num_envs)]
-        if dones.any():
-            final = infos["final_info"]
-            final_obs = infos["final_obs"]
-            for i in np.flatnonzero(dones):
-                terminal = final_obs[i]
-                if self.base is not None and new_obs.shape[1] > terminal.shape[0]:
-                    terminal = np.concatenate([terminal, previous[i, terminal.shape[0] :]])
-                info = {key: float(final[key][i]) for key in EPISODE_METRIC_KEYS}
-                info["terminal_observation"] = terminal
-                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                info["termination_code"] = int(final["termination_code"][i])
-                info["episode"] = {
-                    "r": float(self._returns[i]),
-                    "l": int(self._lengths[i]),
-                    "t": round(time.time() - self._start, 6),
-                }
-                info_list[i] = info
-            self._returns[dones] = 0.0
-            self._lengths[dones] = 0
+        for j in range(self.action_repeat):
+            active = None if j == 0 or not ended.any() else ~ended
+            obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions), active)
+            dones = terminated | truncated
+            total += rewards
+            self._returns += rewards
+            self._lengths += ~ended
+            if dones.any():
+                self._finish(dones, terminated, truncated, infos, previous, info_list)
+            ended |= dones
+            # Rows that ended are shown their new episode's first observation again: their
+            # baseline restarts from it each time, which leaves it as after one restart.
+            new_obs = self._observe(obs, ended)
+            if ended.all():
+                break
+            previous = new_obs
         self._last_obs = new_obs
-        return new_obs, rewards.astype(np.float32), dones, info_list
+        return new_obs, total.astype(np.float32), ended, info_list
+
+    def _finish(self, dones, terminated, truncated, infos, previous, info_list) -> None:
+        final = infos["final_info"]
+        final_obs = infos["final_obs"]
+        for i in np.flatnonzero(dones):
+            terminal = final_obs[i]
+            if self.base is not None and previous.shape[1] > terminal.shape[0]:
+                terminal = np.concatenate([terminal, previous[i, terminal.shape[0] :]])
+            info = {key: float(final[key][i]) for key in EPISODE_METRIC_KEYS}
+            info["terminal_observation"] = terminal
+            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            info["termination_code"] = int(final["termination_code"][i])
+            info["episode"] = {
+                "r": float(self._returns[i]),
+                "l": int(self._lengths[i]),
+                "t": round(time.time() - self._start, 6),
+            }
+            info_list[i] = info
+        self._returns[dones] = 0.0
+        self._lengths[dones] = 0
 
     def close(self) -> None:
         self.venv.close()

@@ -649,16 +649,36 @@ class BatchedReferenceController:
                 differ from this controller's last output; only the observer-based controller
                 uses them.
         """
+        R = _float_array("R", R, (self.n_envs, 3, 3))
+        self.observe(t, X, applied_input)
+        return self.act(R)
+
+    def observe(self, t: float | np.ndarray, X: np.ndarray, applied_input: np.ndarray | None = None) -> np.ndarray:
+        """The first half of a call: advance the estimator to the samples X at the times t.
+
+        Returns the disturbance estimates (N, 6) [N] that `act` will use. ``controller(t, X, R)``
+        is ``observe(t, X)`` followed by ``act(R)``; splitting them lets a caller choose the
+        reference after the estimate is known (the setpoint residual of `agents.residual`).
+        """
         n = self.n_envs
         X = _float_array("X", X, (n, N_STATE))
-        R = _float_array("R", R, (n, 3, 3))
         t = np.broadcast_to(_per_env("t", t, n).reshape(-1), (n,))
         if applied_input is not None:
             applied_input = _float_array("applied_input", applied_input, (n, N_INPUT))
-        U = self.control_law(X, R, self._estimate(t, X, applied_input))
+        self._D_used = self._estimate(t, X, applied_input)
+        self._X_observed = X
         self._t[:] = t
-        self._u[:] = U
         self._fresh[:] = False
+        return self._D_used
+
+    def act(self, R: np.ndarray) -> np.ndarray:
+        """The second half of a call: the command U (N, 4) for references R (N, 3, 3) at the
+        samples and estimates of the last `observe`."""
+        if getattr(self, "_X_observed", None) is None:
+            raise RuntimeError("act() before observe()")
+        R = _float_array("R", R, (self.n_envs, 3, 3))
+        U = self.control_law(self._X_observed, R, self._D_used)
+        self._u[:] = U
         return U
 
     def control_law(self, X: np.ndarray, R: np.ndarray, D_hat: np.ndarray) -> np.ndarray:
@@ -766,10 +786,16 @@ class BatchedOracleController(BatchedReferenceController):
 
     def __call__(self, t, X, R, applied_input=None, disturbance=None) -> np.ndarray:
         """Compute U at the times t for the true disturbances `disturbance` (N, 6) [N]."""
+        R = _float_array("R", R, (self.n_envs, 3, 3))
+        self.observe(t, X, applied_input, disturbance=disturbance)
+        return self.act(R)
+
+    def observe(self, t, X, applied_input=None, disturbance=None) -> np.ndarray:
+        """As the base class's, with the true disturbances (N, 6) [N] at the samples X."""
         if disturbance is None:
             raise ValueError("the oracle controller needs the true disturbance (N, 6): pass disturbance=")
         self._disturbance = _float_array("disturbance", disturbance, (self.n_envs, N_DIST))
-        return super().__call__(t, X, R, applied_input)
+        return super().observe(t, X, applied_input)
 
     def _estimate(self, t, X, applied_input) -> np.ndarray:
         return self._disturbance

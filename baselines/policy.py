@@ -152,9 +152,21 @@ class BaselinePolicy:
             disturbance: the true disturbance (d_v, d_p) (n, 6) or (6,) [N] at the observed
                 states; required by "dobc-oracle", ignored by the others.
         """
+        single = np.ndim(obs) == 1
+        self.observe(obs, episode_start, disturbance)
+        u = self.act()
+        return u[0] if single else u
+
+    def observe(self, obs: np.ndarray, episode_start=None, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """First half of `command`: advance every row's observer to the observation(s).
+
+        Returns the references (n, 3, 3) recovered from the observations, which `act` tracks
+        unless it is given others. `command(obs)` is `observe(obs)` then `act()`; a setpoint
+        residual (`agents.residual`) calls `act(references + offset)` with an offset chosen
+        after the current estimate `d_hat` is known.
+        """
         obs = np.asarray(obs, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
+        batch = obs[None] if obs.ndim == 1 else obs
         n = batch.shape[0]
         if n != self.n_envs:
             self.reset(n)
@@ -175,9 +187,17 @@ class BaselinePolicy:
                     "or run it in agents.vec_env.SB3VectorEnv, which passes the environment's"
                 )
             extra["disturbance"] = np.asarray(disturbance, dtype=np.float64).reshape(n, 6)
-        u = self._controller(self._times.copy(), states, references, applied_input=applied, **extra)
+        self._controller.observe(self._times.copy(), states, applied_input=applied, **extra)
         self._fresh[:] = False
-        return u[0] if single else u
+        self.references = references
+        return references
+
+    def act(self, references: np.ndarray | None = None) -> np.ndarray:
+        """Second half of `command`: the commands (n, 4) [N, N m] for `references` (n, 3, 3)
+        (default: those of the last `observe`)."""
+        if self._controller is None:
+            raise RuntimeError("act() before observe()")
+        return self._controller.act(self.references if references is None else references)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """stable-baselines3 signature: returns (action in [-1, 1]^4 as float32, state).

@@ -299,7 +299,14 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         """max(|alpha|, |beta|) of each environment (N,) [rad]."""
         return np.max(np.abs(self.states[:, 6:8]), axis=1)
 
-    def step(self, actions):
+    def step(self, actions, active: np.ndarray | None = None):
+        """Advance every environment one control step (gymnasium's `VectorEnv.step`).
+
+        `active` (N,) booleans, an extension for agents that act at a lower rate
+        (`agents.vec_env.SB3VectorEnv` with action_repeat): the rows outside it are held, not
+        advanced: reward 0, neither terminated nor truncated, their observation and state as they
+        were (their actions are ignored but must still be finite).
+        """
         if not self._started.all():
             never = np.flatnonzero(~self._started).tolist()
             raise RuntimeError(f"call reset() before step() (environments {never} were never reset)")
@@ -310,7 +317,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
             raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
         resetting = self._autoreset.copy()
-        active = ~resetting
+        held = np.zeros(self.num_envs, dtype=bool)
+        if active is not None:
+            mask = np.asarray(active)
+            if mask.shape != (self.num_envs,) or mask.dtype != bool:
+                raise ValueError(f"active must be booleans of shape ({self.num_envs},), got {mask.dtype} {mask.shape}")
+            held = ~mask & ~resetting
+        active = ~resetting & ~held
         a = np.clip(actions, -1.0, 1.0)
         u = action_to_input(a, self.limits)
         effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
@@ -318,7 +331,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         if caller_threads != self.num_threads:  # setting it takes a lock: only when it changes
             numba.set_num_threads(self.num_threads)
         try:
-            if self._common_case(resetting):
+            if self._common_case(resetting | held):
                 obs, terms = self._advance_common(a, u, effort)
             else:
                 obs, terms = self._advance_general(a, u, effort, active)
@@ -326,7 +339,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             if caller_threads != self.num_threads:
                 numba.set_num_threads(caller_threads)
         reasons = np.where(active, self._reasons, 0)
-        terms[resetting] = 0.0
+        terms[resetting | held] = 0.0
         rewards = terms.sum(axis=1)
         terminated = active & (reasons != 0)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -336,6 +349,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
         if done.any():
             self._episode_infos(infos, done, terminated)
+        if held.any():  # their observation as it was (the post-step kernels recompute it at the same state)
+            obs[held] = build_observation(self.states[held], self.references[held], self.last_actions[held])
+            self._observe(np.flatnonzero(held), obs)
         # Resets: NEXT_STEP rows that ended last step, or SAME_STEP rows that end now.
         for i in np.flatnonzero(resetting):
             self._reset_one(i, None, None)

@@ -1,0 +1,318 @@
+"""PPO hyperparameter search for residual policies on short budgets, the way RL Zoo does it.
+
+    python -m agents.tune --base dobc-tuned --residual setpoint --out runs/tune_ppo
+    python -m agents.tune --out runs/tune_ppo --n-workers 2           # two processes, one study
+    python -m agents.tune --storage postgresql://user:pw@host/db --study-name ppo-setpoint ...
+
+Each trial is a `train.py` run (`agents.train.run`, the same code and run directory as a normal
+run, in DIR/trials/<number>) of --timesteps steps with the trial's hyperparameters. Its value is the
+lowest mean IAE of the deterministic policy on --eval-episodes held-out seeds (EVAL_SEED_BASE + i,
+the same at every evaluation and in every trial), divided by the baseline's IAE on the same seeds
+(so a value below 1 is a residual that helps). Each evaluation is reported to the median pruner,
+which stops trials worse than the median of the earlier ones at the same step. Trial 0 is train.py's
+defaults, so the study never reports less than them.
+
+Searched (`SEARCH_SPACE`): learning rate, gamma, GAE lambda, minibatch size, epochs, rollout
+length, initial log std, target KL and the agent's rate (--action-repeat). The residual interface,
+its scale, the observation extras and the base are fixed per study (options of this command).
+
+Storage: as `baselines.tune`: a journal file DIR/study.journal by default (the same command again
+resumes the study and adds --n-trials trials), `--storage URL` for many processes or machines,
+`--n-workers K` local processes. Outputs in DIR: trials.csv and best.json (the best trial's
+train.py options, and the command that retrains it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import multiprocessing
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SEARCH_SPACE", "main", "suggest"]
+
+SEARCH_SPACE = {
+    "learning_rate": ("log", 1e-5, 1e-3),
+    "gamma": ("choice", [0.98, 0.99, 0.995, 0.999]),
+    "gae_lambda": ("choice", [0.9, 0.95, 0.98, 0.99]),
+    "batch_size": ("choice", [1024, 2048, 4096, 8192]),
+    "n_epochs": ("choice", [3, 5, 10]),
+    "n_steps": ("choice", [256, 512, 1024]),
+    "log_std_init": ("float", -3.0, -0.5),
+    "target_kl": ("choice", [0.01, 0.02, 0.05]),
+    "action_repeat": ("choice", [1, 2, 5, 10]),
+}
+DEFAULTS = {  # trial 0: what train.py does without these options (agents.ppo.PPOConfig)
+    "learning_rate": 1e-4,
+    "gamma": 0.995,
+    "gae_lambda": 0.99,
+    "batch_size": 4096,
+    "n_epochs": 10,
+    "n_steps": 512,
+    "log_std_init": -1.0,
+    "target_kl": 0.02,
+    "action_repeat": 1,
+}
+
+
+def suggest(trial) -> dict:
+    """The trial's hyperparameters from `SEARCH_SPACE`."""
+    params = {}
+    for name, spec in SEARCH_SPACE.items():
+        if spec[0] == "log":
+            params[name] = trial.suggest_float(name, spec[1], spec[2], log=True)
+        elif spec[0] == "float":
+            params[name] = trial.suggest_float(name, spec[1], spec[2])
+        else:
+            params[name] = trial.suggest_categorical(name, spec[1])
+    return params
+
+
+def train_options(params: dict) -> list[str]:
+    """train.py options for hyperparameters `params`."""
+    argv = []
+    for name, value in params.items():
+        argv += [f"--{name.replace('_', '-')}", repr(value) if isinstance(value, float) else str(value)]
+    return argv
+
+
+@dataclass
+class Config:
+    base: str
+    residual: str
+    obs_extras: str
+    env: str
+    timesteps: int
+    eval_freq: int
+    eval_episodes: int
+    max_episode_steps: int | None
+    storage: str
+    study_name: str
+    seed: int
+    out: str
+    smoke: bool
+
+
+def _fixed_options(config: Config) -> list[str]:
+    argv = ["--base", config.base, "--residual", config.residual, "--obs-extras", config.obs_extras,
+            "--env", config.env, "--timesteps", str(config.timesteps), "--eval-freq", str(config.eval_freq),
+            "--checkpoint-freq", str(config.eval_freq), "--eval-episodes", str(config.eval_episodes),
+            "--seed", str(config.seed), "--no-progress"]  # fmt: skip
+    if config.max_episode_steps is not None:
+        argv += ["--max-episode-steps", str(config.max_episode_steps)]
+    return argv
+
+
+SMOKE_OPTIONS = ["--smoke", "--n-envs", "2", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "2"]
+
+
+def _study_config(config: Config) -> dict:
+    keep = ("base", "residual", "obs_extras", "env", "timesteps", "eval_freq", "eval_episodes", "max_episode_steps")
+    return {**{k: getattr(config, k) for k in keep}, "search_space": SEARCH_SPACE}
+
+
+def open_study(config: Config, seed: int | None = None):
+    """Create or load the study; refuse one made with other fixed settings or another space."""
+    import optuna
+
+    from baselines.tune import open_storage
+
+    study = optuna.create_study(
+        storage=open_storage(config.storage),
+        study_name=config.study_name,
+        sampler=optuna.samplers.TPESampler(seed=config.seed if seed is None else seed, n_startup_trials=5),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=4, n_warmup_steps=1),
+        direction="minimize",
+        load_if_exists=True,
+    )
+    wanted = json.loads(json.dumps(_study_config(config)))
+    found = study.user_attrs.get("config")
+    if found is None:
+        study.set_user_attr("config", wanted)
+    elif found != wanted:
+        changed = sorted(k for k in wanted if found.get(k) != wanted[k])
+        raise SystemExit(
+            f"study {config.study_name!r} was made with other settings ({', '.join(changed)}); "
+            "use another --study-name or --out"
+        )
+    return study
+
+
+class _PruneHook:
+    """Reports each evaluation of a trial's run to Optuna (StopControl.on_evaluation)."""
+
+    def __init__(self, trial) -> None:
+        self.trial = trial
+        self.baseline = None
+        self.best = math.inf
+
+    def __call__(self, row: dict, baseline_iae: float | None) -> None:
+        import optuna
+
+        self.baseline = baseline_iae or row["iae"]
+        value = math.inf if row["failed"] > 0 else row["iae"] / self.baseline
+        self.best = min(self.best, value)
+        self.trial.report(min(self.best, 1e6), int(row["timesteps"]))
+        if self.trial.should_prune():
+            raise optuna.TrialPruned
+
+
+def _objective(config: Config):
+    from agents import train
+    from agents.training import StopControl
+
+    def objective(trial) -> float:
+        params = suggest(trial)
+        out = Path(config.out) / "trials" / f"{trial.number:04d}"
+        smoke = SMOKE_OPTIONS if config.smoke else []
+        argv = [*_fixed_options(config), *train_options(params), *smoke, "--out", str(out), "--overwrite"]
+        trial.set_user_attr("train_options", shlex.join(argv[:-3]))
+        parser = train.build_parser()
+        args = parser.parse_args(argv)
+        control = StopControl()
+        hook = _PruneHook(trial)
+        control.on_evaluation = hook
+        started = time.time()
+        code = train.run(parser, args, argv, train.explicit_options(parser, argv), out, control)
+        if code != 0:
+            raise RuntimeError(f"trial {trial.number}: train.py exited with {code}")
+        trial.set_user_attr("wall_time_s", round(time.time() - started, 1))
+        trial.set_user_attr("baseline_iae", hook.baseline)
+        if not math.isfinite(hook.best):
+            return 1e6
+        return hook.best
+
+    return objective
+
+
+def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> list[int]:
+    import optuna
+    import torch
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    torch.set_num_threads(1)
+    seed = int(np.random.SeedSequence([config.seed, index, n_existing]).generate_state(1)[0])
+    study = open_study(config, seed=seed)
+    mine: list[int] = []
+    if n_trials > 0:
+        study.optimize(_objective(config), n_trials=n_trials, callbacks=[lambda s, t: mine.append(t.number)])
+    return mine
+
+
+def write_outputs(config: Config, study) -> Path:
+    import optuna
+
+    out = Path(config.out)
+    rows = []
+    for t in study.get_trials(deepcopy=False):
+        rows.append({"number": t.number, "state": t.state.name, "value": t.value, **t.params,
+                     "last_step": max(t.intermediate_values) if t.intermediate_values else None,
+                     "wall_time_s": t.user_attrs.get("wall_time_s")})  # fmt: skip
+    names = ["number", "state", "value", *SEARCH_SPACE, "last_step", "wall_time_s"]
+    with (out / "trials.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=names)
+        writer.writeheader()
+        writer.writerows(rows)
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    path = out / "best.json"
+    if complete:
+        best = min(complete, key=lambda t: t.value)
+        options = [*_fixed_options(config)[:6], *train_options(best.params)]
+        record = {
+            "trial": best.number,
+            "value_iae_over_baseline": best.value,
+            "params": best.params,
+            "retrain": shlex.join(["python", "train.py", *options, "--out", "runs/<name>"]),
+            "study": _study_config(config),
+            "counts": {s.name: sum(t.state == s for t in study.trials) for s in optuna.trial.TrialState},
+        }
+        path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m agents.tune", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+    p.add_argument("--base", default="dobc-tuned", choices=("dobc", "reference", "dobc-tuned", "reference-tuned"))
+    p.add_argument("--residual", default="setpoint", choices=("torque", "setpoint", "accel"))
+    p.add_argument("--obs-extras", default="dhat-rate")
+    p.add_argument("--env", default="UAVPayloadRandomized-v0")
+    p.add_argument("--timesteps", type=int, default=300_000, help="steps per trial (agent decisions)")
+    p.add_argument("--eval-freq", type=int, default=100_000, help="evaluate (and report to the pruner) this often")
+    p.add_argument("--eval-episodes", type=int, default=32, help="held-out seeds per evaluation")
+    p.add_argument("--max-episode-steps", type=int, default=None)
+    p.add_argument("--n-trials", type=int, default=20, help="trials this command adds")
+    p.add_argument("--seed", type=int, default=0, help="training seed of every trial and the sampler's seed")
+    p.add_argument("--out", type=Path, default=Path("runs/tune_ppo"))
+    p.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db")
+    p.add_argument("--study-name", default=None, help="default ppo-<base>-<residual>")
+    p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
+    p.add_argument("--smoke", action="store_true", help="a few tiny trials (tests)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.n_trials < 0 or args.n_workers < 1 or args.timesteps < 1 or args.eval_episodes < 1:
+        raise SystemExit("--n-trials must be >= 0; --n-workers, --timesteps and --eval-episodes >= 1")
+    if args.smoke:
+        args.timesteps, args.eval_freq = min(args.timesteps, 256), min(args.eval_freq, 128)
+        args.eval_episodes, args.max_episode_steps = min(args.eval_episodes, 2), args.max_episode_steps or 60
+    args.out.mkdir(parents=True, exist_ok=True)
+    config = Config(
+        base=args.base, residual=args.residual, obs_extras=args.obs_extras, env=args.env, timesteps=args.timesteps,
+        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, max_episode_steps=args.max_episode_steps,
+        storage=args.storage or f"journal:{args.out / 'study.journal'}",
+        study_name=args.study_name or f"ppo-{args.base}-{args.residual}", seed=args.seed, out=str(args.out),
+        smoke=args.smoke,
+    )  # fmt: skip
+    started = time.time()
+    study = open_study(config)
+    n_existing = len(study.trials)
+    if n_existing == 0:
+        study.enqueue_trial(DEFAULTS, skip_if_exists=True)
+    shares = [args.n_trials // args.n_workers + (i < args.n_trials % args.n_workers) for i in range(args.n_workers)]
+    if args.n_workers == 1:
+        run_worker(config, 0, shares[0], n_existing)
+    else:
+        context = multiprocessing.get_context("spawn")
+        procs = [
+            context.Process(target=run_worker, args=(config, i, shares[i], n_existing)) for i in range(args.n_workers)
+        ]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join()
+        if any(proc.exitcode != 0 for proc in procs):
+            print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
+            return 1
+    study = open_study(config)
+    path = write_outputs(config, study)
+    counts = {s: n for s, n in ((s.name, sum(t.state == s for t in study.trials)) for s in _states()) if n}
+    print(f"study {config.study_name!r}: trials {counts}, wall {time.time() - started:.1f} s -> {path}")
+    if path.exists():
+        best = json.loads(path.read_text())
+        print(
+            f"best trial {best['trial']}: IAE / baseline {best['value_iae_over_baseline']:.4f}; retrain: {best['retrain']}"
+        )
+    return 0
+
+
+def _states():
+    import optuna
+
+    return list(optuna.trial.TrialState)
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    sys.exit(main())

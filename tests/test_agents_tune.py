@@ -1,0 +1,91 @@
+"""agents.tune (PPO hyperparameter search), the 64-seed model selection and interface round trips."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agents import train, tune
+from agents.evaluation import evaluate_episodes
+from agents.policies import load_trained_policy
+from agents.vec_env import make_sb3_vec_env
+from uav_payload_env.scenarios import EVAL_SEED_BASE
+
+
+def _trials(out):
+    with (out / "trials.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_tuning_smoke_run_resumes_its_study(tmp_path):
+    out = tmp_path / "tune"
+    assert tune.main(["--smoke", "--n-trials", "2", "--out", str(out)]) == 0
+    first = _trials(out)
+    assert [int(r["number"]) for r in first] == [0, 1]
+    # Trial 0 is train.py's defaults (PPOConfig), so the study never reports less than them.
+    assert float(first[0]["learning_rate"]) == tune.DEFAULTS["learning_rate"]
+    assert (out / "trials" / "0000" / "eval.csv").is_file()
+    assert tune.main(["--smoke", "--n-trials", "1", "--out", str(out)]) == 0
+    again = _trials(out)
+    assert [int(r["number"]) for r in again] == [0, 1, 2]
+    assert again[:2] == first  # the same study, continued: earlier trials untouched
+    best = json.loads((out / "best.json").read_text())
+    assert best["trial"] in (0, 1, 2) and "python train.py" in best["retrain"]
+    assert np.isfinite(best["value_iae_over_baseline"])
+    # Another fixed setting is refused, naming it, instead of mixing two studies.
+    with pytest.raises(SystemExit, match="residual"):
+        tune.main(["--smoke", "--n-trials", "1", "--out", str(out), "--residual", "torque",
+                   "--study-name", "ppo-dobc-tuned-setpoint"])  # fmt: skip
+
+
+def test_search_space_maps_to_train_options():
+    params = dict(tune.DEFAULTS)
+    argv = tune.train_options(params)
+    parsed = train.build_parser().parse_args([*argv, "--out", "x"])
+    for name, value in params.items():
+        assert getattr(parsed, name) == value
+    config = train.algo_config(parsed)
+    assert config.learning_rate == params["learning_rate"] and config.gae_lambda == params["gae_lambda"]
+
+
+def test_default_model_selection_uses_64_fixed_seeds():
+    parsed = train.build_parser().parse_args(["--out", "x"])
+    assert parsed.eval_episodes == 64 and parsed.warm_start is None
+    train.check_args(train.build_parser(), parsed)
+    assert parsed.warm_start == "none"  # the residual learns from zero by default
+
+
+@pytest.fixture(scope="module")
+def setpoint_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "setpoint"
+    argv = ["--smoke", "--base", "dobc-tuned", "--residual", "setpoint", "--action-repeat", "2",
+            "--obs-extras", "dhat-rate", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert train.main(argv) == 0
+    return out
+
+
+def test_a_residual_starts_at_exactly_zero(setpoint_run):
+    """Step 0's policy is the baseline alone: the same metrics as the baseline's evaluation."""
+    rows = list(csv.DictReader((setpoint_run / "eval.csv").open()))
+    record = json.loads((setpoint_run / "config.json").read_text())
+    assert record["residual"] == {"residual_scale": 0.1, "include_d_hat": True, "include_base_action": False,
+                                  "residual": "setpoint", "setpoint_scale": 0.1, "action_repeat": 2,
+                                  "include_d_hat_rate": True}  # fmt: skip
+    spec = load_trained_policy(setpoint_run)
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 2, base=spec.base, env_kwargs={"max_episode_steps": 100},
+                            **spec.residual)  # fmt: skip
+    zero = evaluate_episodes(venv, None, [EVAL_SEED_BASE, EVAL_SEED_BASE + 1])
+    assert float(rows[0]["iae"]) == pytest.approx(np.mean([e["iae"] for e in zero]), rel=1e-12)
+
+
+def test_64_seed_evaluation_is_deterministic(setpoint_run):
+    spec = load_trained_policy(setpoint_run)
+    seeds = [EVAL_SEED_BASE + i for i in range(64)]
+    results = []
+    for _ in range(2):
+        venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 64, base=spec.base,
+                                env_kwargs={"max_episode_steps": 60}, **spec.residual)  # fmt: skip
+        results.append(evaluate_episodes(venv, spec.act, seeds))
+    assert results[0] == results[1]
+    assert len({round(e["iae"], 12) for e in results[0]}) == 64  # 64 different episodes
