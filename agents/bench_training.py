@@ -43,6 +43,13 @@ class _TrivialEnv(gym.Env):
     observation_space = observation_space()
     action_space = action_space()
 
+    def __init__(self, obs_dim: int | None = None, act_dim: int | None = None, episode_steps: int = 2000) -> None:
+        if obs_dim is not None:
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        if act_dim is not None:
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+        self.episode_steps = episode_steps
+
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
         self.k = 0
@@ -50,7 +57,7 @@ class _TrivialEnv(gym.Env):
 
     def step(self, action):
         self.k += 1
-        return np.zeros(self.observation_space.shape, np.float32), 0.0, False, self.k >= 2000, {}
+        return np.zeros(self.observation_space.shape, np.float32), 0.0, False, self.k >= self.episode_steps, {}
 
 
 def bench_ppo(timesteps: int, repeats: int) -> dict:
@@ -75,7 +82,9 @@ def bench_ppo(timesteps: int, repeats: int) -> dict:
     ours = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base=None, seed=0))
     ours_residual = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base="dobc", seed=0))
     trivial = rate(lambda: make_vec_env(_TrivialEnv, n_envs=16))
+    shipped = bench_shipped_configuration(timesteps, repeats)
     return {
+        **shipped,
         "ppo_steps_per_s_uav_env": ours,
         "ppo_steps_per_s_uav_env_dobc_residual": ours_residual,
         "ppo_steps_per_s_trivial_env": trivial,
@@ -89,4 +98,54 @@ def bench_ppo(timesteps: int, repeats: int) -> dict:
             "n_epochs": 10,
             "timesteps": timesteps,
         },
+    }
+
+
+def bench_shipped_configuration(timesteps: int, repeats: int) -> dict:
+    """PPO with train.py's default configuration (`agents.ppo.PPOConfig`, the setpoint residual
+    over DOBC-tuned held for 5 control steps, d_hat and its rate observed) against the same PPO on
+    a trivial env with the same observation and action shapes, in agent steps per second."""
+    import argparse
+
+    import torch
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.ppo import PPOConfig, make_ppo
+    from agents.train import build_parser, check_args
+    from agents.training import residual_kwargs_of
+    from agents.vec_env import make_sb3_vec_env
+
+    torch.set_num_threads(1)
+    parser = build_parser()
+    args = parser.parse_args(["--out", "unused"])
+    check_args(argparse.ArgumentParser(), args)
+    kwargs = residual_kwargs_of(args)
+    config = PPOConfig()
+    rollout = config.n_envs * config.n_steps
+    steps = max(timesteps, rollout)
+
+    def shipped():
+        return make_sb3_vec_env(args.env, config.n_envs, base=args.base, seed=0, **kwargs)
+
+    probe = shipped()
+    obs_dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    probe.close()
+
+    def rate(make):
+        def run():
+            venv = make()
+            model = make_ppo(venv, config, seed=0)
+            model.learn(steps)
+            venv.close()
+
+        return steps / median_seconds(run, repeats)
+
+    ours = rate(shipped)
+    trivial = rate(lambda: make_vec_env(_TrivialEnv, n_envs=config.n_envs, env_kwargs={
+        "obs_dim": obs_dim, "act_dim": act_dim, "episode_steps": 2048 // kwargs.get("action_repeat", 1)}))  # fmt: skip
+    return {
+        "ppo_steps_per_s_shipped_configuration": ours,
+        "ppo_steps_per_s_trivial_env_shipped_shapes": trivial,
+        "ratio_shipped_configuration_to_trivial": ours / trivial,
+        "shipped_configuration": {"base": args.base, **kwargs, **config.to_dict(), "timesteps": steps},
     }

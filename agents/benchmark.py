@@ -5,9 +5,10 @@
 
 Policies: Reference and DOBC with the hand-chosen gains, Reference-tuned and DOBC-tuned with the
 gains of `baselines/tuned/` (`python -m baselines.tune`), DOBC-oracle (the tuned DOBC fed the true
-disturbance: an upper bound, not realizable), the residual policies (the shipped models under
-agents/pretrained, or --residual-dobc / --residual-reference run directories), and PPO from
-scratch with --scratch. Scenarios: `uav_payload_env.scenarios.SCENARIOS`. Every policy flies the
+disturbance: an upper bound, not realizable), the residual policies over the tuned baselines and PPO from scratch (the
+shipped models under agents/pretrained, or --residual-dobc-tuned / --residual-reference-tuned /
+--scratch run directories), and optionally residuals over the hand-chosen baselines
+(--residual-dobc / --residual-reference). Scenarios: `uav_payload_env.scenarios.SCENARIOS`. Every policy flies the
 same episodes (seeds BENCH_SEED_BASE + i: the same winds, payloads and initial states).
 
 Results are kept per (scenario, policy) block in --out/blocks/, each with the fingerprint of every
@@ -63,11 +64,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--baselines", default="all",
                    help="comma-separated baseline labels, or 'all': " + ", ".join(n for n, _ in BASELINE_POLICIES))  # fmt: skip
-    p.add_argument("--residual-dobc", type=Path, default=PRETRAINED / "residual_dobc",
-                   help="run dir of the residual over DOBC ('' to skip)")  # fmt: skip
-    p.add_argument("--residual-reference", type=Path, default=PRETRAINED / "residual_reference",
-                   help="run dir of the residual over Reference ('' to skip)")  # fmt: skip
-    p.add_argument("--scratch", type=Path, default=None, help="run dir of a PPO policy trained from scratch (optional)")
+    p.add_argument("--residual-dobc-tuned", type=Path, default=PRETRAINED / "residual_dobc_tuned",
+                   help="run dir of the residual over DOBC-tuned ('' to skip)")  # fmt: skip
+    p.add_argument("--residual-reference-tuned", type=Path, default=PRETRAINED / "residual_reference_tuned",
+                   help="run dir of the residual over Reference-tuned ('' to skip)")  # fmt: skip
+    p.add_argument("--scratch", type=Path, default=PRETRAINED / "ppo_scratch",
+                   help="run dir of a PPO policy trained from scratch (--base none; '' to skip)")  # fmt: skip
+    p.add_argument("--residual-dobc", type=Path, default=None,
+                   help="run dir of a residual over the hand-chosen DOBC (the second session's: "
+                        "agents/pretrained/residual_dobc)")  # fmt: skip
+    p.add_argument(
+        "--residual-reference",
+        type=Path,
+        default=None,
+        help="run dir of a residual over the hand-chosen Reference (agents/pretrained/residual_reference)",
+    )
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorten episodes (tests)")
     p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
@@ -85,11 +96,12 @@ def policies_from_args(args) -> list:
     if unknown:
         raise ValueError(f"unknown baselines {unknown}; available: {', '.join(known)}")
     specs = [baseline_policy(name, known[name]) for name in known if name in wanted]
-    for name, path in (("Residual-DOBC", args.residual_dobc), ("Residual-Reference", args.residual_reference)):
+    learned = (("Residual-DOBC-tuned", args.residual_dobc_tuned), ("Residual-Reference-tuned",
+               args.residual_reference_tuned), ("Residual-DOBC", args.residual_dobc),
+               ("Residual-Reference", args.residual_reference), ("PPO-scratch", args.scratch))  # fmt: skip
+    for name, path in learned:
         if path is not None and str(path) not in ("", "."):
             specs.append(load_trained_policy(path, name=name))
-    if args.scratch is not None:
-        specs.append(load_trained_policy(args.scratch, name="PPO-scratch"))
     return specs
 
 

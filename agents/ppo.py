@@ -22,14 +22,14 @@ class PPOConfig:
     batch_size: int = 4096
     n_epochs: int = 10
     learning_rate: float = 1e-4
-    gamma: float = 0.995
-    gae_lambda: float = 0.99
+    gamma: float = 0.98
+    gae_lambda: float = 0.95
     clip_range: float = 0.2
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.02
-    log_std_init: float = -1.0
+    log_std_init: float = -1.5
     net_arch: list[int] = field(default_factory=lambda: [64, 64])
     norm_reward: bool = True
 
@@ -38,12 +38,12 @@ class PPOConfig:
         """Fine-tuning a residual warm-started from the PD prior (`agents.warmstart`): a small
         learning rate and target KL and little exploration noise (exp(-2.5) = 0.08 action units),
         so PPO stays near the cloned policy (the second session's shipped residuals)."""
-        return cls(batch_size=2048, learning_rate=3e-5, gamma=0.99, gae_lambda=0.95, log_std_init=-2.5)
+        return cls(batch_size=2048, learning_rate=3e-5, gamma=0.99, log_std_init=-2.5)
 
     @classmethod
     def from_scratch(cls) -> PPOConfig:
         """Settings for a policy that commands the UAV directly (no baseline to stay close to)."""
-        return cls(batch_size=2048, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, target_kl=0.05, log_std_init=-0.5)
+        return cls(batch_size=2048, learning_rate=3e-4, gamma=0.99, target_kl=0.05, log_std_init=-0.5)
 
     def to_dict(self) -> dict:
         return asdict(self)

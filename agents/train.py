@@ -1,12 +1,17 @@
 """Train a residual policy (PPO or SAC) on top of a baseline controller, or a policy from scratch.
 
-    python train.py --base dobc --seed 0 --out runs/dobc_s0       # from a checkout
-    python -m agents.train --base dobc --seed 0 --out runs/dobc_s0  # from an installed package
-    uav-train --base dobc --seed 0 --out runs/dobc_s0               # the console script
+    python train.py --seed 0 --out runs/residual_dobc_tuned_s0      # from a checkout
+    python -m agents.train --seed 0 --out runs/residual_dobc_tuned_s0  # from an installed package
+    uav-train --seed 0 --out runs/residual_dobc_tuned_s0               # the console script
 
-With a baseline and PPO (the default), the policy is warm-started (`agents.warmstart`): its mean
-is behaviour-cloned from a PD residual prior (--prior-kp, --prior-kd) and its value function is
-fitted with the actor frozen (--critic-warmup steps) before PPO fine-tunes both.
+The defaults are the shipped residual's: PPO over the tuned DOBC (`--base dobc-tuned`), a
+setpoint residual (`--residual setpoint`: the position and velocity the baseline tracks, shifted
+by up to 0.1 m and 0.1 m/s) held for 5 control steps (`--action-repeat 5`: the agent acts at
+20 Hz), the observer's estimate and its rate in the observation (`--obs-extras dhat-rate`), the
+residual starting at exactly zero, 400,000 agent steps (2,000,000 control steps), and the best
+checkpoint chosen on 64 fixed held-out seeds. `--warm-start pd` behaviour-clones the second
+session's PD torque prior first (`agents.warmstart`). `python -m agents.tune` searches PPO's
+hyperparameters. Why these choices: docs/training.md.
 
 The run directory is described in `agents.training`. An existing run is never overwritten without
 --overwrite. Ctrl-C (SIGINT) or SIGTERM stops the run at its last checkpoint and prints the
@@ -30,7 +35,7 @@ from pathlib import Path
 
 from agents.rundir import thread_count
 
-DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 1_000_000}
+DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 400_000}  # agent steps (decisions): x --action-repeat control steps
 MAX_TRAIN_SEED = 100_000
 BASES = ("dobc", "reference", "dobc-tuned", "reference-tuned", "none")  # baselines.policy.BASES, less the oracle
 OBS_EXTRAS = ("none", "dhat", "base", "both", "dhat-rate")
@@ -44,25 +49,27 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a residual policy (PPO or SAC) over a baseline, or a policy from scratch (--base none).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--base", choices=BASES, default="dobc", help="baseline under the residual")
+    p.add_argument("--base", choices=BASES, default="dobc-tuned", help="baseline under the residual")
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
     p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered environment id to train on")
     p.add_argument("--timesteps", type=int, default=None,
-                   help="total environment steps, rounded up to whole rollouts (default: 1,000,000 for ppo, 300,000 for sac)")  # fmt: skip
+                   help="total agent steps (decisions; each is --action-repeat control steps), rounded up to whole "
+                        "rollouts (default: 400,000 for ppo, 300,000 for sac)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
     p.add_argument("--out", type=Path, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
     p.add_argument("--residual-scale", type=float, default=0.1, help="residual authority, fraction per channel")
-    p.add_argument("--residual", choices=("torque", "setpoint", "accel"), default="torque",
+    p.add_argument("--residual", choices=("torque", "setpoint", "accel"), default=None,
                    help="where the residual enters the baseline (agents.residual): its input, the position "
-                        "and velocity setpoint it tracks, or its reference acceleration")  # fmt: skip
+                        "and velocity setpoint it tracks, or its reference acceleration (default: setpoint)")  # fmt: skip
     p.add_argument("--setpoint-scale", type=float, default=0.1,
                    help="setpoint residual: m of position (and m/s of velocity) shift per action unit")  # fmt: skip
     p.add_argument("--accel-scale", type=float, default=1.0,
                    help="accel residual: m/s^2 of reference acceleration per action unit")  # fmt: skip
-    p.add_argument("--action-repeat", type=int, default=1,
-                   help="control steps each action is held for (the agent acts at 1/k of the control rate)")  # fmt: skip
-    p.add_argument("--obs-extras", choices=OBS_EXTRAS, default="none",
+    p.add_argument("--action-repeat", type=int, default=None,
+                   help="control steps each action is held for (the agent acts at 1/k of the control rate; "
+                        "default: 5 for a residual, 1 for --base none)")  # fmt: skip
+    p.add_argument("--obs-extras", choices=OBS_EXTRAS, default="dhat-rate",
                    help="append the observer's d_hat, its rate (dhat-rate: both) and/or the base command")  # fmt: skip
     p.add_argument("--warm-start", choices=("pd", "none"), default=None,
                    help="pd: behaviour-clone the PD residual prior, then warm up the critic (default: none, "
@@ -87,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-freq", type=int, default=50_000,
                    help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
     p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
+    p.add_argument("--termination-penalty", type=float, default=None,
+                   help="reward weight of a termination (default: the environment's, 100); a policy from scratch "
+                        "needs more, or ending an episode early is cheaper than flying it (docs/training.md)")  # fmt: skip
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps runs reproducible)")
     p.add_argument("--env-threads", type=thread_count, default="auto",
                    help="numba threads of the vector envs: 'auto' (one thread below 65,536 envs, see "
@@ -126,6 +136,10 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--env {args.env!r} is a Gymnasium environment but not one of this project's; "
                          f"available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")  # fmt: skip
         parser.error(f"--env {args.env!r} is not registered; available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")
+    if args.residual is None:
+        args.residual = "torque" if args.base == "none" or args.warm_start == "pd" else "setpoint"
+    if args.action_repeat is None:
+        args.action_repeat = 1 if args.base == "none" or args.warm_start == "pd" else 5
     for name in ("timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "threads", "n_envs", "n_steps",
                  "batch_size", "max_episode_steps", "bc_steps", "n_epochs", "setpoint_scale", "accel_scale",
                  "action_repeat", "target_kl"):  # fmt: skip
@@ -146,6 +160,8 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--{name.replace('_', '-')} must be finite, got {value}")
     if args.action_repeat > 100:
         parser.error(f"--action-repeat must be at most 100, got {args.action_repeat}")
+    if args.termination_penalty is not None and not (0 <= args.termination_penalty < 1e7):
+        parser.error(f"--termination-penalty must be in [0, 1e7), got {args.termination_penalty}")
     if args.gae_lambda is not None and not (0 < args.gae_lambda <= 1):
         parser.error(f"--gae-lambda must be in (0, 1], got {args.gae_lambda}")
     if args.algo == "sac" and any(getattr(args, n) is not None for n in ("gae_lambda", "n_epochs", "target_kl")):

@@ -314,6 +314,8 @@ class Trainer:
         env_kwargs = {"num_threads": getattr(args, "env_threads", "auto")}
         if args.max_episode_steps is not None:
             env_kwargs["max_episode_steps"] = args.max_episode_steps
+        if getattr(args, "termination_penalty", None) is not None:
+            env_kwargs["reward_weights"] = {"termination": args.termination_penalty}
         base = None if args.base == "none" else args.base
         return make_sb3_vec_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
 
@@ -388,8 +390,11 @@ class Trainer:
         self._train_returns = []
         self.rows.append(row)
         write_eval_csv(self.out / "eval.csv", self.rows)
-        if metrics["iae"] < self.best_iae and metrics["failed"] <= self.rows[0]["failed"] + 1e-9:
-            self.best_iae = metrics["iae"]
+        # Selection by the mission IAE (a crashed episode's remaining time charged at the error
+        # bound; equal to the IAE without failures), never with more failures than at step 0.
+        score = metrics.get("iae_mission", metrics["iae"])
+        if score < self.best_iae and metrics["failed"] <= self.rows[0]["failed"] + 1e-9:
+            self.best_iae = score
             from .rundir import write_unit
 
             def write(folder: Path) -> None:
@@ -400,7 +405,7 @@ class Trainer:
             write_unit(self.out / "best", write)
         self.log(
             f"[eval] steps {row['timesteps']:>9,d}  IAE {metrics['iae']:.3f}  ISE {metrics['ise']:.3f}  "
-            f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best IAE {self.best_iae:.3f})"
+            f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best mission IAE {self.best_iae:.3f})"
         )
         if self.control.on_evaluation is not None:
             self.control.on_evaluation(row, self.baseline_iae)

@@ -42,25 +42,25 @@ __all__ = ["SEARCH_SPACE", "main", "suggest"]
 
 SEARCH_SPACE = {
     "learning_rate": ("log", 1e-5, 1e-3),
-    "gamma": ("choice", [0.98, 0.99, 0.995, 0.999]),
+    "gamma": ("choice", [0.95, 0.97, 0.98, 0.99, 0.995, 0.999]),
     "gae_lambda": ("choice", [0.9, 0.95, 0.98, 0.99]),
     "batch_size": ("choice", [1024, 2048, 4096, 8192]),
     "n_epochs": ("choice", [3, 5, 10]),
     "n_steps": ("choice", [256, 512, 1024]),
-    "log_std_init": ("float", -3.0, -0.5),
+    "log_std_init": ("choice", [-3.0, -2.5, -2.0, -1.5, -1.0, -0.5]),
     "target_kl": ("choice", [0.01, 0.02, 0.05]),
     "action_repeat": ("choice", [1, 2, 5, 10]),
 }
 DEFAULTS = {  # trial 0: what train.py does without these options (agents.ppo.PPOConfig)
     "learning_rate": 1e-4,
-    "gamma": 0.995,
-    "gae_lambda": 0.99,
+    "gamma": 0.98,
+    "gae_lambda": 0.95,
     "batch_size": 4096,
     "n_epochs": 10,
     "n_steps": 512,
-    "log_std_init": -1.0,
+    "log_std_init": -1.5,
     "target_kl": 0.02,
-    "action_repeat": 1,
+    "action_repeat": 5,
 }
 
 
@@ -124,7 +124,7 @@ def open_study(config: Config, seed: int | None = None):
     """Create or load the study; refuse one made with other fixed settings or another space."""
     import optuna
 
-    from baselines.tune import open_storage
+    from baselines.tune import check_study_config, open_storage
 
     study = optuna.create_study(
         storage=open_storage(config.storage),
@@ -134,17 +134,7 @@ def open_study(config: Config, seed: int | None = None):
         direction="minimize",
         load_if_exists=True,
     )
-    wanted = json.loads(json.dumps(_study_config(config)))
-    found = study.user_attrs.get("config")
-    if found is None:
-        study.set_user_attr("config", wanted)
-    elif found != wanted:
-        changed = sorted(k for k in wanted if found.get(k) != wanted[k])
-        raise SystemExit(
-            f"study {config.study_name!r} was made with other settings ({', '.join(changed)}); "
-            "use another --study-name or --out"
-        )
-    return study
+    return check_study_config(study, _study_config(config), config.study_name, config.storage)
 
 
 class _PruneHook:

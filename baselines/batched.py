@@ -35,6 +35,9 @@ from uav_payload_env.vector_env import AUTO_THREADS_MIN_ENVS
 from .gains import PAPER_L, ControllerGains
 
 __all__ = [
+    "MODE_DOBC",
+    "MODE_ORACLE",
+    "MODE_REFERENCE",
     "N_GAIN_ENTRIES",
     "BatchedDOBCController",
     "BatchedObserver",
@@ -42,6 +45,8 @@ __all__ = [
     "BatchedReferenceController",
     "control_law_batch",
     "gains_as_array",
+    "policy_act_rows",
+    "policy_observe_rows",
 ]
 
 # Layout of gains_as_array: K1..K4 of the active channels (z, phi, theta, psi), K1..K4 of the
@@ -339,6 +344,127 @@ def _observer_update_kernel(
 
 
 # ---------------------------------------------------------------------------------------------
+# The policy step: observation -> observer -> control law -> action, in one compiled pass.
+
+MODE_REFERENCE, MODE_DOBC, MODE_ORACLE = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _observer_reset_row(i, X, d0, z, x_last, L):
+    """Restart observer row i from the sample X (16,) with the estimate d0 (6,): z = d0 - L x."""
+    for j in range(N_STATE):
+        x_last[i, j] = X[j]
+    for r in range(N_DIST):
+        acc = 0.0
+        for j in range(N_STATE):
+            acc += L[r, j] * X[j]
+        z[i, r] = d0[r] - acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _observer_estimates(z, x_last, L, D):
+    """D = z + L x_last row by row (Eq. 18), in the summation order of `_observer_update_rows`."""
+    for i in range(z.shape[0]):
+        for r in range(N_DIST):
+            acc = z[i, r]
+            for j in range(N_STATE):
+                acc += L[r, j] * x_last[i, j]
+            D[i, r] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_observe_rows(
+    obs, starts, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust,
+    z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied, advance,
+):  # fmt: skip
+    """`baselines.policy.BaselinePolicy.observe` for every row, without the per-call NumPy work:
+    restart the rows in `starts`, recover (X, R, last action) from the observations (the inverse
+    of `uav_payload_env.observation.build_observation`), advance each observer over ctrl_dt under
+    the applied input, and leave the disturbance used by the control law in D.
+
+    mode: MODE_REFERENCE (D = 0), MODE_DOBC (the observer) or MODE_ORACLE (D given by the caller,
+    left untouched). The other arrays are the policy's, the controller's and the observer's state
+    (their attributes, updated in place), so this and the array path of the classes agree.
+    """
+    n = obs.shape[0]
+    span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
+    zero6 = np.zeros(N_DIST)
+    any_advance = False
+    for i in range(n):
+        if starts[i]:
+            ctrl_fresh[i] = True
+            ctrl_u[i, 0] = hover_thrust
+            for j in range(1, N_INPUT):
+                ctrl_u[i, j] = 0.0
+            if mode == MODE_DOBC:
+                _observer_reset_row(i, np.zeros(N_STATE), zero6, z, x_last, L)
+                needs_init[i] = True
+            times[i] = 0.0
+            pol_fresh[i] = True
+        raw = np.empty(36)
+        for j in range(36):
+            raw[j] = np.float64(obs[i, j]) * scale[j]
+        x = X[i]
+        for j in range(3):
+            x[j] = raw[19 + j]
+            x[3 + j] = raw[6 + j]
+            x[8 + j] = raw[22 + j]
+            x[11 + j] = raw[9 + j]
+            R[i, 0, j] = raw[j] + x[j]
+            R[i, 1, j] = raw[3 + j] + raw[22 + j]
+            R[i, 2, j] = raw[16 + j]
+        x[6], x[7] = raw[12], raw[13]
+        x[14], x[15] = raw[14], raw[15]
+        a0 = _clip(raw[25], -1.0, 1.0)
+        applied[i, 0] = -(lim[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
+        for j in range(3):
+            applied[i, 1 + j] = _clip(raw[26 + j], -1.0, 1.0) * lim[LIMIT_TORQUE_MAX + j]
+        if not pol_fresh[i]:
+            times[i] += ctrl_dt
+        advance[i] = not ctrl_fresh[i]
+        any_advance = any_advance or advance[i]
+        if mode == MODE_DOBC and ctrl_fresh[i] and needs_init[i]:
+            _observer_reset_row(i, x, zero6, z, x_last, L)
+            needs_init[i] = False
+    if mode == MODE_DOBC:
+        if any_advance:
+            dt = np.empty(n)
+            for i in range(n):
+                dt[i] = times[i] - ctrl_t[i] if advance[i] else 1.0
+            _observer_update_rows(
+                z, x_last, X, applied, dt, advance, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, 0, n
+            )
+        else:
+            _observer_estimates(z, x_last, L, D)
+    elif mode == MODE_REFERENCE:
+        for i in range(n):
+            for r in range(N_DIST):
+                D[i, r] = 0.0
+    for i in range(n):
+        ctrl_t[i] = times[i]
+        ctrl_fresh[i] = False
+        pol_fresh[i] = False
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_act_rows(X, R, D, P, k, lim, yaw, U, att, ctrl_u, actions):
+    """The control law for every row (U, `last_attitude_reference` att, the controller's last
+    output ctrl_u) and U as normalized actions (float32, `uav_payload_env.actuators.input_to_action`)."""
+    n = X.shape[0]
+    _control_law_rows(X, R, D, P, k, lim, yaw, U, att, 0, n)
+    span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
+    for i in range(n):
+        for j in range(N_INPUT):
+            ctrl_u[i, j] = U[i, j]
+        u0 = _clip(U[i, 0], -lim[LIMIT_THRUST_MAX], -lim[LIMIT_THRUST_MIN])
+        actions[i, 0] = np.float32(_clip(2.0 * (-u0 - lim[LIMIT_THRUST_MIN]) / span - 1.0, -1.0, 1.0))
+        for j in range(3):
+            t_max = lim[LIMIT_TORQUE_MAX + j]
+            uj = _clip(U[i, 1 + j], -t_max, t_max)
+            actions[i, 1 + j] = np.float32(_clip(uj / t_max, -1.0, 1.0))
+
+
+# ---------------------------------------------------------------------------------------------
 # Argument checking.
 
 
@@ -505,7 +631,9 @@ class BatchedObserver:
     @property
     def d_hat(self) -> np.ndarray:
         """Current estimates (d_v, d_p) [N], shape (N, 6) (Eq. 18)."""
-        return self.z + self._x @ self.L.T
+        D = np.empty((self.n_envs, N_DIST))
+        _observer_estimates(self.z, self._x, self.L, D)  # the update kernel's summation order
+        return D
 
     def reset(self, X0: np.ndarray, mask: np.ndarray | None = None, d_hat0: np.ndarray | None = None) -> None:
         """Restart the environments in mask from the samples X0 with the estimates d_hat0.
@@ -519,9 +647,9 @@ class BatchedObserver:
         X0 = _float_array("X0", X0, (n, N_STATE))
         m = _mask(mask, n)
         d0 = np.zeros((1, N_DIST)) if d_hat0 is None else _per_env("d_hat0", d_hat0, n, (N_DIST,))
-        d0 = np.broadcast_to(d0, (n, N_DIST))
-        self._x[m] = X0[m]
-        self.z[m] = d0[m] - X0[m] @ self.L.T  # so that d_hat(0) = d_hat0 (Eq. 18)
+        d0 = np.ascontiguousarray(np.broadcast_to(d0, (n, N_DIST)))
+        for i in np.flatnonzero(m):  # z = d_hat0 - L x, so that d_hat(0) = d_hat0 (Eq. 18)
+            _observer_reset_row(i, np.ascontiguousarray(X0[i]), d0[i], self.z, self._x, self.L)
 
     def update(
         self,

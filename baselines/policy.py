@@ -23,14 +23,27 @@ from pathlib import Path
 
 import numpy as np
 
-from uav_payload_env.actuators import ActuatorLimits, action_to_input, input_to_action
-from uav_payload_env.observation import observation_to_state
+from uav_payload_env.actuators import ActuatorLimits
+from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
+from uav_payload_env.observation import OBS_DIM, OBS_SCALE
 from uav_payload_env.params import UAVParams
 
-from .batched import BatchedDOBCController, BatchedObserver, BatchedOracleController, BatchedReferenceController
+from .batched import (
+    MODE_DOBC,
+    MODE_ORACLE,
+    MODE_REFERENCE,
+    BatchedDOBCController,
+    BatchedObserver,
+    BatchedOracleController,
+    BatchedReferenceController,
+    policy_act_rows,
+    policy_observe_rows,
+)
 from .gains import ControllerGains, TunedGains, load_tuned_gains
 
 __all__ = ["BASELINES", "BASES", "BaselinePolicy", "resolve_base"]
+
+OBS_SCALE_ARRAY = np.ascontiguousarray(OBS_SCALE, dtype=np.float64)
 
 BASELINES = {
     "reference": BatchedReferenceController,
@@ -142,6 +155,17 @@ class BaselinePolicy:
         self.n_envs = n
         self._times = np.zeros(n)
         self._fresh = np.ones(n, dtype=bool)
+        # The compiled pass's arrays (policy_observe_rows): the DOBC's own, or stand-ins.
+        ctrl = self._controller
+        self._mode = {"reference": MODE_REFERENCE, "dobc": MODE_DOBC, "oracle": MODE_ORACLE}[self.controller_kind]
+        self._needs_init = getattr(ctrl, "_needs_init", np.zeros(n, dtype=bool))
+        self._no_observer = (
+            None if self.controller_kind == "dobc" else BatchedObserver(1, self.params, sim_dt=self.sim_dt)
+        )
+        self._no_starts = np.zeros(n, dtype=bool)
+        self._applied = np.empty((n, 4))
+        self._advance = np.empty(n, dtype=bool)
+        self._P = np.ascontiguousarray(ctrl._params_array.reshape(1, -1))
 
     def command(self, obs: np.ndarray, episode_start=None, disturbance: np.ndarray | None = None) -> np.ndarray:
         """Physical command u (n, 4) or (4,) [N, N m] for the observation(s).
@@ -164,54 +188,83 @@ class BaselinePolicy:
         unless it is given others. `command(obs)` is `observe(obs)` then `act()`; a setpoint
         residual (`agents.residual`) calls `act(references + offset)` with an offset chosen
         after the current estimate `d_hat` is known.
+
+        One compiled pass over the rows (`baselines.batched.policy_observe_rows`) on the
+        controller's and observer's own state arrays; a single observation pays no batch set-up.
         """
-        obs = np.asarray(obs, dtype=np.float64)
+        obs = np.asarray(obs)
         batch = obs[None] if obs.ndim == 1 else obs
+        if batch.ndim != 2 or batch.shape[1] < OBS_DIM:
+            raise ValueError(f"observation must have shape ({OBS_DIM},) or (n, {OBS_DIM}), got {obs.shape}")
         n = batch.shape[0]
         if n != self.n_envs:
             self.reset(n)
-        if episode_start is not None:
-            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
-            if starts.any():
-                self._controller.reset(mask=starts)
-                self._times[starts] = 0.0
-                self._fresh[starts] = True
-        states, references, last_actions = observation_to_state(batch)
-        applied = action_to_input(last_actions, self.limits)
-        self._times[~self._fresh] += self.ctrl_dt
-        extra = {}
+        if batch.dtype != np.float32 and batch.dtype != np.float64:
+            batch = batch.astype(np.float64)
+        batch = np.ascontiguousarray(batch[:, :OBS_DIM])
+        if episode_start is None:
+            starts = self._no_starts
+        else:
+            starts = np.ascontiguousarray(np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)))
+        ctrl = self._controller
         if self.needs_disturbance:
             if disturbance is None:
                 raise ValueError(
                     f"{self.kind!r} needs the true disturbance: call command(obs, disturbance=...) "
                     "or run it in agents.vec_env.SB3VectorEnv, which passes the environment's"
                 )
-            extra["disturbance"] = np.asarray(disturbance, dtype=np.float64).reshape(n, 6)
-        self._controller.observe(self._times.copy(), states, applied_input=applied, **extra)
-        self._fresh[:] = False
-        self.references = references
-        return references
+            self._D = np.array(np.broadcast_to(np.asarray(disturbance, dtype=np.float64).reshape(n, 6), (n, 6)))
+            ctrl._disturbance = self._D
+        else:
+            self._D = np.empty((n, 6))
+        X = np.empty((n, 16))
+        R = np.empty((n, 3, 3))
+        obsv = ctrl.observer if self.controller_kind == "dobc" else self._no_observer
+        policy_observe_rows(
+            batch, starts, self._mode, self.ctrl_dt, self._fresh, self._times, ctrl._fresh, ctrl._t, ctrl._u,
+            self._needs_init, self.params.hover_thrust, obsv.z, obsv._x, obsv.F, obsv.G_x, obsv.G_u, obsv.L,
+            obsv.u_hover, obsv.sim_dt, obsv.max_estimate, DP5_A, DP5_B, DP5_C, OBS_SCALE_ARRAY,
+            ctrl._limits_array, X, R, self._D, self._applied, self._advance,
+        )  # fmt: skip
+        ctrl._X_observed, ctrl._D_used = X, self._D
+        self.references = R
+        return R
 
-    def act(self, references: np.ndarray | None = None) -> np.ndarray:
+    def act(self, references: np.ndarray | None = None, as_action: bool = False) -> np.ndarray:
         """Second half of `command`: the commands (n, 4) [N, N m] for `references` (n, 3, 3)
-        (default: those of the last `observe`)."""
-        if self._controller is None:
+        (default: those of the last `observe`); as normalized float32 actions with `as_action`."""
+        if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
             raise RuntimeError("act() before observe()")
-        return self._controller.act(self.references if references is None else references)
+        ctrl = self._controller
+        n = self.n_envs
+        R = self.references
+        if references is not None:
+            R = np.asarray(references, dtype=np.float64)
+            if R.shape != (n, 3, 3):
+                raise ValueError(f"references must have shape ({n}, 3, 3), got {R.shape}")
+            R = np.ascontiguousarray(R)
+        U = np.empty((n, 4))
+        actions = np.empty((n, 4), dtype=np.float32)
+        policy_act_rows(ctrl._X_observed, R, ctrl._D_used, self._P, ctrl._gains_array, ctrl._limits_array,
+                        ctrl.yaw_reference, U, ctrl.last_attitude_reference, ctrl._u, actions)  # fmt: skip
+        return actions if as_action else U
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """stable-baselines3 signature: returns (action in [-1, 1]^4 as float32, state).
 
         Not available for "dobc-oracle", which needs more than the observation (see `command`).
         """
-        u = self.command(observation, episode_start)
-        return input_to_action(u, self.limits).astype(np.float32), state
+        single = np.ndim(observation) == 1
+        self.observe(observation, episode_start)
+        actions = self.act(as_action=True)
+        return (actions[0] if single else actions), state
 
     @property
     def d_hat(self) -> np.ndarray:
         """Disturbance used by the rows (n, 6) [N]: the estimate (DOBC), the true one (oracle), 0."""
         if self._controller is None:
             return np.zeros((0, 6))
-        if self.needs_disturbance:
-            return np.array(getattr(self._controller, "_disturbance", np.zeros((self.n_envs, 6))))
+        used = getattr(self._controller, "_D_used", None)
+        if used is not None:  # what the last observe() gave the control law
+            return used.copy()
         return np.asarray(getattr(self._controller, "d_hat", np.zeros((self.n_envs, 6))))

@@ -375,14 +375,19 @@ def open_study(config: Config, seed: int | None = None):
         direction="maximize",
         load_if_exists=True,
     )
-    wanted = json.loads(json.dumps(_study_config(config)))
+    return check_study_config(study, _study_config(config), config.study_name, config.storage)
+
+
+def check_study_config(study, config: dict, name: str, storage: str):
+    """Record `config` on a new study; refuse a study made with another, naming what differs."""
+    wanted = json.loads(json.dumps(config))
     found = study.user_attrs.get("config")
     if found is None:
         study.set_user_attr("config", wanted)
     elif found != wanted:
         changed = sorted(k for k in wanted if found.get(k) != wanted[k])
         raise SystemExit(
-            f"study {config.study_name!r} in {config.storage} was made with other settings ({', '.join(changed)}); "
+            f"study {name!r} in {_hide_password(storage)} was made with other settings ({', '.join(changed)}); "
             "use another --study-name or --out"
         )
     return study

@@ -89,3 +89,58 @@ def test_64_seed_evaluation_is_deterministic(setpoint_run):
         results.append(evaluate_episodes(venv, spec.act, seeds))
     assert results[0] == results[1]
     assert len({round(e["iae"], 12) for e in results[0]}) == 64  # 64 different episodes
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--action-repeat", "0"], "--action-repeat must be positive"),
+        (["--action-repeat", "101"], "--action-repeat must be at most 100"),
+        (["--setpoint-scale", "-0.1"], "--setpoint-scale must be positive"),
+        (["--setpoint-scale", "nan"], "--setpoint-scale must be finite"),
+        (["--base", "none", "--residual", "setpoint"], "--residual setpoint needs a baseline"),
+        (["--warm-start", "pd", "--residual", "accel"], "--warm-start pd needs"),
+        (["--gae-lambda", "1.5"], "--gae-lambda must be in (0, 1]"),
+        (["--algo", "sac", "--n-epochs", "3"], "are PPO options"),
+        (["--termination-penalty", "-1"], "--termination-penalty must be in"),
+    ],
+)
+def test_bad_interface_options_are_refused_by_name(tmp_path, args, message, capsys):
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        train.main([*args, "--out", str(out)])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "residual, message",
+    [
+        ({"residual": "gains"}, "residual.residual must be one of"),
+        ({"residual": "setpoint", "setpoint_scale": -1}, "residual.setpoint_scale must be a positive number"),
+        ({"action_repeat": 0}, "residual.action_repeat must be an integer in [1, 100]"),
+        ({"action_repeat": 2.5}, "residual.action_repeat must be an integer"),
+        ({"include_d_hat_rate": "yes"}, "residual.include_d_hat_rate must be a boolean"),
+    ],
+)
+def test_bad_residual_records_are_named(setpoint_run, tmp_path, residual, message):
+    import shutil
+
+    from agents.model_io import ModelLoadError
+
+    run = tmp_path / "edited"
+    shutil.copytree(setpoint_run, run)
+    record = json.loads((run / "config.json").read_text())
+    record["residual"] = {**record["residual"], **residual}
+    (run / "config.json").write_text(json.dumps(record))
+    with pytest.raises(ModelLoadError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_trained_policy(run)
+
+
+def test_nan_residuals_are_refused_by_the_environment():
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc-tuned", seed=0, residual="setpoint")
+    venv.reset()
+    bad = np.zeros((2, 6))
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match=r"actions must be finite; rows \[1\]"):
+        venv.step(bad)

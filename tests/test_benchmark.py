@@ -19,7 +19,9 @@ from uav_payload_env.scenarios import BENCH_SEED_BASE
 
 ROOT = Path(__file__).resolve().parents[1]
 RESIDUAL = ROOT / "agents" / "pretrained" / "residual_dobc"
-BASE_ARGS = ["--episodes", "3", "--max-episode-steps", "40", "--baselines", "Reference,DOBC",
+# The shipped policies over the tuned baselines and from scratch are left out of the small runs.
+SKIP_LEARNED = ["--residual-dobc-tuned", "", "--residual-reference-tuned", "", "--scratch", ""]
+BASE_ARGS = [*SKIP_LEARNED, "--episodes", "3", "--max-episode-steps", "40", "--baselines", "Reference,DOBC",
              "--residual-dobc", str(RESIDUAL), "--residual-reference", ""]  # fmt: skip
 
 
@@ -102,7 +104,7 @@ def test_changed_normalization_statistics_change_the_fingerprint(bench, tmp_path
 def test_one_episode_works_for_a_deterministic_scenario(tmp_path):
     out = tmp_path / "one"
     argv = ["--out", str(out), "--scenarios", "paper", "--episodes", "1", "--max-episode-steps", "20",
-            "--baselines", "DOBC", "--residual-dobc", "", "--residual-reference", "", "--no-plots"]  # fmt: skip
+            "--baselines", "DOBC", *SKIP_LEARNED, "--no-plots"]  # fmt: skip
     assert benchmark.main(argv) == 0
     (row,) = _csv(out / "summary.csv")
     assert row["episodes"] == "1" and row["iae_ci95"] == "nan"
@@ -122,7 +124,7 @@ def test_one_episode_works_for_a_deterministic_scenario(tmp_path):
 )
 def test_benchmark_rejects_bad_arguments(tmp_path, args, message, capsys):
     with pytest.raises(SystemExit) as exc:
-        benchmark.main(["--out", str(tmp_path / "b"), "--residual-reference", "", *args])
+        benchmark.main(["--out", str(tmp_path / "b"), *SKIP_LEARNED, *args])
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "usage" in err and message in err
@@ -133,11 +135,11 @@ def test_unusable_out_is_refused_before_any_work(tmp_path, capsys):
     path.write_text("x")
     for out, message in ((path, "is not a directory"), (path / "below", "--out")):
         with pytest.raises(SystemExit) as exc:
-            benchmark.main(["--out", str(out), "--residual-reference", ""])
+            benchmark.main(["--out", str(out), *SKIP_LEARNED])
         assert exc.value.code == 2 and message in capsys.readouterr().err
     busy = tmp_path / "busy"
     with RunLock(busy, "benchmark output"), pytest.raises(SystemExit):
-        benchmark.main(["--out", str(busy), "--residual-reference", ""])
+        benchmark.main(["--out", str(busy), *SKIP_LEARNED])
     assert "is being written by another process" in capsys.readouterr().err
     assert not (busy / "blocks").exists()
 

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 # Three chunks of 256 steps (2 envs x 64 steps x 2 rollouts), a checkpoint after each, an evaluation
 # after every second one and at the end (so the training returns of a chunk cross a checkpoint).
-TINY = ["--smoke", "--timesteps", "768", "--eval-freq", "512", "--no-progress", "--warm-start", "pd"]
+TINY = ["--smoke", "--timesteps", "768", "--eval-freq", "512", "--no-progress", "--base", "dobc", "--warm-start", "pd"]
 
 
 @pytest.fixture(scope="module")

@@ -209,7 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"PPO: {p['ppo_steps_per_s_uav_env']:,.0f} steps/s on this env, {p['ppo_steps_per_s_trivial_env']:,.0f} on a "
         f"trivial env (ratio {p['ratio_uav_to_trivial']:.2f}); DOBC residual {p['ppo_steps_per_s_uav_env_dobc_residual']:,.0f} "
-        f"(ratio {p['ratio_dobc_residual_to_trivial']:.2f})"
+        f"(ratio {p['ratio_dobc_residual_to_trivial']:.2f}); train.py's default configuration "
+        f"{p['ppo_steps_per_s_shipped_configuration']:,.0f} agent steps/s against "
+        f"{p['ppo_steps_per_s_trivial_env_shipped_shapes']:,.0f} (ratio {p['ratio_shipped_configuration_to_trivial']:.2f})"
     )
     print(f"wrote {args.out}")
     return 0
