@@ -112,6 +112,11 @@ def _check_residual(residual, base, config_path: Path) -> dict:
                 raise ModelLoadError(
                     f"{config_path}: residual.residual must be one of {sorted(RESIDUALS)}, got {value!r}"
                 )
+        elif key in ("residual_penalty", "residual_rate_penalty"):
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+            ):
+                raise ModelLoadError(f"{config_path}: residual.{key} must be a number >= 0, got {value!r}")
         elif key in ("setpoint_scale", "accel_scale"):
             if not (
                 isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0

@@ -69,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-repeat", type=int, default=None,
                    help="control steps each action is held for (the agent acts at 1/k of the control rate; "
                         "default: 5 for a residual, 1 for --base none)")  # fmt: skip
+    p.add_argument("--residual-penalty", type=float, default=0.0,
+                   help="c: c ||a||^2 per control step off the agent's reward (not the env's return)")  # fmt: skip
+    p.add_argument("--residual-rate-penalty", type=float, default=0.0,
+                   help="c: c ||a_k - a_(k-1)||^2 per agent step off the agent's reward (smoothness)")  # fmt: skip
     p.add_argument("--obs-extras", choices=OBS_EXTRAS, default="dhat-rate",
                    help="append the observer's d_hat, its rate (dhat-rate: both) and/or the base command")  # fmt: skip
     p.add_argument("--warm-start", choices=("pd", "none"), default=None,
@@ -160,6 +164,10 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--{name.replace('_', '-')} must be finite, got {value}")
     if args.action_repeat > 100:
         parser.error(f"--action-repeat must be at most 100, got {args.action_repeat}")
+    for name in ("residual_penalty", "residual_rate_penalty"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value >= 0):
+            parser.error(f"--{name.replace('_', '-')} must be finite and >= 0, got {value}")
     if args.termination_penalty is not None and not (0 <= args.termination_penalty < 1e7):
         parser.error(f"--termination-penalty must be in [0, 1e7), got {args.termination_penalty}")
     if args.gae_lambda is not None and not (0 < args.gae_lambda <= 1):

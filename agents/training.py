@@ -236,7 +236,8 @@ def plot_learning_curve(path: Path, rows: list[dict], baseline_iae, title: str, 
 
 
 def zero_mean_action(model) -> None:
-    """Start a PPO residual at exactly zero: the mean action layer's weights and bias set to 0.
+    """Start a residual at exactly zero: the mean action layer's weights and bias set to 0 (PPO's
+    `action_net`, SAC's `actor.mu`, whose tanh squashing maps 0 to 0).
 
     Its step-0 policy is then the baseline alone, bit for bit (the deterministic residual is 0),
     so the best checkpoint by held-out IAE is never worse than the baseline on those seeds. The
@@ -245,9 +246,10 @@ def zero_mean_action(model) -> None:
     """
     import torch
 
+    layer = model.policy.action_net if hasattr(model.policy, "action_net") else model.policy.actor.mu  # PPO / SAC
     with torch.no_grad():
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.zero_()
+        layer.weight.zero_()
+        layer.bias.zero_()
 
 
 def residual_kwargs_of(args) -> dict:
@@ -273,6 +275,9 @@ def residual_kwargs_of(args) -> dict:
         kwargs["action_repeat"] = args.action_repeat
     if extras == "dhat-rate":
         kwargs["include_d_hat_rate"] = True
+    for name in ("residual_penalty", "residual_rate_penalty"):
+        if getattr(args, name, 0.0):
+            kwargs[name] = getattr(args, name)
     return kwargs
 
 
@@ -466,7 +471,7 @@ class Trainer:
         if self.args.warm_start == "pd":
             extra["warm_start"] = self.warm_start()
             write_json(self.out / "warm_start.json", extra["warm_start"])
-        elif self.args.base != "none" and self.args.algo == "ppo":
+        elif self.args.base != "none":
             zero_mean_action(self.model)
         self.record_evaluation()
         self.checkpoint()

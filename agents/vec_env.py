@@ -17,6 +17,7 @@ episode metrics of `TrackingMetrics` as flat keys in the info of the step that e
 
 from __future__ import annotations
 
+import math
 import time
 
 import gymnasium as gym
@@ -44,6 +45,11 @@ class SB3VectorEnv(VecEnv):
         residual, residual_scale, setpoint_scale, accel_scale, action_repeat, include_d_hat,
             include_base_action, include_d_hat_rate: as `agents.residual.ResidualWrapper`.
             action_repeat also applies without a base (the agent's action is held).
+        residual_penalty: c >= 0: c ||a||^2 is subtracted from the agent's reward at every control
+            step its residual a is applied (so a residual is only kept where it pays); the episode
+            returns and metrics in the infos are the environment's, without it.
+        residual_rate_penalty: c >= 0: c ||a_k - a_(k-1)||^2 off the agent's reward at each agent
+            step after an episode's first (a smoothness cost on the held residual's jumps).
     """
 
     def __init__(
@@ -58,6 +64,8 @@ class SB3VectorEnv(VecEnv):
         accel_scale: float | np.ndarray = 1.0,
         action_repeat: int = 1,
         include_d_hat_rate: bool = False,
+        residual_penalty: float = 0.0,
+        residual_rate_penalty: float = 0.0,
     ) -> None:
         from gymnasium.vector import AutoresetMode
 
@@ -67,6 +75,15 @@ class SB3VectorEnv(VecEnv):
         self.interface = None
         self.extras = None
         self.action_repeat = check_action_repeat(action_repeat)
+        penalty = float(residual_penalty)
+        if not (math.isfinite(penalty) and penalty >= 0):
+            raise ValueError(f"residual_penalty must be finite and >= 0, got {residual_penalty!r}")
+        self.residual_penalty = penalty
+        rate_penalty = float(residual_rate_penalty)
+        if not (math.isfinite(rate_penalty) and rate_penalty >= 0):
+            raise ValueError(f"residual_rate_penalty must be finite and >= 0, got {residual_rate_penalty!r}")
+        self.residual_rate_penalty = rate_penalty
+        self._previous_actions = None  # the last agent step's residual, per row (None: episode start)
         obs_space = venv.single_observation_space
         action_space = venv.single_action_space
         if base is not None:
@@ -104,6 +121,7 @@ class SB3VectorEnv(VecEnv):
         self._returns[:] = 0.0
         self._lengths[:] = 0
         self._last_obs = self._observe(obs, np.ones(self.num_envs, dtype=bool))
+        self._fresh_rows = np.ones(self.num_envs, dtype=bool)
         return self._last_obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -124,11 +142,23 @@ class SB3VectorEnv(VecEnv):
         ended = np.zeros(n, dtype=bool)  # rows whose episode ended in this agent step: held
         info_list = [{} for _ in range(n)]
         previous = self._last_obs
+        penalty = 0.0
+        step_penalty = np.zeros(n)  # charged once per agent step
+        if self.residual_penalty > 0 or self.residual_rate_penalty > 0:
+            # In the agent's reward only: returns and metrics stay the environment's.
+            a = np.clip(np.asarray(self._actions, dtype=np.float64), -1.0, 1.0).reshape(n, -1)
+            penalty = self.residual_penalty * np.sum(a * a, axis=1)
+            if self.residual_rate_penalty > 0:
+                if self._previous_actions is not None:
+                    change = a - self._previous_actions
+                    step_penalty = self.residual_rate_penalty * np.sum(change * change, axis=1)
+                    step_penalty[self._fresh_rows] = 0.0
+                self._previous_actions = a
         for j in range(self.action_repeat):
             active = None if j == 0 or not ended.any() else ~ended
             obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions), active)
             dones = terminated | truncated
-            total += rewards
+            total += rewards - np.where(ended, 0.0, penalty)
             self._returns += rewards
             self._lengths += ~ended
             if dones.any():
@@ -141,6 +171,8 @@ class SB3VectorEnv(VecEnv):
                 break
             previous = new_obs
         self._last_obs = new_obs
+        self._fresh_rows = ended.copy()  # their next action is their new episode's first
+        total -= step_penalty
         return new_obs, total.astype(np.float32), ended, info_list
 
     def _finish(self, dones, terminated, truncated, infos, previous, info_list) -> None:

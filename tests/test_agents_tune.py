@@ -144,3 +144,23 @@ def test_nan_residuals_are_refused_by_the_environment():
     bad[1, 3] = np.nan
     with pytest.raises(ValueError, match=r"actions must be finite; rows \[1\]"):
         venv.step(bad)
+
+
+@pytest.mark.parametrize("run, base", [("residual_dobc_tuned", "dobc-tuned"), ("residual_reference_tuned", "reference-tuned"),
+                                       ("ppo_scratch", None)])  # fmt: skip
+def test_shipped_fourth_session_policies_load_and_fly(run, base):
+    from pathlib import Path
+
+    from agents.evaluation import run_block
+
+    folder = Path(__file__).resolve().parents[1] / "agents" / "pretrained" / run
+    spec = load_trained_policy(folder)
+    assert spec.base == base
+    if base is not None:
+        assert spec.residual["residual"] == "setpoint" and spec.residual["action_repeat"] == 5
+    seeds = json.loads((folder / "seeds.json").read_text()) if (folder / "seeds.json").exists() else None
+    if seeds is not None:  # the shipped seed is the median of the three
+        values = sorted(r["best_iae"] for r in seeds["median_of"])
+        assert seeds["shipped"]["best_iae"] == values[1]
+    episodes, _ = run_block("paper", spec, seeds=[2_000_000], max_steps=50)
+    assert np.isfinite(episodes[0]["iae"])

@@ -93,6 +93,9 @@ def test_shipped_policies_are_in_the_package_data():
     for run in ("residual_dobc", "residual_reference"):
         for name in ("best_model.zip", "best_vecnormalize.npz", "config.json"):
             assert (ROOT / "agents/pretrained" / run / name).resolve() in matched
+    for run in ("residual_dobc_tuned", "residual_reference_tuned", "ppo_scratch"):
+        for name in ("best/model.zip", "best/vecnormalize.npz", "best/meta.json", "config.json", "eval.csv"):
+            assert (ROOT / "agents/pretrained" / run / name).resolve() in matched, f"{run}/{name}"
 
 
 def test_license_metadata_is_the_pep_639_form():

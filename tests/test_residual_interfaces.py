@@ -194,3 +194,35 @@ def test_d_hat_rate_extra_is_the_change_per_second():
         obs, *_ = env.step(np.zeros(4))
         rate = (obs[36:42].astype(np.float64) - previous) / 0.01 / 10.0
         np.testing.assert_allclose(obs[42:48], rate, atol=1e-3)
+
+
+def test_residual_penalty_is_in_the_agents_reward_only():
+    k, c = 3, 0.05
+    plain = make_sb3_vec_env(ENV_ID, 2, base="dobc-tuned", seed=4, residual="setpoint", action_repeat=k)
+    taxed = make_sb3_vec_env(ENV_ID, 2, base="dobc-tuned", seed=4, residual="setpoint", action_repeat=k,
+                             residual_penalty=c)  # fmt: skip
+    plain.reset(), taxed.reset()
+    action = np.array([[0.5, -0.2, 0.0, 0.1, 0.0, 2.0], [0.0] * 6])  # 2.0 is clipped to 1 for the penalty too
+    for _ in range(5):
+        _, r_plain, _, _ = plain.step(action)
+        _, r_taxed, _, _ = taxed.step(action)
+        expected = r_plain.astype(np.float64) - c * k * np.array([0.25 + 0.04 + 0.01 + 1.0, 0.0])
+        np.testing.assert_allclose(r_taxed, expected, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(plain.venv.states, taxed.venv.states)
+    np.testing.assert_array_equal(plain._returns, taxed._returns)  # episode returns are the env's
+    with pytest.raises(ValueError, match="residual_penalty"):
+        make_sb3_vec_env(ENV_ID, 1, base="dobc-tuned", residual_penalty=-1.0)
+
+
+def test_residual_rate_penalty_charges_the_jumps_of_the_held_residual():
+    c = 0.5
+    plain = make_sb3_vec_env(ENV_ID, 1, base="dobc-tuned", seed=6, residual="accel", action_repeat=2)
+    taxed = make_sb3_vec_env(ENV_ID, 1, base="dobc-tuned", seed=6, residual="accel", action_repeat=2,
+                             residual_rate_penalty=c)  # fmt: skip
+    plain.reset(), taxed.reset()
+    actions = [[0.2, 0.0, 0.0], [0.2, 0.0, 0.0], [-0.3, 0.1, 0.0]]
+    expected_penalty = [0.0, 0.0, c * (0.25 + 0.01)]  # the first action of an episode is free
+    for a, p in zip(actions, expected_penalty, strict=True):
+        _, r_plain, _, _ = plain.step(np.array([a]))
+        _, r_taxed, _, _ = taxed.step(np.array([a]))
+        assert r_taxed[0] == pytest.approx(r_plain[0] - p, abs=1e-5)

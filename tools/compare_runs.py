@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_ylabel("mean IAE / baseline's (deterministic, held-out seeds)")
         ax.set_title(args.title)
         ax2.set_xlabel("control steps [millions]")
-        ax2.set_ylabel("stochastic policy's mean training return (per agent step sums)")
+        ax2.set_ylabel("stochastic policy's mean episode return (training)")
         ax2.set_title("training return")
         ax.legend(fontsize=7)
         fig.tight_layout()
