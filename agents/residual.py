@@ -121,8 +121,8 @@ class ResidualInterface:
             references[:, 1] += self.scale[3:] * a[:, 3:]
         else:
             references[:, 2] += self.scale * a
-        u_base = base.act(references)
-        return input_to_action(u_base, limits).astype(np.float32), u_base
+        u_base, env_actions = base.act_both(references)
+        return env_actions, u_base
 
 
 def extra_size(include_d_hat: bool, include_base_action: bool, include_d_hat_rate: bool = False) -> int:

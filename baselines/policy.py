@@ -233,6 +233,12 @@ class BaselinePolicy:
     def act(self, references: np.ndarray | None = None, as_action: bool = False) -> np.ndarray:
         """Second half of `command`: the commands (n, 4) [N, N m] for `references` (n, 3, 3)
         (default: those of the last `observe`); as normalized float32 actions with `as_action`."""
+        U, actions = self.act_both(references)
+        return actions if as_action else U
+
+    def act_both(self, references: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """`act`'s commands (n, 4) [N, N m] and the same as normalized float32 actions, from one
+        compiled pass (`baselines.batched.policy_act_rows`)."""
         if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
             raise RuntimeError("act() before observe()")
         ctrl = self._controller
@@ -247,7 +253,7 @@ class BaselinePolicy:
         actions = np.empty((n, 4), dtype=np.float32)
         policy_act_rows(ctrl._X_observed, R, ctrl._D_used, self._P, ctrl._gains_array, ctrl._limits_array,
                         ctrl.yaw_reference, U, ctrl.last_attitude_reference, ctrl._u, actions)  # fmt: skip
-        return actions if as_action else U
+        return U, actions
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """stable-baselines3 signature: returns (action in [-1, 1]^4 as float32, state).

@@ -67,3 +67,22 @@ def test_vector_env_is_within_15_percent_of_the_plant_kernel(bench):
 )
 def test_vector_env_meets_its_speed_target_against_numpy(bench):
     assert bench["vector_env"]["1024"]["rk5_steps_per_s_ratio_to_numpy"] >= RATIO_MARGIN * TARGET_VECTOR_RATIO
+
+
+TARGET_DOBC_RATIO = 8.0  # gym.make stepping with BaselinePolicy("dobc") in the loop, over NumPy RK5 steps/s
+TARGET_PPO_RATIO = 0.8  # PPO in train.py's default configuration over a trivial env of the same shapes
+
+
+@pytest.mark.slow
+def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
+    assert bench["env"]["env_steps_per_s_dobc_ratio_to_numpy"] >= RATIO_MARGIN * TARGET_DOBC_RATIO
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=False,
+    reason="not reached: 0.26 per agent step (each simulates 5 control steps of 16 envs with the "
+    "controller; the time-varying wind's NumPy sampling dominates), README 'Speed'",
+)
+def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
+    assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO

@@ -508,3 +508,25 @@ def test_batched_sampler_falls_back_to_model_sample_for_another_structure():
     winds = sampler.sample(np.array([1]), np.array([0]), 4, dt, lambda i: np.zeros((2, 3)))
     expected = [twin.sample(s * dt, np.zeros((2, 3)))[0] for s in range(4)]
     assert winds[0].tobytes() == np.array(expected).tobytes()
+
+
+@pytest.mark.parametrize("ctrl_dt", [0.01, 0.9])  # 5 substeps, and 450
+def test_dryden_rows_of_the_vector_env_are_the_single_models_over_long_blocks(ctrl_dt):
+    """The batched Dryden filter over 5 and 450 substeps per step: the single model's winds and states."""
+    import gymnasium as gym
+
+    import uav_payload_env  # noqa: F401
+
+    kwargs = {"ctrl_dt": ctrl_dt, "max_episode_steps": 12 if ctrl_dt > 0.1 else 150}
+    venv = gym.make_vec("UAVPayloadTurbulence-v0", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+    venv.reset(seed=11)
+    hover = np.tile(venv.unwrapped.hover_action, (2, 1)).astype(np.float32)
+    single = gym.make("UAVPayloadTurbulence-v0", **kwargs)
+    single.reset(seed=12)
+    for _ in range(kwargs["max_episode_steps"] - 1):
+        _, _, term, _, infos = venv.step(hover)
+        _, _, s_term, _, s_info = single.step(hover[1])
+        np.testing.assert_array_equal(infos["wind"][1], s_info["wind"])
+        np.testing.assert_array_equal(infos["state"][1], s_info["state"])
+        if term[1] or s_term:
+            break
