@@ -28,7 +28,6 @@ import argparse
 import csv
 import json
 import math
-import multiprocessing
 import os
 import shlex
 import sys
@@ -274,16 +273,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.n_workers == 1:
         run_worker(config, 0, shares[0], n_existing)
     else:
-        context = multiprocessing.get_context("spawn")
-        procs = [
-            context.Process(target=run_worker, args=(config, i, shares[i], n_existing)) for i in range(args.n_workers)
-        ]
-        for proc in procs:
-            proc.start()
-        for proc in procs:
-            proc.join()
-        if any(proc.exitcode != 0 for proc in procs):
-            print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
+        from baselines.tune import run_processes
+
+        if not run_processes(run_worker, [(config, i, shares[i], n_existing) for i in range(args.n_workers)]):
             return 1
     study = open_study(config)
     path = write_outputs(config, study)

@@ -526,6 +526,21 @@ def _wait_for_running_trials(study, limit_s: float = 300.0, poll_s: float = 0.25
         time.sleep(poll_s)
 
 
+def run_processes(target, arguments: list[tuple]) -> bool:
+    """Run target(*args) for each args in its own spawned process; False (exit codes printed)
+    when any of them failed."""
+    context = multiprocessing.get_context("spawn")
+    procs = [context.Process(target=target, args=args) for args in arguments]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join()
+    if any(proc.exitcode != 0 for proc in procs):
+        print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
+        return False
+    return True
+
+
 def _spawned_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
     run_worker(config, index, n_trials, deadline, n_existing)
 
@@ -807,17 +822,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.n_workers == 1:
         run_worker(config, 0, shares[0], deadline, n_existing)
     else:
-        context = multiprocessing.get_context("spawn")
-        procs = [
-            context.Process(target=_spawned_worker, args=(config, i, shares[i], deadline, n_existing))
-            for i in range(args.n_workers)
-        ]
-        for proc in procs:
-            proc.start()
-        for proc in procs:
-            proc.join()
-        if any(proc.exitcode != 0 for proc in procs):
-            print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
+        if not run_processes(
+            _spawned_worker, [(config, i, shares[i], deadline, n_existing) for i in range(args.n_workers)]
+        ):
             return 1
     study = open_study(config)
     budget = {"n_trials": n_trials, "timeout_s": args.timeout, "n_workers": args.n_workers}

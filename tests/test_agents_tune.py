@@ -164,3 +164,11 @@ def test_shipped_fourth_session_policies_load_and_fly(run, base):
         assert seeds["shipped"]["best_iae"] == values[1]
     episodes, _ = run_block("paper", spec, seeds=[2_000_000], max_steps=50)
     assert np.isfinite(episodes[0]["iae"])
+
+
+def test_two_workers_share_one_study(tmp_path):
+    out = tmp_path / "two"
+    assert tune.main(["--smoke", "--n-trials", "3", "--n-workers", "2", "--out", str(out)]) == 0
+    rows = _trials(out)
+    assert sorted(int(r["number"]) for r in rows) == [0, 1, 2]  # 3 trials between the 2 processes
+    assert all(r["state"] in ("COMPLETE", "PRUNED") for r in rows)
