@@ -65,6 +65,10 @@ __all__ = [
 # error_model="numpy": a division by zero gives inf or nan (which step_batch reports as status 1)
 # instead of raising ZeroDivisionError out of a whole batch, and costs no branch per division.
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+# The helpers of an RK5 step are inlined into their callers at numba's level (inline="always"):
+# LLVM then schedules a whole stage, and the batched step ran 1.29x as fast (1.06 M against
+# 1.37 M RK5 steps/s, one thread, N = 1024) with the same bits. fastmath was tried and left out:
+# +7 % for results that no longer equal the NumPy model's rounding.
 
 STATUS_OK = 0
 # Not finite, or an entry beyond bounds.STATE_BOUND: a diverging integration (a stiff drag, say)
@@ -85,7 +89,7 @@ _STAGE_STATE, _DRAG, _CANDIDATE = 6, 7, 8
 _BATCH_CHUNKS = 64
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _drag_trig(qd, wind_uav, wind_payload, p, sa, ca, sb, cb, out):
     """d = (d_v, d_p) = C_d |w - r_dot| (w - r_dot) on UAV and payload (Eq. 31), out[:6] [N]."""
     l, c_d_v, c_d_p = p[PARAM_L], p[PARAM_C_D_V], p[PARAM_C_D_P]
@@ -107,7 +111,7 @@ def _drag_trig(qd, wind_uav, wind_payload, p, sa, ca, sb, cb, out):
     out[5] = k * rz
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _accelerations_trig(qd, u, d, p, sf, cf, st, ct, sp, cp, sa, ca, sb, cb, out, o):
     """q_ddot of Eq. 13 into out[o:o + 8], from the sines and cosines of phi..beta."""
     m, I_xx, I_yy, I_zz = p[PARAM_M], p[PARAM_I_XX], p[PARAM_I_YY], p[PARAM_I_ZZ]
@@ -197,7 +201,7 @@ def drag_into(q, qd, wind_uav, wind_payload, p, out6):
     _drag_trig(qd, wind_uav, wind_payload, p, sa, ca, sb, cb, out6)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _state_derivative(xs, u, wind_uav, wind_payload, p, drag, k):
     """k = dx/dt (Eq. 14) with the drag of the stage velocities; drag: scratch, shape (>= 6,)."""
     sf, cf = math.sin(xs[3]), math.cos(xs[3])
@@ -212,7 +216,7 @@ def _state_derivative(xs, u, wind_uav, wind_payload, p, drag, k):
     _accelerations_trig(qd, u, drag, p, sf, cf, st, ct, sp, cp, sa, ca, sb, cb, k, N_Q)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def rk5_plant_step(x, u, wind_uav, wind_payload, p, h, work, out):
     """One Dormand-Prince fifth-order step of Eq. 14, u and wind held, drag at every stage.
 
@@ -241,7 +245,7 @@ def rk5_plant_step(x, u, wind_uav, wind_payload, p, h, work, out):
         out[j] = x[j] + h * acc
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _all_finite(x):
     # x * 0 is nan exactly for inf and nan; summing avoids a branch per entry.
     zero = 0.0
@@ -250,7 +254,7 @@ def _all_finite(x):
     return zero == 0.0
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _substep_status(x, max_tilt, max_swing):
     """Status of a candidate substep state: non-finite or diverged first, then tilt, then swing."""
     for j in range(x.shape[0]):
