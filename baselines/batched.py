@@ -45,7 +45,10 @@ __all__ = [
     "BatchedReferenceController",
     "control_law_batch",
     "gains_as_array",
+    "input_to_action_row",
+    "policy_act_row",
     "policy_act_rows",
+    "policy_observe_row",
     "policy_observe_rows",
 ]
 
@@ -246,71 +249,85 @@ def _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
 
 
 @numba.njit(cache=True, nogil=True)
+def _observer_update_row(
+    i, dt_i, active_i, z, x_last, X_new, U, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, stages, zs,
+    forcing, forcing_rate,
+):  # fmt: skip
+    """The observer update of row i (Eqs. 17-18 over one sample period dt_i [s]) if active_i; D[i]
+    gets the row's estimate either way.
+
+    z (N, 6) and x_last (N, 16) are updated in place when active_i. Between the samples the
+    state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
+    (a, b, c) is the DP5 tableau; stages (6, 6), zs, forcing (G_x x_old + G_u (u - u*)) and
+    forcing_rate (G_x slope), each (6,), are scratch.
+    """
+    if active_i:
+        n_sub = max(1, round(dt_i / sim_dt))
+        step = dt_i / n_sub
+        for r in range(N_DIST):
+            acc = 0.0
+            rate = 0.0
+            for j in range(N_STATE):
+                acc += G_x[r, j] * x_last[i, j]
+                rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
+            for j in range(N_INPUT):
+                acc += G_u[r, j] * (U[i, j] - u_hover[j])
+            forcing[r] = acc
+            forcing_rate[r] = rate
+        for s in range(n_sub):
+            t0 = s * step
+            for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
+                for r in range(N_DIST):
+                    acc = 0.0
+                    for j in range(stage):
+                        acc += a[stage, j] * stages[j, r]
+                    zs[r] = z[i, r] + step * acc
+                t = t0 + c[stage] * step
+                for r in range(N_DIST):
+                    acc = forcing[r] + forcing_rate[r] * t
+                    for j in range(N_DIST):
+                        acc += F[r, j] * zs[j]
+                    stages[stage, r] = acc
+            for r in range(N_DIST):
+                acc = 0.0
+                for j in range(6):
+                    acc += b[j] * stages[j, r]
+                z[i, r] += step * acc
+        for j in range(N_STATE):
+            x_last[i, j] = X_new[i, j]
+    finite = True
+    for r in range(N_DIST):
+        acc = z[i, r]
+        for j in range(N_STATE):
+            acc += L[r, j] * x_last[i, j]
+        D[i, r] = acc
+        finite = finite and math.isfinite(acc)
+    if active_i:
+        for r in range(N_DIST):
+            # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
+            d = _clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
+            D[i, r] = d
+            acc = d
+            for j in range(N_STATE):
+                acc -= L[r, j] * x_last[i, j]
+            z[i, r] = acc
+
+
+@numba.njit(cache=True, nogil=True)
 def _observer_update_rows(
     z, x_last, X_new, U, dt, active, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, first, stop
 ):
-    """The observer update (Eqs. 17-18 over one sample period) for the active rows; D (N, 6) gets every row's estimate.
-
-    z (N, 6) and x_last (N, 16) are updated in place for the active rows. Between the samples the
-    state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
-    (a, b, c) is the DP5 tableau. Rows first..stop-1.
-    """
+    """`_observer_update_row` for rows first..stop-1 (dt (N,) [s], active (N,) bool), with the
+    scratch arrays allocated once for the block."""
     stages = np.empty((6, N_DIST))
     zs = np.empty(N_DIST)
-    forcing = np.empty(N_DIST)  # G_x x_old + G_u (u - u*)
-    forcing_rate = np.empty(N_DIST)  # G_x slope
+    forcing = np.empty(N_DIST)
+    forcing_rate = np.empty(N_DIST)
     for i in range(first, stop):
-        if active[i]:
-            dt_i = dt[i]
-            n_sub = max(1, round(dt_i / sim_dt))
-            step = dt_i / n_sub
-            for r in range(N_DIST):
-                acc = 0.0
-                rate = 0.0
-                for j in range(N_STATE):
-                    acc += G_x[r, j] * x_last[i, j]
-                    rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
-                for j in range(N_INPUT):
-                    acc += G_u[r, j] * (U[i, j] - u_hover[j])
-                forcing[r] = acc
-                forcing_rate[r] = rate
-            for s in range(n_sub):
-                t0 = s * step
-                for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
-                    for r in range(N_DIST):
-                        acc = 0.0
-                        for j in range(stage):
-                            acc += a[stage, j] * stages[j, r]
-                        zs[r] = z[i, r] + step * acc
-                    t = t0 + c[stage] * step
-                    for r in range(N_DIST):
-                        acc = forcing[r] + forcing_rate[r] * t
-                        for j in range(N_DIST):
-                            acc += F[r, j] * zs[j]
-                        stages[stage, r] = acc
-                for r in range(N_DIST):
-                    acc = 0.0
-                    for j in range(6):
-                        acc += b[j] * stages[j, r]
-                    z[i, r] += step * acc
-            for j in range(N_STATE):
-                x_last[i, j] = X_new[i, j]
-        finite = True
-        for r in range(N_DIST):
-            acc = z[i, r]
-            for j in range(N_STATE):
-                acc += L[r, j] * x_last[i, j]
-            D[i, r] = acc
-            finite = finite and math.isfinite(acc)
-        if active[i]:
-            for r in range(N_DIST):
-                # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
-                d = _clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
-                D[i, r] = d
-                acc = d
-                for j in range(N_STATE):
-                    acc -= L[r, j] * x_last[i, j]
-                z[i, r] = acc
+        _observer_update_row(
+            i, dt[i], active[i], z, x_last, X_new, U, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D,
+            stages, zs, forcing, forcing_rate,
+        )  # fmt: skip
 
 
 @numba.njit(parallel=True, cache=True)
@@ -373,6 +390,70 @@ def _observer_estimates(z, x_last, L, D):
 
 
 @numba.njit(cache=True, nogil=True)
+def policy_observe_row(
+    i, obs, start, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust,
+    z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied, advance,
+    raw, stages, zs, forcing, forcing_rate,
+):  # fmt: skip
+    """`policy_observe_rows` for row i alone, from its observation obs (>= 36,) and its episode
+    start flag; raw (36,), stages (6, 6), zs, forcing, forcing_rate (6,) are scratch.
+
+    The rows are independent, so calling this for every row gives the bits of one
+    `policy_observe_rows` pass (the fused step of `agents.held_step` calls it row by row).
+    """
+    if start:
+        ctrl_fresh[i] = True
+        ctrl_u[i, 0] = hover_thrust
+        for j in range(1, N_INPUT):
+            ctrl_u[i, j] = 0.0
+        if mode == MODE_DOBC:
+            for j in range(N_STATE):
+                raw[j] = 0.0
+            _observer_reset_row(i, raw[:N_STATE], raw[:N_DIST], z, x_last, L)
+            needs_init[i] = True
+        times[i] = 0.0
+        pol_fresh[i] = True
+    span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
+    for j in range(36):
+        raw[j] = np.float64(obs[j]) * scale[j]
+    x = X[i]
+    for j in range(3):
+        x[j] = raw[19 + j]
+        x[3 + j] = raw[6 + j]
+        x[8 + j] = raw[22 + j]
+        x[11 + j] = raw[9 + j]
+        R[i, 0, j] = raw[j] + x[j]
+        R[i, 1, j] = raw[3 + j] + raw[22 + j]
+        R[i, 2, j] = raw[16 + j]
+    x[6], x[7] = raw[12], raw[13]
+    x[14], x[15] = raw[14], raw[15]
+    a0 = _clip(raw[25], -1.0, 1.0)
+    applied[i, 0] = -(lim[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
+    for j in range(3):
+        applied[i, 1 + j] = _clip(raw[26 + j], -1.0, 1.0) * lim[LIMIT_TORQUE_MAX + j]
+    if not pol_fresh[i]:
+        times[i] += ctrl_dt
+    advance[i] = not ctrl_fresh[i]
+    if mode == MODE_DOBC:
+        if ctrl_fresh[i] and needs_init[i]:
+            for j in range(N_DIST):
+                raw[j] = 0.0
+            _observer_reset_row(i, x, raw[:N_DIST], z, x_last, L)
+            needs_init[i] = False
+        dt_i = times[i] - ctrl_t[i] if advance[i] else 1.0
+        _observer_update_row(
+            i, dt_i, advance[i], z, x_last, X, applied, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D,
+            stages, zs, forcing, forcing_rate,
+        )  # fmt: skip
+    elif mode == MODE_REFERENCE:
+        for r in range(N_DIST):
+            D[i, r] = 0.0
+    ctrl_t[i] = times[i]
+    ctrl_fresh[i] = False
+    pol_fresh[i] = False
+
+
+@numba.njit(cache=True, nogil=True)
 def policy_observe_rows(
     obs, starts, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust,
     z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied, advance,
@@ -386,64 +467,42 @@ def policy_observe_rows(
     left untouched). The other arrays are the policy's, the controller's and the observer's state
     (their attributes, updated in place), so this and the array path of the classes agree.
     """
-    n = obs.shape[0]
+    raw = np.empty(36)
+    stages = np.empty((6, N_DIST))
+    zs = np.empty(N_DIST)
+    forcing = np.empty(N_DIST)
+    forcing_rate = np.empty(N_DIST)
+    for i in range(obs.shape[0]):
+        policy_observe_row(
+            i, obs[i], starts[i], mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
+            hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D,
+            applied, advance, raw, stages, zs, forcing, forcing_rate,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def input_to_action_row(u, lim, out):
+    """The normalized action (float32 (4,) into out) of the command u (4,) [N, N m], saturated
+    first: `uav_payload_env.actuators.input_to_action` then the cast to float32."""
     span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
-    zero6 = np.zeros(N_DIST)
-    any_advance = False
-    for i in range(n):
-        if starts[i]:
-            ctrl_fresh[i] = True
-            ctrl_u[i, 0] = hover_thrust
-            for j in range(1, N_INPUT):
-                ctrl_u[i, j] = 0.0
-            if mode == MODE_DOBC:
-                _observer_reset_row(i, np.zeros(N_STATE), zero6, z, x_last, L)
-                needs_init[i] = True
-            times[i] = 0.0
-            pol_fresh[i] = True
-        raw = np.empty(36)
-        for j in range(36):
-            raw[j] = np.float64(obs[i, j]) * scale[j]
-        x = X[i]
-        for j in range(3):
-            x[j] = raw[19 + j]
-            x[3 + j] = raw[6 + j]
-            x[8 + j] = raw[22 + j]
-            x[11 + j] = raw[9 + j]
-            R[i, 0, j] = raw[j] + x[j]
-            R[i, 1, j] = raw[3 + j] + raw[22 + j]
-            R[i, 2, j] = raw[16 + j]
-        x[6], x[7] = raw[12], raw[13]
-        x[14], x[15] = raw[14], raw[15]
-        a0 = _clip(raw[25], -1.0, 1.0)
-        applied[i, 0] = -(lim[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
-        for j in range(3):
-            applied[i, 1 + j] = _clip(raw[26 + j], -1.0, 1.0) * lim[LIMIT_TORQUE_MAX + j]
-        if not pol_fresh[i]:
-            times[i] += ctrl_dt
-        advance[i] = not ctrl_fresh[i]
-        any_advance = any_advance or advance[i]
-        if mode == MODE_DOBC and ctrl_fresh[i] and needs_init[i]:
-            _observer_reset_row(i, x, zero6, z, x_last, L)
-            needs_init[i] = False
-    if mode == MODE_DOBC:
-        if any_advance:
-            dt = np.empty(n)
-            for i in range(n):
-                dt[i] = times[i] - ctrl_t[i] if advance[i] else 1.0
-            _observer_update_rows(
-                z, x_last, X, applied, dt, advance, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, 0, n
-            )
-        else:
-            _observer_estimates(z, x_last, L, D)
-    elif mode == MODE_REFERENCE:
-        for i in range(n):
-            for r in range(N_DIST):
-                D[i, r] = 0.0
-    for i in range(n):
-        ctrl_t[i] = times[i]
-        ctrl_fresh[i] = False
-        pol_fresh[i] = False
+    u0 = _clip(u[0], -lim[LIMIT_THRUST_MAX], -lim[LIMIT_THRUST_MIN])
+    out[0] = np.float32(_clip(2.0 * (-u0 - lim[LIMIT_THRUST_MIN]) / span - 1.0, -1.0, 1.0))
+    for j in range(3):
+        t_max = lim[LIMIT_TORQUE_MAX + j]
+        uj = _clip(u[1 + j], -t_max, t_max)
+        out[1 + j] = np.float32(_clip(uj / t_max, -1.0, 1.0))
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_act_row(i, X, ref, D, P, k, lim, yaw, U, att, ctrl_u, actions, M, h, Q_d, A, rhs, zeros_u):
+    """`policy_act_rows` for row i alone, tracking the references ref (3, 3); M (64,), h, Q_d
+    (8,), A (5, 5), rhs (5,) are scratch and zeros_u (4,) zeros."""
+    p = P[i if P.shape[0] > 1 else 0]
+    psi_d = yaw[i if yaw.shape[0] > 1 else 0]
+    _control_law_row(X[i], ref, D[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i])
+    for j in range(N_INPUT):
+        ctrl_u[i, j] = U[i, j]
+    input_to_action_row(U[i], lim, actions[i])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -452,16 +511,10 @@ def policy_act_rows(X, R, D, P, k, lim, yaw, U, att, ctrl_u, actions):
     output ctrl_u) and U as normalized actions (float32, `uav_payload_env.actuators.input_to_action`)."""
     n = X.shape[0]
     _control_law_rows(X, R, D, P, k, lim, yaw, U, att, 0, n)
-    span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
     for i in range(n):
         for j in range(N_INPUT):
             ctrl_u[i, j] = U[i, j]
-        u0 = _clip(U[i, 0], -lim[LIMIT_THRUST_MAX], -lim[LIMIT_THRUST_MIN])
-        actions[i, 0] = np.float32(_clip(2.0 * (-u0 - lim[LIMIT_THRUST_MIN]) / span - 1.0, -1.0, 1.0))
-        for j in range(3):
-            t_max = lim[LIMIT_TORQUE_MAX + j]
-            uj = _clip(U[i, 1 + j], -t_max, t_max)
-            actions[i, 1 + j] = np.float32(_clip(uj / t_max, -1.0, 1.0))
+        input_to_action_row(U[i], lim, actions[i])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -187,7 +187,7 @@ def accelerations_into(q, qd, u, d, p, out):
     _accelerations_trig(qd, u, d, p, sf, cf, st, ct, sp, cp, sa, ca, sb, cb, out, 0)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def drag_into(q, qd, wind_uav, wind_payload, p, out6):
     """Wind drag d = (d_v, d_p) (Eq. 31, sign corrected); equals ``wind.disturbance_forces``.
 

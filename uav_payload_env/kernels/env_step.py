@@ -69,7 +69,7 @@ def _put(obs, i, value, scale):
     obs[i] = min(max(value / scale[i], -OBS_BOUND), OBS_BOUND)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def _observation(x, ref, last_action, scale, obs):
     for i in range(3):
         _put(obs, i, ref[0, i] - x[i], scale)
@@ -86,7 +86,7 @@ def _observation(x, ref, last_action, scale, obs):
         _put(obs, 25 + i, last_action[i], scale)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, status, scale, obs, dist, terms):
     """Observation, drag, termination and reward after a step, for one environment.
 
@@ -125,7 +125,7 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
     return reason, error
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT, inline="always")
 def preview_into(obs, position, grid, k, preview_steps, progress):
     """The preview entries 29-35 of obs (float32 (36,)) as `observation.fill_preview`, from the
     reference grid (K, 3, 3): r_d at steps k + preview_steps (all < K) minus position (3,) [m],
