@@ -25,10 +25,17 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from baselines.policy import BaselinePolicy
+from uav_payload_env.env import OBS_SCALE_ARRAY
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
 from uav_payload_env.vector_env import UAVPayloadVectorEnv
 
-from .residual import ObservationExtras, ResidualInterface, check_action_repeat, observation_space_with
+from .residual import (
+    ObservationExtras,
+    ResidualInterface,
+    augment_observation,
+    check_action_repeat,
+    observation_space_with,
+)
 
 __all__ = ["SB3VectorEnv", "make_sb3_vec_env"]
 
@@ -50,6 +57,10 @@ class SB3VectorEnv(VecEnv):
             returns and metrics in the infos are the environment's, without it.
         residual_rate_penalty: c >= 0: c ||a_k - a_(k-1)||^2 off the agent's reward at each agent
             step after an episode's first (a smoothness cost on the held residual's jumps).
+        fused: run each agent step as one compiled call for baseline, residual and environment
+            (`agents.held_step`) where it applies (base "reference" or "dobc" kinds, no
+            base-action extra, the vector env's common case); the same bits as the general path
+            (False), which takes one vector env step and two baseline calls per control step.
     """
 
     def __init__(
@@ -66,6 +77,7 @@ class SB3VectorEnv(VecEnv):
         include_d_hat_rate: bool = False,
         residual_penalty: float = 0.0,
         residual_rate_penalty: float = 0.0,
+        fused: bool = True,
     ) -> None:
         from gymnasium.vector import AutoresetMode
 
@@ -102,6 +114,13 @@ class SB3VectorEnv(VecEnv):
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)
         self._start = time.time()
         self._last_obs = None
+        self.fused = (
+            bool(fused)
+            and self.base is not None
+            and not self.base.needs_disturbance
+            and not self.extras.include_base_action
+        )
+        self._fused_buffers = None
 
     def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if self.base is None:
@@ -136,14 +155,11 @@ class SB3VectorEnv(VecEnv):
         env_actions, self._u_base = self.interface.command(self.base, actions, self.venv.limits)
         return env_actions
 
-    def step_wait(self):
+    def _penalties(self) -> tuple[np.ndarray, np.ndarray]:
+        """The agent's penalty per control step (n,) and its once-per-agent-step rate penalty (n,)."""
         n = self.num_envs
-        total = np.zeros(n)
-        ended = np.zeros(n, dtype=bool)  # rows whose episode ended in this agent step: held
-        info_list = [{} for _ in range(n)]
-        previous = self._last_obs
-        penalty = 0.0
-        step_penalty = np.zeros(n)  # charged once per agent step
+        penalty = np.zeros(n)
+        step_penalty = np.zeros(n)
         if self.residual_penalty > 0 or self.residual_rate_penalty > 0:
             # In the agent's reward only: returns and metrics stay the environment's.
             a = np.clip(np.asarray(self._actions, dtype=np.float64), -1.0, 1.0).reshape(n, -1)
@@ -154,6 +170,112 @@ class SB3VectorEnv(VecEnv):
                     step_penalty = self.residual_rate_penalty * np.sum(change * change, axis=1)
                     step_penalty[self._fresh_rows] = 0.0
                 self._previous_actions = a
+        return penalty, step_penalty
+
+    def step_wait(self):
+        if self.fused and self.venv.held_step_possible(self.action_repeat):
+            return self._step_fused()
+        return self._step_general()
+
+    def _step_fused(self):
+        """step_wait as one compiled call (`agents.held_step`), the same bits as `_step_general`."""
+        import numba
+
+        from .held_step import RESIDUAL_CODES, held_step_batch
+
+        venv, n, k = self.venv, self.num_envs, self.action_repeat
+        actions = np.asarray(self._actions, dtype=np.float64).reshape(n, self.action_space.shape[0])
+        if not np.all(np.isfinite(actions)):
+            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
+            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
+        penalty, step_penalty = self._penalties()
+        if self._fused_buffers is None or self._fused_buffers["block"].shape[1] != k * venv.n_substeps:
+            self._fused_buffers = {
+                "block": np.zeros((n, k * venv.n_substeps, 3)),
+                "effort": np.zeros(n),
+                "terms": np.zeros((n, 4)),
+                "end_step": np.zeros(n, dtype=np.int64),
+                "terminated": np.zeros(n, dtype=bool),
+                "truncated": np.zeros(n, dtype=bool),
+                "bad": np.zeros(n, dtype=bool),
+                "D_prev": np.zeros((n, 6)),
+                "D_prev2": np.zeros((n, 6)),
+            }
+        buf = self._fused_buffers
+        venv.sample_wind_block(k * venv.n_substeps, buf["block"])
+        obs = np.empty((n, 36), dtype=np.float32)
+        total = np.zeros(n)
+        rec = venv._recorder
+        max_steps = 0 if venv.max_episode_steps is None else int(venv.max_episode_steps)
+        caller_threads = numba.get_num_threads()
+        if caller_threads != venv.num_threads:
+            numba.set_num_threads(venv.num_threads)
+        try:
+            held_step_batch(
+                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, np.clip(actions, -1.0, 1.0), penalty,
+                max_steps, venv.states, venv.last_inputs, venv.last_actions, venv._W, buf["block"], venv.winds,
+                venv._invariant, venv._P, venv.sim_dt, venv.n_substeps, venv.max_tilt, venv.max_swing,
+                venv._ctrl_step, venv._sim_step, venv._shared_grid, venv._preview_steps, venv.ctrl_dt,
+                venv._durations, venv.references, venv.hover_action, venv.config.weights_array,
+                venv.config.bounds_array, OBS_SCALE_ARRAY, obs, venv.disturbances, buf["terms"], venv._reasons,
+                venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
+                rec.max_norm, rec.max_swing, rec.effort, venv.limits.as_array(), *self.base.kernel_arrays(),
+                total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
+                buf["D_prev"], buf["D_prev2"], buf["bad"],
+            )  # fmt: skip
+        finally:
+            if caller_threads != venv.num_threads:
+                numba.set_num_threads(caller_threads)
+        if buf["bad"].any():
+            raise ValueError(f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}")
+        terminated, truncated = buf["terminated"], buf["truncated"]
+        ended = terminated | truncated
+        info_list = [{} for _ in range(n)]
+        if ended.any():
+            rows = np.flatnonzero(ended)
+            final = venv.episode_metrics(terminated)
+            for i in rows:
+                terminal = obs[i].copy()
+                if self.extras.size:
+                    if buf["end_step"][i] == 0:  # the agent's last observation's extras
+                        terminal = np.concatenate([terminal, self._last_obs[i, terminal.shape[0] :]])
+                    else:  # those of the observation one control step before the end
+                        terminal = self._terminal_extras(terminal, buf["D_prev"][i], buf["D_prev2"][i])
+                info = {key: float(final[key][i]) for key in EPISODE_METRIC_KEYS}
+                info["terminal_observation"] = terminal
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                info["termination_code"] = int(venv._reasons[i])
+                info["episode"] = {
+                    "r": float(self._returns[i]),
+                    "l": int(self._lengths[i]),
+                    "t": round(time.time() - self._start, 6),
+                }
+                info_list[i] = info
+            self._returns[ended] = 0.0
+            self._lengths[ended] = 0
+            venv.restart_rows(ended, obs)
+            self.base.restart_rows(obs, rows)
+        if self.extras.include_d_hat_rate:
+            self.extras._previous = buf["D_prev"].copy()
+        new_obs = self.extras(obs, ended)
+        self._last_obs = new_obs
+        self._fresh_rows = ended.copy()
+        total -= step_penalty
+        return new_obs, total.astype(np.float32), ended, info_list
+
+    def _terminal_extras(self, obs_row: np.ndarray, d_hat: np.ndarray, d_hat_before: np.ndarray) -> np.ndarray:
+        """obs_row with the extras of an observation whose d_hat was `d_hat`, one control step
+        after `d_hat_before` (as `ObservationExtras` appends them)."""
+        rate = (d_hat - d_hat_before) / self.extras.ctrl_dt if self.extras.include_d_hat_rate else None
+        return augment_observation(obs_row, d_hat, None, self.venv.limits, self.extras.include_d_hat, False, rate)
+
+    def _step_general(self):
+        n = self.num_envs
+        total = np.zeros(n)
+        ended = np.zeros(n, dtype=bool)  # rows whose episode ended in this agent step: held
+        info_list = [{} for _ in range(n)]
+        previous = self._last_obs
+        penalty, step_penalty = self._penalties()  # per control step, once per agent step
         for j in range(self.action_repeat):
             active = None if j == 0 or not ended.any() else ~ended
             obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions), active)

@@ -46,10 +46,11 @@ __all__ = [
     "control_law_batch",
     "gains_as_array",
     "input_to_action_row",
-    "policy_act_row",
+    "policy_command_row",
     "policy_act_rows",
     "policy_observe_row",
     "policy_observe_rows",
+    "policy_observe_selected",
 ]
 
 # Layout of gains_as_array: K1..K4 of the active channels (z, phi, theta, psi), K1..K4 of the
@@ -494,15 +495,35 @@ def input_to_action_row(u, lim, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def policy_act_row(i, X, ref, D, P, k, lim, yaw, U, att, ctrl_u, actions, M, h, Q_d, A, rhs, zeros_u):
-    """`policy_act_rows` for row i alone, tracking the references ref (3, 3); M (64,), h, Q_d
-    (8,), A (5, 5), rhs (5,) are scratch and zeros_u (4,) zeros."""
+def policy_observe_selected(
+    rows, obs, starts, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust,
+    z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied, advance,
+):  # fmt: skip
+    """`policy_observe_rows` for the row indices `rows` only (obs and starts have all N rows);
+    the other rows are left as they are."""
+    raw = np.empty(36)
+    stages = np.empty((6, N_DIST))
+    zs = np.empty(N_DIST)
+    forcing = np.empty(N_DIST)
+    forcing_rate = np.empty(N_DIST)
+    for i in rows:
+        policy_observe_row(
+            i, obs[i], starts[i], mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
+            hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D,
+            applied, advance, raw, stages, zs, forcing, forcing_rate,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_command_row(i, X, ref, D, P, k, lim, yaw, U, att, ctrl_u, M, h, Q_d, A, rhs, zeros_u):
+    """The control law of `policy_act_rows` for row i alone, tracking the references ref (3, 3),
+    into U[i], att[i] and ctrl_u[i] (the action: `input_to_action_row(U[i], ...)`); M (64,),
+    h, Q_d (8,), A (5, 5), rhs (5,) are scratch and zeros_u (4,) zeros."""
     p = P[i if P.shape[0] > 1 else 0]
     psi_d = yaw[i if yaw.shape[0] > 1 else 0]
     _control_law_row(X[i], ref, D[i], p, k, lim, psi_d, M, h, Q_d, A, rhs, zeros_u, U[i], att[i])
     for j in range(N_INPUT):
         ctrl_u[i, j] = U[i, j]
-    input_to_action_row(U[i], lim, actions[i])
 
 
 @numba.njit(cache=True, nogil=True)

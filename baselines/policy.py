@@ -38,6 +38,7 @@ from .batched import (
     BatchedReferenceController,
     policy_act_rows,
     policy_observe_rows,
+    policy_observe_selected,
 )
 from .gains import ControllerGains, TunedGains, load_tuned_gains
 
@@ -219,16 +220,52 @@ class BaselinePolicy:
             self._D = np.empty((n, 6))
         X = np.empty((n, 16))
         R = np.empty((n, 3, 3))
-        obsv = ctrl.observer if self.controller_kind == "dobc" else self._no_observer
-        policy_observe_rows(
-            batch, starts, self._mode, self.ctrl_dt, self._fresh, self._times, ctrl._fresh, ctrl._t, ctrl._u,
-            self._needs_init, self.params.hover_thrust, obsv.z, obsv._x, obsv.F, obsv.G_x, obsv.G_u, obsv.L,
-            obsv.u_hover, obsv.sim_dt, obsv.max_estimate, DP5_A, DP5_B, DP5_C, OBS_SCALE_ARRAY,
-            ctrl._limits_array, X, R, self._D, self._applied, self._advance,
-        )  # fmt: skip
+        policy_observe_rows(batch, starts, *self._observe_arrays(X, R, self._D))
         ctrl._X_observed, ctrl._D_used = X, self._D
         self.references = R
         return R
+
+    def _observe_arrays(self, X: np.ndarray, R: np.ndarray, D: np.ndarray) -> tuple:
+        """The arguments of `policy_observe_rows` after (obs, starts): the policy's, controller's
+        and observer's state arrays (updated in place by the kernels) and the outputs X, R, D."""
+        ctrl = self._controller
+        obsv = ctrl.observer if self.controller_kind == "dobc" else self._no_observer
+        return (
+            self._mode, self.ctrl_dt, self._fresh, self._times, ctrl._fresh, ctrl._t, ctrl._u, self._needs_init,
+            self.params.hover_thrust, obsv.z, obsv._x, obsv.F, obsv.G_x, obsv.G_u, obsv.L, obsv.u_hover,
+            obsv.sim_dt, obsv.max_estimate, DP5_A, DP5_B, DP5_C, OBS_SCALE_ARRAY, ctrl._limits_array, X, R, D,
+            self._applied, self._advance,
+        )  # fmt: skip
+
+    def kernel_arrays(self) -> tuple:
+        """Everything a compiled step needs to run this policy row by row (`agents.held_step`): the
+        arguments of `policy_observe_rows` after (obs, starts), on the arrays of the last `observe`
+        (updated in place), then those of `policy_command_row` (P, gains, yaw, U scratch, the
+        attitude references). Only after an `observe` and not for the oracle (whose disturbance
+        comes from outside)."""
+        if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
+            raise RuntimeError("kernel_arrays() before observe()")
+        if self.needs_disturbance:
+            raise ValueError(f"{self.kind!r} takes its disturbance from the caller; it has no kernel arrays")
+        ctrl = self._controller
+        observe = self._observe_arrays(ctrl._X_observed, self.references, ctrl._D_used)
+        command = (self._P, ctrl._gains_array, ctrl.yaw_reference, np.empty((self.n_envs, 4)),
+                   ctrl.last_attitude_reference)  # fmt: skip
+        return observe + command
+
+    def restart_rows(self, obs: np.ndarray, rows: np.ndarray) -> None:
+        """Start new episodes in `rows` (indices) from their observations obs[rows] (obs (n, >= 36)),
+        leaving the other rows as they are: `observe(obs, episode_start=...)` for those rows only.
+        The arrays of the last `observe` are updated in place."""
+        ctrl = self._controller
+        if ctrl is None or getattr(ctrl, "_X_observed", None) is None:
+            raise RuntimeError("restart_rows() before observe()")
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        batch = np.ascontiguousarray(np.asarray(obs)[:, :OBS_DIM])
+        starts = np.ones(self.n_envs, dtype=bool)
+        policy_observe_selected(
+            rows, batch, starts, *self._observe_arrays(ctrl._X_observed, self.references, ctrl._D_used)
+        )
 
     def act(self, references: np.ndarray | None = None, as_action: bool = False) -> np.ndarray:
         """Second half of `command`: the commands (n, 4) [N, N m] for `references` (n, 3, 3)

@@ -387,6 +387,40 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self._autoreset = done
         return obs, rewards, terminated, truncated, infos
 
+    def restart_rows(self, mask: np.ndarray, obs: np.ndarray) -> None:
+        """Reset the environments in `mask` as a SAME_STEP autoreset does (new episode, its metrics
+        started) and write their first observations into those rows of obs (N, 36). For a caller
+        that stepped the rows itself (`agents.held_step`) and ended their episodes."""
+        for i in np.flatnonzero(mask):
+            self._reset_one(i, None, None)
+        self._start_metrics(mask)
+        obs[mask] = build_observation(self.states[mask], self.references[mask], self.last_actions[mask])
+        self._observe(np.flatnonzero(mask), obs)
+
+    def episode_metrics(self, terminated: np.ndarray) -> dict:
+        """The episode metrics (arrays (N,) by `metrics.EPISODE_METRIC_KEYS`) of rows whose last
+        sample ends their episode, `terminated` (N,) marking the failures: `info["final_info"]`'s."""
+        return self._recorder.episode(terminated, self._durations, self.max_position_error)
+
+    def held_step_possible(self, n_steps: int) -> bool:
+        """Whether the next n_steps control steps of every environment can run in one compiled call
+        (`agents.held_step`): no reset pending, every environment on the shared reference grid with
+        its preview inside it for those steps, and every time-varying wind in the batched sampler."""
+        varying = ~self._invariant
+        return (
+            not self._autoreset.any()
+            and bool(self._on_shared_grid.all())
+            and int(self._ctrl_step.max()) + n_steps + self._max_preview < self._shared_grid.shape[0]
+            and bool(self._wind_sampler.batched_rows()[varying].all())
+        )
+
+    def sample_wind_block(self, n_steps: int, out: np.ndarray) -> None:
+        """The wind of the time-varying rows for the next n_steps simulation steps (sim_step + 1
+        ...) into out (N, n_steps, 3) (the other rows untouched), advancing their wind models."""
+        rows = np.flatnonzero(~self._invariant)
+        if rows.size:
+            out[rows] = self._wind_sampler.sample(rows, self._sim_step[rows] + 1, n_steps, self.sim_dt, self._points)
+
     def _sample_time_varying(self, active: np.ndarray) -> np.ndarray:
         """Fill self._W for the active rows whose wind varies in time (steps s+1 .. s+n), and
         advance their self.winds to step s+n; returns those rows."""

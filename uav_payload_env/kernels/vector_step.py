@@ -20,7 +20,7 @@ import numpy as np
 from .dynamics import _BATCH_CHUNKS, WORK_SHAPE, _integrate
 from .env_step import post_step_into, preview_into
 
-__all__ = ["vector_step_batch"]
+__all__ = ["step_row", "vector_step_batch"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -34,11 +34,13 @@ def _maximum(a, b):
 
 
 @numba.njit(**_JIT)
-def _step_one(
+def step_row(
     i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step, grid,
     preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors,
     status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
 ):  # fmt: skip
+    """One control step of environment i (the rows of the arrays of `vector_step_batch`), in place;
+    work is a `WORK_SHAPE` scratch. `agents.held_step` calls it inside its own loop."""
     if invariant[i]:  # the same field at every substep; the other rows arrive filled
         for s in range(W.shape[1]):
             for p in range(2):
@@ -101,7 +103,7 @@ def vector_step_batch(
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
-            _step_one(
+            step_row(
                 i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
                 grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS,
                 reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,

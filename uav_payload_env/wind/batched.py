@@ -40,6 +40,10 @@ class BatchedWindSampler:
         self.models[i] = model
         self._batched[i] = self._batch is not None and self._batch.load(i, model)
 
+    def batched_rows(self) -> np.ndarray:
+        """(N,) bool: the rows the batch samples (the others go through their model's `sample`)."""
+        return self._batched
+
     def sample(self, rows: np.ndarray, first_step: np.ndarray, n: int, dt: float, points) -> np.ndarray:
         """Winds (len(rows), n, 3) at steps first_step[r] ... first_step[r] + n - 1 of each row.
 

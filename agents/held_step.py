@@ -1,0 +1,164 @@
+"""One agent step of the SB3 adapter in one compiled call: baseline, residual and environment.
+
+`held_step_batch` does for each of N environments what `agents.vec_env.SB3VectorEnv.step_wait`
+does on its general path with one `UAVPayloadVectorEnv.step` and two `BaselinePolicy` calls per
+control step, for the k = action_repeat control steps of the agent's held residual:
+
+    for each control step j < k (the row's episode not ended):
+        references = the baseline's observed references, shifted by the residual (setpoint /
+                     accel), and its control law (`baselines.batched.policy_command_row`);
+        the torque residual added to the command and saturated (`agents.residual.combine`);
+        the vector env's step of that row (`uav_payload_env.kernels.vector_step.step_row`) with
+        the wind of the hold sampled beforehand;
+        reward, return and length; the end of the episode (termination or time limit) stops the row;
+        the baseline's observer on the new observation (`baselines.batched.policy_observe_row`).
+
+with the same arithmetic in the same order, so the same bits (tests/test_held_step.py checks the
+adapter with the fused step against its general path). The rows are independent within an agent
+step, so the parallel loop over rows needs no synchronisation between the k control steps.
+
+What stays in Python (`SB3VectorEnv`): sampling the hold's wind (one call of the batched wind
+sampler for k control steps), the episode ends (metrics, resets, the baseline's restart) and the
+observation extras.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from baselines.batched import input_to_action_row, policy_command_row, policy_observe_row
+from uav_payload_env.kernels.dynamics import _BATCH_CHUNKS, WORK_SHAPE
+from uav_payload_env.kernels.env_step import action_to_input_into
+from uav_payload_env.kernels.vector_step import step_row
+from uav_payload_env.state import N_DIST, N_INPUT, N_Q
+
+__all__ = ["RESIDUAL_CODES", "held_step_batch"]
+
+# Residual interface -> the code the kernel takes.
+RESIDUAL_CODES = {"torque": 0, "setpoint": 1, "accel": 2}
+_TORQUE, _SETPOINT, _ACCEL = 0, 1, 2
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def held_step_batch(
+    k_repeat, kind, res_scale, res, penalty, max_steps,
+    X, U, A, W, block, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid,
+    preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds, obs_scale, OBS, DIST, TERMS, reasons,
+    errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum, env_lim,
+    mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust, z, x_last, F, G_x, G_u, L,
+    u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c, pol_scale, pol_lim, X_pol, R_pol, D, applied, advance,
+    P_pol, gains, yaw, U_cmd, att,
+    total, returns, lengths, end_step, terminated, truncated, D_prev, D_prev2, bad,
+):  # fmt: skip
+    """One agent step (k_repeat control steps) of N environments, in place.
+
+    Args:
+        k_repeat: control steps per agent step; kind: `RESIDUAL_CODES` value; res_scale (d,)
+            the interface's scale; res (N, d) the residuals, clipped to [-1, 1]; penalty (N,) the
+            agent's per-control-step penalty; max_steps: the time limit in control steps (0: none).
+        The vector env's arrays, as `kernels.vector_step.vector_step_batch` takes them, except
+        W (N, n_substeps, 2, 3) scratch for the substep winds and block (N, k_repeat n_substeps, 3)
+        the hold's wind of the time-varying rows (steps sim_step + 1 ...); env_lim its limits.
+        The baseline's arrays, as `baselines.batched.policy_observe_rows` and `policy_act_rows`
+        take them (X_pol, R_pol, D: its last observation's state, references and disturbance).
+        Outputs: total (N,) the agent's reward, returns (N,) and lengths (N,) advanced,
+        end_step (N,) the control step in which the row's episode ended (-1: it did not),
+        terminated, truncated (N,) bool, D_prev and D_prev2 (N, 6): D one and two control steps
+        before the row's last (for the d_hat-rate extra), bad (N,) True where a command was not
+        finite (the row stopped there).
+    """
+    n = X.shape[0]
+    n_chunks = min(n, _BATCH_CHUNKS)
+    for chunk in numba.prange(n_chunks):
+        work = np.empty(WORK_SHAPE)
+        ref = np.empty((3, 3))
+        u_sum = np.empty(N_INPUT)
+        act = np.empty((1, N_INPUT), dtype=np.float32)
+        act64 = np.empty(N_INPUT)
+        raw = np.empty(36)
+        stages = np.empty((6, N_DIST))
+        zs = np.empty(N_DIST)
+        forcing = np.empty(N_DIST)
+        forcing_rate = np.empty(N_DIST)
+        M = np.empty(N_Q * N_Q)
+        hv = np.empty(N_Q)
+        Q_d = np.empty(N_Q)
+        A5 = np.empty((5, 5))
+        rhs = np.empty(5)
+        zeros_u = np.zeros(N_INPUT)
+        for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            end_step[i] = -1
+            terminated[i] = False
+            truncated[i] = False
+            bad[i] = False
+            for r in range(N_DIST):
+                D_prev[i, r] = D[i, r]
+                D_prev2[i, r] = D[i, r]
+            for j in range(k_repeat):
+                for r in range(N_DIST):
+                    D_prev2[i, r] = D_prev[i, r]
+                    D_prev[i, r] = D[i, r]
+                # The baseline's command for the (shifted) references.
+                for r in range(3):
+                    for c in range(3):
+                        ref[r, c] = R_pol[i, r, c]
+                if kind == _SETPOINT:
+                    for c in range(3):
+                        ref[0, c] += res_scale[c] * res[i, c]
+                        ref[1, c] += res_scale[3 + c] * res[i, 3 + c]
+                elif kind == _ACCEL:
+                    for c in range(3):
+                        ref[2, c] += res_scale[c] * res[i, c]
+                policy_command_row(i, X_pol, ref, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d, A5, rhs,
+                                   zeros_u)  # fmt: skip
+                if kind == _TORQUE:
+                    for c in range(N_INPUT):
+                        u_sum[c] = U_cmd[i, c] + res_scale[c] * res[i, c]
+                    input_to_action_row(u_sum, pol_lim, act[0])
+                else:
+                    input_to_action_row(U_cmd[i], pol_lim, act[0])
+                for c in range(N_INPUT):
+                    act64[c] = np.float64(act[0, c])
+                # The environment's step.
+                if not action_to_input_into(act64, env_lim, A[i], U[i]):
+                    bad[i] = True
+                    break
+                e = 0.0
+                for c in range(N_INPUT):
+                    e += (A[i, c] - hover_action[c]) ** 2
+                effort[i] = e * ctrl_dt
+                if not invariant[i]:
+                    base = j * n_substeps
+                    for p in range(2):
+                        for c in range(3):
+                            W[i, 0, p, c] = winds[i, p, c]
+                    for s in range(1, n_substeps):
+                        for p in range(2):
+                            for c in range(3):
+                                W[i, s, p, c] = block[i, base + s - 1, c]
+                    for p in range(2):
+                        for c in range(3):
+                            winds[i, p, c] = block[i, base + n_substeps - 1, c]
+                step_row(
+                    i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
+                    sim_step, grid, preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds,
+                    obs_scale, OBS, DIST, TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums,
+                    max_norm, max_swing_rec, effort_sum,
+                )  # fmt: skip
+                reward = TERMS[i, 0] + TERMS[i, 1] + TERMS[i, 2] + TERMS[i, 3]
+                total[i] += reward - penalty[i]
+                returns[i] += reward
+                lengths[i] += 1
+                if reasons[i] != 0:
+                    terminated[i] = True
+                elif max_steps > 0 and ctrl_step[i] >= max_steps:
+                    truncated[i] = True
+                if terminated[i] or truncated[i]:
+                    end_step[i] = j
+                    break
+                policy_observe_row(
+                    i, OBS[i], False, mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
+                    hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c,
+                    pol_scale, pol_lim, X_pol, R_pol, D, applied, advance, raw, stages, zs, forcing, forcing_rate,
+                )  # fmt: skip
