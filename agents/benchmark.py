@@ -82,8 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorten episodes (tests)")
     p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--threads", type=thread_count, default="auto",
-                   help="numba threads of the vector envs ('auto': one thread below 65,536 envs); results do not depend on it")  # fmt: skip
+    p.add_argument("--threads", type=thread_count, default="adaptive",
+                   help="numba threads of the vector envs ('adaptive': measured, 'auto': one thread below 65,536 "
+                        "envs, or a count); results do not depend on it")  # fmt: skip
     return p
 
 

@@ -101,7 +101,7 @@ def evaluate_episodes(venv, policy, seeds, max_steps: int | None = None, on_step
 
 
 def run_block(
-    scenario: str, spec, seeds: list[int], max_steps: int | None = None, trace: bool = False, num_threads="auto"
+    scenario: str, spec, seeds: list[int], max_steps: int | None = None, trace: bool = False, num_threads="adaptive"
 ):
     """Episodes of one policy on one benchmark scenario (`uav_payload_env.scenarios.SCENARIOS`).
 
@@ -111,7 +111,8 @@ def run_block(
         seeds: one seed per episode.
         max_steps: shorten the episodes (tests); default: the registered time limit.
         trace: also record the first episode's states and reference.
-        num_threads: numba threads of the vector env ("auto" or a count; results do not depend on it).
+        num_threads: numba threads of the vector env ("adaptive", "auto" or a count; results do not
+            depend on it).
 
     Returns:
         (episode records, trace dict {"t", "x", "ref"} or None).

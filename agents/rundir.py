@@ -151,13 +151,13 @@ def clean_temporary_files(directory: str | os.PathLike, recursive: bool = False)
 
 
 def thread_count(text: str):
-    """argparse type of a thread-count option: 'auto' or a positive integer."""
-    if text == "auto":
+    """argparse type of a thread-count option: 'adaptive', 'auto' or a positive integer."""
+    if text in ("adaptive", "auto"):
         return text
     try:
         value = int(text)
     except ValueError:
         value = 0
     if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 'auto' or a positive integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be 'adaptive', 'auto' or a positive integer, got {text!r}")
     return value

@@ -102,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reward weight of a termination (default: the environment's, 100); a policy from scratch "
                         "needs more, or ending an episode early is cheaper than flying it (docs/training.md)")  # fmt: skip
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps runs reproducible)")
-    p.add_argument("--env-threads", type=thread_count, default="auto",
-                   help="numba threads of the vector envs: 'auto' (one thread below 65,536 envs, see "
+    p.add_argument("--env-threads", type=thread_count, default="adaptive",
+                   help="numba threads of the vector envs: 'adaptive' (one or all, whichever its timings find "
+                        "faster: uav_payload_env.thread_choice), 'auto' (one thread below 65,536 envs, see "
                         "uav_payload_env.vector_env.select_num_threads) or a count; episodes are identical either way")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")

@@ -316,7 +316,7 @@ class Trainer:
         from .vec_env import make_sb3_vec_env
 
         args = self.args
-        env_kwargs = {"num_threads": getattr(args, "env_threads", "auto")}
+        env_kwargs = {"num_threads": getattr(args, "env_threads", "adaptive")}
         if args.max_episode_steps is not None:
             env_kwargs["max_episode_steps"] = args.max_episode_steps
         if getattr(args, "termination_penalty", None) is not None:

@@ -121,6 +121,7 @@ class SB3VectorEnv(VecEnv):
             and not self.extras.include_base_action
         )
         self._fused_buffers = None
+        self._held_threads = None
 
     def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if self.base is None:
@@ -179,8 +180,6 @@ class SB3VectorEnv(VecEnv):
 
     def _step_fused(self):
         """step_wait as one compiled call (`agents.held_step`), the same bits as `_step_general`."""
-        import numba
-
         from .held_step import RESIDUAL_CODES, held_step_batch
 
         venv, n, k = self.venv, self.num_envs, self.action_repeat
@@ -207,10 +206,9 @@ class SB3VectorEnv(VecEnv):
         total = np.zeros(n)
         rec = venv._recorder
         max_steps = 0 if venv.max_episode_steps is None else int(venv.max_episode_steps)
-        caller_threads = numba.get_num_threads()
-        if caller_threads != venv.num_threads:
-            numba.set_num_threads(venv.num_threads)
-        try:
+        if self._held_threads is None:
+            self._held_threads = venv.thread_choice()  # its own timings: a held step is k env steps and more
+        with self._held_threads.timed():
             held_step_batch(
                 k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, np.clip(actions, -1.0, 1.0), penalty,
                 max_steps, venv.states, venv.last_inputs, venv.last_actions, venv._W, buf["block"], venv.winds,
@@ -223,9 +221,6 @@ class SB3VectorEnv(VecEnv):
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
                 buf["D_prev"], buf["D_prev2"], buf["bad"],
             )  # fmt: skip
-        finally:
-            if caller_threads != venv.num_threads:
-                numba.set_num_threads(caller_threads)
         if buf["bad"].any():
             raise ValueError(f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}")
         terminated, truncated = buf["terminated"], buf["truncated"]

@@ -1,7 +1,10 @@
 """Steps per second of the SB3 adapter (`agents.vec_env`) over the native vector env: alone, with
 the batched DOBC under a torque residual, and in train.py's default configuration (the setpoint
-residual over DOBC-tuned, held for 5 control steps, d_hat and its rate observed); 16
-environments, zero actions, 3,000 agent steps after 200 of warm-up.
+residual over DOBC-tuned, held for 5 control steps, d_hat and its rate observed), each with the
+fused agent step (`agents.held_step`, the default) and with the general path (`fused=False`:
+one vector-env step and two baseline calls per control step), and the default configuration
+with numba's two threads; 16 environments, zero actions, 3,000 agent steps after 200 of warm-up,
+the cases in turns, the median of 3 rounds.
 
     python tools/adapter_speed.py
 """
@@ -12,28 +15,40 @@ import numpy as np
 
 from agents.vec_env import make_sb3_vec_env
 
+DEFAULT = {"residual": "setpoint", "action_repeat": 5, "include_d_hat": True, "include_d_hat_rate": True}
 CASES = (
     ("no base", None, {}),
-    ("dobc, torque residual", "dobc", {}),
-    ("train.py default", "dobc-tuned",
-     {"residual": "setpoint", "action_repeat": 5, "include_d_hat": True, "include_d_hat_rate": True}),
+    ("dobc, torque residual, fused", "dobc", {}),
+    ("dobc, torque residual, general path", "dobc", {"fused": False}),
+    ("train.py default, fused", "dobc-tuned", DEFAULT),
+    ("train.py default, general path", "dobc-tuned", {**DEFAULT, "fused": False}),
+    ("train.py default, fused, 2 numba threads", "dobc-tuned", {**DEFAULT, "env_kwargs": {"num_threads": 2}}),
 )  # fmt: skip
 
 
+def _rate(base, kwargs, steps=3000) -> float:
+    venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 16, base=base, seed=0, **kwargs)
+    venv.reset()
+    actions = np.zeros((16, venv.action_space.shape[0]), np.float32)
+    for _ in range(200):
+        venv.step(actions)
+    start = time.perf_counter()
+    for _ in range(steps):
+        venv.step(actions)
+    elapsed = time.perf_counter() - start
+    venv.close()
+    return steps * 16 / elapsed
+
+
 def main() -> None:
-    for label, base, kwargs in CASES:
-        venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 16, base=base, seed=0, **kwargs)
-        venv.reset()
-        actions = np.zeros((16, venv.action_space.shape[0]), np.float32)
-        for _ in range(200):
-            venv.step(actions)
-        steps = 3000
-        start = time.perf_counter()
-        for _ in range(steps):
-            venv.step(actions)
-        elapsed = time.perf_counter() - start
+    rates = {label: [] for label, _, _ in CASES}
+    for _ in range(3):
+        for label, base, kwargs in CASES:
+            rates[label].append(_rate(base, kwargs))
+    for label, _, kwargs in CASES:
+        rate = float(np.median(rates[label]))
         repeat = kwargs.get("action_repeat", 1)
-        print(f"{label}: {steps * 16 / elapsed:,.0f} agent steps/s, {steps * 16 * repeat / elapsed:,.0f} env steps/s")
+        print(f"{label}: {rate:,.0f} agent steps/s, {rate * repeat:,.0f} env steps/s")
 
 
 if __name__ == "__main__":

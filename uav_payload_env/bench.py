@@ -93,7 +93,7 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         venv = envs.unwrapped
         hover = np.tile(venv.hover_action.astype(np.float32), (n, 1))
         calls = max(20, total_steps // n)
-        for _ in range(3):
+        for _ in range(100):  # the kernels compiled, and num_threads="adaptive" past its first probes
             envs.step(hover)
         plant = (venv.states.copy(), venv.last_inputs.copy(), venv._W.copy(), venv._P.copy())
         plant_out = np.empty_like(plant[0])
@@ -124,7 +124,8 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
             "rk5_steps_per_s": rate * venv.n_substeps,
             "plant_kernel_rk5_steps_per_s": kernel_rate,
             "fraction_of_plant_kernel": rate * venv.n_substeps / kernel_rate,
-            "num_threads": venv.num_threads,
+            "num_threads": venv.num_threads,  # at the end (num_threads="adaptive": the count chosen)
+            "thread_switches": venv._threads.switches,
         }
         envs.close()
     return out

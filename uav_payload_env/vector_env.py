@@ -14,9 +14,12 @@ Both paths give the same bits (tests/test_vector_env.py). Environment i behaves 
 draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
 envs with the same seeds give the same trajectories (tests/test_vector_env.py).
 
-Threads: `step_batch` splits the environments over numba threads, which pays only for large
-batches (`select_num_threads`); `num_threads` picks the count ("auto" by default), and the
-episodes are the same bits whatever it is (each environment is integrated by one thread alone).
+Threads: the kernels split the environments over numba threads. `num_threads="adaptive"` (the
+default) times the compiled calls and runs them on one thread or on all of numba's, whichever has
+been faster on this machine under its current load (`thread_choice.ThreadChooser`, probing the
+other count now and then); "auto" chooses by the batch size alone (`select_num_threads`), an
+integer fixes the count. The episodes are the same bits whatever it is (each environment is
+integrated by one thread alone).
 
 Autoreset: gymnasium's default NEXT_STEP mode (the step after an episode ended resets that
 environment, ignoring its action, and returns reward 0), or SAME_STEP (reset at once; the last
@@ -63,6 +66,7 @@ from .kernels.vector_step import vector_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps
+from .thread_choice import FixedThreads, ThreadChooser
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
 
@@ -97,8 +101,8 @@ def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
 
     Two threads won at no size there; the gap closes with N (2 threads at 4 % of 1 thread for
     N = 2, 97 % at 32,768), so "auto" switches to all threads only above the largest size
-    measured. On an idle machine with more cores threads pay off at smaller N: pass
-    `num_threads` explicitly there.
+    measured. On an idle machine threads pay off at much smaller N (1.9x at N = 1024 on the same
+    host idle): the vector env's default, num_threads="adaptive", measures instead.
 
     Raises:
         ValueError: if num_threads is not "auto" or an integer in [1, NUMBA_NUM_THREADS].
@@ -112,7 +116,8 @@ def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
         or not 1 <= num_threads <= available
     ):
         raise ValueError(
-            f"num_threads must be 'auto' or an integer in [1, {available}] (NUMBA_NUM_THREADS), got {num_threads!r}"
+            f"num_threads must be 'adaptive', 'auto' or an integer in [1, {available}] (NUMBA_NUM_THREADS), "
+            f"got {num_threads!r}"
         )
     return int(num_threads)
 
@@ -126,8 +131,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             duration / ctrl_dt) for the default trajectory, the limit `gym.make` applies to the
             single env; None: never truncate.
         autoreset_mode: "next_step" (default) or "same_step".
-        num_threads: numba threads stepping the plant, "auto" (default: `select_num_threads`) or
-            an integer in [1, NUMBA_NUM_THREADS]; the episodes do not depend on it. Also through
+        num_threads: numba threads stepping the environments: "adaptive" (default: measured, see
+            the module docstring), "auto" (`select_num_threads`) or an integer in
+            [1, NUMBA_NUM_THREADS]; the episodes do not depend on it. Also through
             `gym.make_vec(..., vectorization_mode="vector_entry_point", num_threads=...)`.
     """
 
@@ -138,7 +144,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         num_envs: int = 1,
         max_episode_steps: int | str | None = "mission",
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-        num_threads: int | str = "auto",
+        num_threads: int | str = "adaptive",
         **env_kwargs,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -167,7 +173,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.config = EnvConfig.build(**env_kwargs)  # validates every argument
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / self.ctrl_dt)
         self.num_envs = int(num_envs)
-        self.num_threads = select_num_threads(self.num_envs, num_threads)
+        self._thread_mode = num_threads if num_threads == "adaptive" else select_num_threads(self.num_envs, num_threads)
+        self._threads = self.thread_choice()
         if max_episode_steps == "mission":
             max_episode_steps = mission_steps(self.trajectory.duration, self.ctrl_dt)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -208,6 +215,19 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._status = np.zeros(n, dtype=np.int8)
         self._reasons = np.zeros(n, dtype=np.int64)
         self._errors = np.zeros(n)
+
+    @property
+    def num_threads(self) -> int:
+        """The numba thread count the steps run on now (with "adaptive": the one chosen so far)."""
+        return self._threads.current
+
+    def thread_choice(self) -> ThreadChooser | FixedThreads:
+        """A new chooser of thread counts by this env's `num_threads` setting, for a caller that runs
+        its own compiled calls over these environments (`agents.held_step`): its `timed()` block
+        runs on the chosen count and restores the caller's."""
+        if self._thread_mode == "adaptive":
+            return ThreadChooser(1 if self.num_envs == 1 else numba.config.NUMBA_NUM_THREADS)
+        return FixedThreads(self._thread_mode)
 
     # ------------------------------------------------------------------ per-environment reset
     def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
@@ -327,17 +347,11 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         a = np.clip(actions, -1.0, 1.0)
         u = action_to_input(a, self.limits)
         effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
-        caller_threads = numba.get_num_threads()  # thread-local: restored for the caller's kernels
-        if caller_threads != self.num_threads:  # setting it takes a lock: only when it changes
-            numba.set_num_threads(self.num_threads)
-        try:
+        with self._threads.timed():
             if self._common_case(resetting | held):
                 obs, terms = self._advance_common(a, u, effort)
             else:
                 obs, terms = self._advance_general(a, u, effort, active)
-        finally:
-            if caller_threads != self.num_threads:
-                numba.set_num_threads(caller_threads)
         reasons = np.where(active, self._reasons, 0)
         terms[resetting | held] = 0.0
         rewards = terms.sum(axis=1)
