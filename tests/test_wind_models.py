@@ -530,3 +530,38 @@ def test_dryden_rows_of_the_vector_env_are_the_single_models_over_long_blocks(ct
         np.testing.assert_array_equal(infos["state"][1], s_info["state"])
         if term[1] or s_term:
             break
+
+
+def test_dryden_batch_noise_blocks_across_refills_reloads_and_growth():
+    """The batch draws each row's noise a block at a time (issue 15): over blocks of 7 steps that
+    cross the refills at odd places, a row reloaded with a new episode's model halfway, and one
+    call longer than the block (which grows it), every row equals its own model's sample calls."""
+    from uav_payload_env.wind.batched import BatchedWindSampler
+
+    dt, n_envs = 0.002, 3
+    batched = [make_wind("dryden_light") for _ in range(n_envs)]
+    own = [make_wind("dryden_light") for _ in range(n_envs)]
+    sampler = BatchedWindSampler(batched)
+    points = np.zeros((2, 3))
+    for i in range(n_envs):
+        batched[i].reset(np.random.default_rng(i), dt)
+        own[i].reset(np.random.default_rng(i), dt)
+        sampler.refresh(i, batched[i])
+    block = sampler._batch.noise.shape[1]
+    steps = np.zeros(n_envs, dtype=np.int64)
+    lengths = [7] * (2 * block // 7 + 3) + [block + 13, 7, 7]
+    for call, n in enumerate(lengths):
+        if call == len(lengths) // 2:  # row 1 starts a new episode
+            batched[1] = make_wind("dryden_light")
+            own[1] = make_wind("dryden_light")
+            batched[1].reset(np.random.default_rng(99), dt)
+            own[1].reset(np.random.default_rng(99), dt)
+            sampler.refresh(1, batched[1])
+            steps[1] = 0
+        rows = np.arange(n_envs) if call % 3 else np.array([0, 2])
+        winds = sampler.sample(rows, steps[rows], n, dt, lambda i: points)
+        for k, i in enumerate(rows):
+            expected = [own[i].sample((steps[i] + s) * dt, points)[0] for s in range(n)]
+            assert winds[k].tobytes() == np.array(expected).tobytes(), (call, i)
+        steps[rows] += n
+    assert sampler._batch.noise.shape[1] == block + 13  # grown once

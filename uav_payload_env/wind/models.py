@@ -349,11 +349,40 @@ class _SteadyWindBatch:
 # ---------------------------------------------------------------------------------------------
 
 
-def _one_minus_cosine(t, amplitudes, onsets, durations):
-    """Gust speeds v_g(t) (class docstring of DiscreteGust) for arrays that broadcast [m/s]."""
-    phase = (t - onsets) / durations
-    active = (phase >= 0.0) & (phase <= 1.0)
-    return np.where(active, 0.5 * amplitudes * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)
+@numba.njit(cache=True, nogil=True)
+def _gust_speed(t, amplitude, onset, duration):
+    """Speed v_g(t) of one gust (class docstring of DiscreteGust) [m/s]."""
+    phase = (t - onset) / duration
+    if phase >= 0.0 and phase <= 1.0:
+        return 0.5 * amplitude * (1.0 - math.cos(2.0 * math.pi * phase))
+    return 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _gust_speeds_into(t, amplitudes, onsets, durations, out):
+    for g in range(amplitudes.shape[0]):
+        out[g] = _gust_speed(t, amplitudes[g], onsets[g], durations[g])
+
+
+@numba.njit(cache=True, nogil=True)
+def _gust_wind_into(t, amplitudes, onsets, durations, directions, out):
+    """The sum of the gusts at time t, sum_g v_g(t) direction_g, into out (3,) [m/s]."""
+    for c in range(3):
+        out[c] = 0.0
+    for g in range(amplitudes.shape[0]):
+        speed = _gust_speed(t, amplitudes[g], onsets[g], durations[g])
+        for c in range(3):
+            out[c] += speed * directions[g, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def _gust_block(rows, first_step, dt, amplitudes, onsets, durations, directions, out):
+    """`_gust_wind_into` at steps first_step[k] + s (times (first_step[k] + s) dt) of row rows[k],
+    into out[k, s] (len(rows), n, 3)."""
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        for s in range(out.shape[1]):
+            _gust_wind_into((first_step[k] + s) * dt, amplitudes[i], onsets[i], durations[i], directions[i], out[k, s])
 
 
 class DiscreteGust:
@@ -435,11 +464,19 @@ class DiscreteGust:
         """Speed v_g(t) of each gust at time ``t``, shape (n_gusts,) [m/s]."""
         if self.amplitudes is None:
             raise RuntimeError("DiscreteGust used before reset")
-        return _one_minus_cosine(t, self.amplitudes, self.onsets, self.durations)
+        out = np.empty(self.n_gusts)
+        _gust_speeds_into(float(t), self.amplitudes, self.onsets, self.durations, out)
+        return out
 
     def sample(self, t: float, positions: np.ndarray) -> np.ndarray:
-        """Sum of the gusts at time ``t`` at every point, shape (n, 3) [m/s]."""
-        return _uniform_field(self.gust_speeds(t) @ self._directions, positions)
+        """Sum of the gusts at time ``t`` at every point, shape (n, 3) [m/s].
+
+        Compiled (`_gust_wind_into`), as the vector env's batch, so both give the same bits."""
+        if self.amplitudes is None:
+            raise RuntimeError("DiscreteGust used before reset")
+        wind = np.empty(3)
+        _gust_wind_into(float(t), self.amplitudes, self.onsets, self.durations, self._directions, wind)
+        return _uniform_field(wind, positions)
 
     def batch(self, n: int) -> WindBatch:
         """See :class:`BatchableWind`."""
@@ -478,14 +515,12 @@ class _GustBatch:
         return True
 
     def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
-        t = (first_step[:, None] + np.arange(n_steps)[None, :]) * self.dt
-        speeds = _one_minus_cosine(
-            t[:, :, None],
-            self.amplitudes[rows][:, None, :],
-            self.onsets[rows][:, None, :],
-            self.durations[rows][:, None, :],
-        )
-        return np.einsum("ing,igc->inc", speeds, self.directions[rows])
+        out = np.empty((rows.size, n_steps, 3))
+        _gust_block(
+            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(first_step, dtype=np.int64), self.dt,
+            self.amplitudes, self.onsets, self.durations, self.directions, out,
+        )  # fmt: skip
+        return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -619,12 +654,17 @@ def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_o
 
     Compiled so that the single and the vector environment share the exact arithmetic.
     """
+    _dryden_step_into(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out, np.empty(state.shape[0]))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _dryden_step_into(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out, new):
+    """`dryden_step` with its scratch `new` (5,) given."""
     for r in range(3):
         acc = 0.0
         for c in range(state.shape[0]):
             acc += output_matrix[r, c] * state[c]
         wind_out[r] = mean_wind[r] + acc
-    new = np.empty(state.shape[0])
     for r in range(state.shape[0]):
         acc = 0.0
         for c in range(state.shape[0]):
@@ -638,14 +678,20 @@ def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_o
 
 
 @numba.njit(cache=True, nogil=True)
-def _dryden_block(states, Phi_d, noise_factor, output_matrix, means, xi, out):
-    """`dryden_step` n times for each row i: states (N, 5) in place, winds into out (N, n, 3)."""
+def _dryden_block(rows, states, Phi_d, noise_factor, output_matrix, means, noise, cursor, out):
+    """`dryden_step` out.shape[1] times for each row rows[k]: states (N, 5) in place, winds into
+    out[k] (len(rows), n, 3), the noise of row i taken from noise[i, cursor[i]:] (advanced)."""
     wind = np.empty(3)
-    for i in range(states.shape[0]):
-        for k in range(xi.shape[1]):
-            dryden_step(states[i], Phi_d, noise_factor, output_matrix, means[i], xi[i, k], wind)
+    new = np.empty(states.shape[1])
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        for s in range(out.shape[1]):
+            _dryden_step_into(
+                states[i], Phi_d, noise_factor, output_matrix, means[i], noise[i, cursor[i]], wind, new
+            )  # fmt: skip
+            cursor[i] += 1
             for r in range(3):
-                out[i, k, r] = wind[r]
+                out[k, s, r] = wind[r]
 
 
 def _psd_factor(covariance: np.ndarray) -> np.ndarray:
@@ -838,13 +884,22 @@ class DrydenTurbulence:
 
 class _DrydenBatch:
     """N `DrydenTurbulence` models with the same filter (the same spec and dt); the batch holds
-    the filter states once loaded (the models' own ``state`` is not advanced)."""
+    the filter states once loaded (the models' own ``state`` is not advanced).
+
+    Each row's noise is drawn from its model's generator a block of steps at a time and used in
+    order: the same numbers as one draw per step (a generator's standard normals do not depend on
+    how the draws are split), at one generator call per row per block (up to 1,000 steps, fewer
+    for large N: about 40 MB of noise in all).
+    """
 
     def __init__(self, n: int) -> None:
         self.state = np.zeros((n, 5))
         self.mean_wind = np.zeros((n, 3))
         self.noise_rngs: list[np.random.Generator | None] = [None] * n
         self.filter: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # Phi_d, G, axes @ C
+        block = max(8, min(1000, 1_000_000 // n))
+        self.noise = np.zeros((n, block, 5))
+        self.cursor = np.full(n, block, dtype=np.int64)  # noise[i, cursor[i]] is row i's next
 
     def load(self, i: int, model: WindModel) -> bool:
         if type(model) is not DrydenTurbulence:
@@ -857,16 +912,29 @@ class _DrydenBatch:
         self.state[i] = model.state
         self.mean_wind[i] = model.mean_wind
         self.noise_rngs[i] = model._noise_rng
+        self.cursor[i] = self.noise.shape[1]  # nothing drawn from the new generator yet
         return True
 
+    def _refill(self, i: int, n_steps: int) -> None:
+        """Row i's unused noise moved to the front and the rest of its block drawn (n_steps ready)."""
+        if n_steps > self.noise.shape[1]:  # a larger block for all rows, each row's unused noise at its end
+            old = self.noise.shape[1]
+            grown = np.zeros((self.noise.shape[0], n_steps, 5))
+            grown[:, n_steps - old :] = self.noise
+            self.noise = grown
+            self.cursor += n_steps - old
+        block = self.noise.shape[1]
+        left = block - self.cursor[i]
+        self.noise[i, :left] = self.noise[i, self.cursor[i] :].copy()
+        self.noise[i, left:] = self.noise_rngs[i].standard_normal((block - left, 5))
+        self.cursor[i] = 0
+
     def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
-        xi = np.empty((rows.size, n_steps, 5))
-        for k, i in enumerate(rows):  # each row's own noise stream, as its model's sample draws it
-            xi[k] = self.noise_rngs[i].standard_normal((n_steps, 5))
-        states = np.ascontiguousarray(self.state[rows])
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        for i in rows[self.cursor[rows] + n_steps > self.noise.shape[1]]:
+            self._refill(int(i), n_steps)
         out = np.empty((rows.size, n_steps, 3))
-        _dryden_block(states, *self.filter, np.ascontiguousarray(self.mean_wind[rows]), xi, out)
-        self.state[rows] = states
+        _dryden_block(rows, self.state, *self.filter, self.mean_wind, self.noise, self.cursor, out)
         return out
 
 
