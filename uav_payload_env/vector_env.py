@@ -210,6 +210,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
         self._recorder = EpisodeRecorder(n)
+        self._limits_array = self.limits.as_array()
         self._W = np.zeros((n, self.n_substeps, 2, 3))
         self._X_next = np.zeros((n, 16))
         self._status = np.zeros(n, dtype=np.int8)
@@ -344,12 +345,14 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
                 raise ValueError(f"active must be booleans of shape ({self.num_envs},), got {mask.dtype} {mask.shape}")
             held = ~mask & ~resetting
         active = ~resetting & ~held
-        a = np.clip(actions, -1.0, 1.0)
-        u = action_to_input(a, self.limits)
-        effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
+        common = self._common_case(resetting | held)
+        if not common:
+            a = np.clip(actions, -1.0, 1.0)
+            u = action_to_input(a, self.limits)
+            effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
         with self._threads.timed():
-            if self._common_case(resetting | held):
-                obs, terms = self._advance_common(a, u, effort)
+            if common:
+                obs, terms = self._advance_common(np.ascontiguousarray(actions))
             else:
                 obs, terms = self._advance_general(a, u, effort, active)
         reasons = np.where(active, self._reasons, 0)
@@ -360,7 +363,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         if self.max_episode_steps is not None:
             truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
         done = terminated | truncated
-        infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool))
+        # The kernels' ||r_d - r|| (the bits of np.linalg.norm: the same sum in the same order).
+        infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool), self._errors)
         if done.any():
             self._episode_infos(infos, done, terminated)
         if held.any():  # their observation as it was (the post-step kernels recompute it at the same state)
@@ -457,17 +461,16 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             and int(self._ctrl_step.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
         )
 
-    def _advance_common(self, a: np.ndarray, u: np.ndarray, effort: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The step of all environments in one compiled call (`kernels.vector_step`); returns the
-        observations and the reward terms."""
+    def _advance_common(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The step of all environments in one compiled call (`kernels.vector_step`, which also
+        clips and maps the actions); returns the observations and the reward terms."""
         self._sample_time_varying(np.ones(self.num_envs, dtype=bool))
         obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
         terms = np.empty((self.num_envs, 4))
-        self.last_actions[:] = a
-        self.last_inputs[:] = u
+        effort = np.empty(self.num_envs)
         rec = self._recorder
         vector_step_batch(
-            self.states, self.last_inputs, self.last_actions, self._W, self.winds, self._invariant, self._P,
+            actions, self._limits_array, self.states, self.last_inputs, self.last_actions, self._W, self.winds, self._invariant, self._P,
             self.sim_dt, self.n_substeps, self.max_tilt, self.max_swing, self._ctrl_step, self._sim_step,
             self._shared_grid, self._preview_steps, self.ctrl_dt, self._durations, self.references,
             self.hover_action, self.config.weights_array, self.config.bounds_array, OBS_SCALE_ARRAY, obs,
@@ -511,7 +514,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         return obs, terms
 
     # ------------------------------------------------------------------ infos
-    def _infos_arrays(self) -> dict:
+    def _infos_arrays(self, errors: np.ndarray | None = None) -> dict:
         return {
             "time": self._ctrl_step * self.ctrl_dt,
             "state": self.states.copy(),
@@ -519,11 +522,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             "disturbance": self.disturbances.copy(),
             "wind": self.winds.copy(),
             "input": self.last_inputs.copy(),
-            "position_error": np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1),
+            "position_error": (
+                np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1) if errors is None else errors.copy()
+            ),
         }
 
-    def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray) -> dict:
-        infos = self._infos_arrays()
+    def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray, errors=None) -> dict:
+        infos = self._infos_arrays(errors)
         infos["termination_reason"] = _REASON_ARRAY[reasons]
         infos["termination_code"] = reasons.astype(np.int64)
         infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms

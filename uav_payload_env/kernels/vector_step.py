@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from .dynamics import _BATCH_CHUNKS, WORK_SHAPE, _integrate
-from .env_step import post_step_into, preview_into
+from .env_step import action_to_input_into, post_step_into, preview_into
 
 __all__ = ["step_row", "vector_step_batch"]
 
@@ -76,15 +76,16 @@ def step_row(
 
 @numba.njit(parallel=True, **_JIT)
 def vector_step_batch(
-    X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid, preview_steps,
+    actions, lim, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid, preview_steps,
     ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors, status, effort,
     t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
 ):  # fmt: skip
     """One control step of N active environments on the shared reference grid, in place.
 
     Args:
-        X (N, 16) states, updated; U (N, 4) inputs [N, N m]; A (N, 4) clipped actions (the new
-        last actions); W (N, n_substeps, 2, 3) the substep winds: the rows that are not
+        actions (N, 4) the finite actions; lim `ActuatorLimits.as_array()`.
+        X (N, 16) states, updated; U (N, 4) receives the inputs [N, N m] and A (N, 4) the clipped
+        actions (the new last actions); W (N, n_substeps, 2, 3) the substep winds: the rows that are not
         `invariant` hold theirs on entry, the invariant rows get `winds` at every substep;
         winds (N, 2, 3) the wind at the UAV and the payload after the step (the time-varying
         rows: already advanced); invariant (N,) bool; P (N, 9) parameters; h [s], n_substeps; max_tilt, max_swing [rad];
@@ -94,7 +95,7 @@ def vector_step_batch(
         Outputs as `post_step_batch`: R (N, 3, 3) references, OBS (N, 36) float32 (all
         entries), DIST (N, 6), TERMS (N, 4), reasons (N,) int64, errors (N,); status (N,) int8
         of the integration.
-        effort (N,) the control-effort increments ||a - a_hover||^2 ctrl_dt [s], and the
+        effort (N,) receives the control-effort increments ||a - a_hover||^2 ctrl_dt [s]; the
         `EpisodeRecorder` arrays t0, last_t, last_norm, count, sums (N, 3), max_norm,
         max_swing, effort, advanced by one sample.
     """
@@ -103,6 +104,12 @@ def vector_step_batch(
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            # As the general path: np.clip, actuators.action_to_input, the effort's sum in order.
+            action_to_input_into(actions[i], lim, A[i], U[i])
+            e = 0.0
+            for c in range(4):
+                e += (A[i, c] - hover_action[c]) ** 2
+            effort[i] = e * ctrl_dt
             step_row(
                 i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
                 grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS,
