@@ -134,3 +134,15 @@ def test_non_finite_actions_are_refused_before_any_step():
     with pytest.raises(ValueError, match=r"rows \[1\]"):
         venv.step(actions)
     np.testing.assert_array_equal(venv.venv.states, states)
+
+
+def test_a_non_finite_baseline_command_stops_the_step_with_its_rows():
+    """A command that is not finite (here a NaN planted in row 1's disturbance estimate) is never
+    applied: the fused step stops that row before its environment steps and names the row."""
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc-tuned", seed=0, residual="setpoint", action_repeat=5)
+    venv.reset()
+    venv.base.kernel_arrays()[25][1, 0] = np.nan  # the D the control law reads (BaselinePolicy.kernel_arrays)
+    state = venv.venv.states[1].copy()
+    with pytest.raises(ValueError, match=r"baseline's command is not finite in rows \[1\]"):
+        venv.step(np.zeros((2, 6), dtype=np.float32))
+    np.testing.assert_array_equal(venv.venv.states[1], state)

@@ -60,11 +60,6 @@ def test_vector_env_is_within_15_percent_of_the_plant_kernel(bench):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="not reached: 360-390x on the loaded 2-core host (the plant kernel itself is the limit, "
-    "and the vector env runs at 0.73-0.89 of it)",
-)
 def test_vector_env_meets_its_speed_target_against_numpy(bench):
     assert bench["vector_env"]["1024"]["rk5_steps_per_s_ratio_to_numpy"] >= RATIO_MARGIN * TARGET_VECTOR_RATIO
 
@@ -81,8 +76,8 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.26 per agent step (each simulates 5 control steps of 16 envs with the "
-    "controller; the time-varying wind's NumPy sampling dominates), README 'Speed'",
+    reason="not reached: 0.62 per agent step on the idle host (each agent step simulates 5 control steps "
+    "of 16 envs with the controller, which alone bounds the ratio near 0.75 on one thread), README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO
