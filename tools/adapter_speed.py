@@ -4,7 +4,9 @@ residual over DOBC-tuned, held for 5 control steps, d_hat and its rate observed)
 fused agent step (`agents.held_step`, the default) and with the general path (`fused=False`:
 one vector-env step and two baseline calls per control step), and the default configuration
 with numba's two threads; 16 environments, zero actions, 3,000 agent steps after 200 of warm-up,
-the cases in turns, the median of 3 rounds.
+the cases in turns, the median of 3 rounds. Then, for the default configuration on one and on two
+threads, the share of the agent step spent in its compiled call (`agents.held_step.held_step_batch`
+timed inside the same loop).
 
     python tools/adapter_speed.py
 """
@@ -13,6 +15,7 @@ import time
 
 import numpy as np
 
+import agents.held_step as held_step
 from agents.vec_env import make_sb3_vec_env
 
 DEFAULT = {"residual": "setpoint", "action_repeat": 5, "include_d_hat": True, "include_d_hat_rate": True}
@@ -40,6 +43,35 @@ def _rate(base, kwargs, steps=3000) -> float:
     return steps * 16 / elapsed
 
 
+def _compiled_share(threads: int, steps: int = 3000) -> tuple[float, float]:
+    """(ms per agent step, ms of it in held_step_batch) for the default configuration."""
+    kernel = held_step.held_step_batch
+    spent = [0.0]
+
+    def timed(*args):
+        start = time.perf_counter()
+        kernel(*args)
+        spent[0] += time.perf_counter() - start
+
+    held_step.held_step_batch = timed
+    try:
+        venv = make_sb3_vec_env("UAVPayloadRandomized-v0", 16, base="dobc-tuned", seed=0,
+                                env_kwargs={"num_threads": threads}, **DEFAULT)  # fmt: skip
+        venv.reset()
+        actions = np.zeros((16, venv.action_space.shape[0]), np.float32)
+        for _ in range(200):
+            venv.step(actions)
+        spent[0] = 0.0
+        start = time.perf_counter()
+        for _ in range(steps):
+            venv.step(actions)
+        total = time.perf_counter() - start
+        venv.close()
+    finally:
+        held_step.held_step_batch = kernel
+    return 1e3 * total / steps, 1e3 * spent[0] / steps
+
+
 def main() -> None:
     rates = {label: [] for label, _, _ in CASES}
     for _ in range(3):
@@ -49,6 +81,11 @@ def main() -> None:
         rate = float(np.median(rates[label]))
         repeat = kwargs.get("action_repeat", 1)
         print(f"{label}: {rate:,.0f} agent steps/s, {rate * repeat:,.0f} env steps/s")
+    for threads in (1, 2):
+        total, compiled = _compiled_share(threads)
+        print(
+            f"train.py default, {threads} thread(s): {total:.3f} ms per agent step of 16 envs, {compiled:.3f} ms of it compiled"
+        )
 
 
 if __name__ == "__main__":
