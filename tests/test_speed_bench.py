@@ -7,7 +7,11 @@ of the same code here (load average 2-7) the ratio of `gym.make` stepping to Num
 8.5-11.9x before issue 15 and 15-20x after, about +-30 % around its middle, so those ratios are
 asserted at 0.65 of their target. The fraction of the plant kernel alone is timed in turns with
 the vector env (`bench.bench_vector`), so load hits both alike, and still it ranged over
-0.73-0.89 between runs of the same code: it is asserted 0.20 below its target.
+0.73-0.89 between runs of the same code: it is asserted 0.20 below its target. The vector env's
+default thread count is measured (`num_threads="adaptive"`): on a host with a free core its
+ratio to NumPy is about twice the one-thread figure, on a busy one about the one-thread figure
+(640x at N = 1024 on this host), above the asserted 0.65 x 850 = 552x either way when the NumPy
+reference runs at its usual 1,800-1,900 steps/s.
 """
 
 import json
@@ -76,8 +80,9 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.62 per agent step on the idle host (each agent step simulates 5 control steps "
-    "of 16 envs with the controller, which alone bounds the ratio near 0.75 on one thread), README 'Speed'",
+    reason="not reached: 0.61 per agent step on the idle host (each agent step simulates 5 control steps "
+    "of 16 envs with the controller; that compiled call alone bounds the ratio at 0.64 on one thread and "
+    "0.76 on two), README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO
