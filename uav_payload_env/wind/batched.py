@@ -51,8 +51,10 @@ class BatchedWindSampler:
         for the models sampled through their own method.
         """
         rows = np.asarray(rows, dtype=np.int64)
-        out = np.zeros((rows.size, n, 3))
         fast = self._batched[rows]
+        if rows.size and fast.all():  # the common case, without the masked copies
+            return np.asarray(self._batch.sample(rows, first_step, n))
+        out = np.zeros((rows.size, n, 3))
         if fast.any():
             out[fast] = self._batch.sample(rows[fast], first_step[fast], n)
         for k, i in enumerate(rows):

@@ -349,7 +349,7 @@ class _SteadyWindBatch:
 # ---------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _gust_speed(t, amplitude, onset, duration):
     """Speed v_g(t) of one gust (class docstring of DiscreteGust) [m/s]."""
     phase = (t - onset) / duration
@@ -364,25 +364,35 @@ def _gust_speeds_into(t, amplitudes, onsets, durations, out):
         out[g] = _gust_speed(t, amplitudes[g], onsets[g], durations[g])
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _gust_wind_at(t, amplitudes, onsets, durations, directions, i, out, k, s):
+    """The sum of the gusts of row i at time t, sum_g v_g(t) direction_g, into out[k, s] (3,)
+    [m/s]; amplitudes, onsets, durations (N, G), directions (N, G, 3)."""
+    for c in range(3):
+        out[k, s, c] = 0.0
+    for g in range(amplitudes.shape[1]):
+        speed = _gust_speed(t, amplitudes[i, g], onsets[i, g], durations[i, g])
+        for c in range(3):
+            out[k, s, c] += speed * directions[i, g, c]
+
+
 @numba.njit(cache=True, nogil=True)
 def _gust_wind_into(t, amplitudes, onsets, durations, directions, out):
-    """The sum of the gusts at time t, sum_g v_g(t) direction_g, into out (3,) [m/s]."""
-    for c in range(3):
-        out[c] = 0.0
-    for g in range(amplitudes.shape[0]):
-        speed = _gust_speed(t, amplitudes[g], onsets[g], durations[g])
-        for c in range(3):
-            out[c] += speed * directions[g, c]
+    """`_gust_wind_at` for one model: amplitudes, onsets, durations (G,), directions (G, 3), out (3,)."""
+    g = amplitudes.shape[0]
+    _gust_wind_at(
+        t, amplitudes.reshape((1, g)), onsets.reshape((1, g)), durations.reshape((1, g)),
+        directions.reshape((1, g, 3)), 0, out.reshape((1, 1, 3)), 0, 0,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True)
 def _gust_block(rows, first_step, dt, amplitudes, onsets, durations, directions, out):
-    """`_gust_wind_into` at steps first_step[k] + s (times (first_step[k] + s) dt) of row rows[k],
+    """`_gust_wind_at` at steps first_step[k] + s (times (first_step[k] + s) dt) of row rows[k],
     into out[k, s] (len(rows), n, 3)."""
     for k in range(rows.shape[0]):
-        i = rows[k]
         for s in range(out.shape[1]):
-            _gust_wind_into((first_step[k] + s) * dt, amplitudes[i], onsets[i], durations[i], directions[i], out[k, s])
+            _gust_wind_at((first_step[k] + s) * dt, amplitudes, onsets, durations, directions, rows[k], out, k, s)
 
 
 class DiscreteGust:
@@ -652,46 +662,49 @@ def van_loan_discretize(A: np.ndarray, noise_covariance: np.ndarray, dt: float) 
 def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out):
     """wind_out = mean + C x (the wind at this step), then x <- Phi_d x + F xi in place.
 
-    Compiled so that the single and the vector environment share the exact arithmetic.
+    Compiled so that the single and the vector environment share the exact arithmetic
+    (`_dryden_step_at`, which the batch calls on its rows).
     """
-    _dryden_step_into(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out, np.empty(state.shape[0]))
+    n = state.shape[0]
+    _dryden_step_at(
+        state.reshape((1, n)), 0, Phi_d, noise_factor, output_matrix, mean_wind.reshape((1, 3)),
+        xi.reshape((1, 1, xi.shape[0])), 0, wind_out.reshape((1, 1, 3)), 0, 0, np.empty(n),
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _dryden_step_into(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_out, new):
-    """`dryden_step` with its scratch `new` (5,) given."""
+def _dryden_step_at(states, i, Phi_d, noise_factor, output_matrix, means, noise, j, winds, k, s, new):
+    """`dryden_step` on row i of states (N, 5) and means (N, 3) with the noise noise[i, j] (5,),
+    the wind into winds[k, s] (3,); new (5,) is scratch. Indices, not views: no reference counts
+    in the batch's loop."""
+    n = states.shape[1]
     for r in range(3):
         acc = 0.0
-        for c in range(state.shape[0]):
-            acc += output_matrix[r, c] * state[c]
-        wind_out[r] = mean_wind[r] + acc
-    for r in range(state.shape[0]):
+        for c in range(n):
+            acc += output_matrix[r, c] * states[i, c]
+        winds[k, s, r] = means[i, r] + acc
+    for r in range(n):
         acc = 0.0
-        for c in range(state.shape[0]):
-            acc += Phi_d[r, c] * state[c]
-        noise = 0.0
-        for c in range(xi.shape[0]):
-            noise += noise_factor[r, c] * xi[c]
-        new[r] = acc + noise
-    for r in range(state.shape[0]):
-        state[r] = new[r]
+        for c in range(n):
+            acc += Phi_d[r, c] * states[i, c]
+        total = 0.0
+        for c in range(noise.shape[2]):
+            total += noise_factor[r, c] * noise[i, j, c]
+        new[r] = acc + total
+    for r in range(n):
+        states[i, r] = new[r]
 
 
 @numba.njit(cache=True, nogil=True)
 def _dryden_block(rows, states, Phi_d, noise_factor, output_matrix, means, noise, cursor, out):
     """`dryden_step` out.shape[1] times for each row rows[k]: states (N, 5) in place, winds into
     out[k] (len(rows), n, 3), the noise of row i taken from noise[i, cursor[i]:] (advanced)."""
-    wind = np.empty(3)
     new = np.empty(states.shape[1])
     for k in range(rows.shape[0]):
         i = rows[k]
         for s in range(out.shape[1]):
-            _dryden_step_into(
-                states[i], Phi_d, noise_factor, output_matrix, means[i], noise[i, cursor[i]], wind, new
-            )  # fmt: skip
+            _dryden_step_at(states, i, Phi_d, noise_factor, output_matrix, means, noise, cursor[i], out, k, s, new)
             cursor[i] += 1
-            for r in range(3):
-                out[k, s, r] = wind[r]
 
 
 def _psd_factor(covariance: np.ndarray) -> np.ndarray:
