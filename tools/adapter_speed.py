@@ -6,7 +6,9 @@ one vector-env step and two baseline calls per control step), and the default co
 with numba's two threads; 16 environments, zero actions, 3,000 agent steps after 200 of warm-up,
 the cases in turns, the median of 3 rounds. Then, for the default configuration on one and on two
 threads, the share of the agent step spent in its compiled call (`agents.held_step.held_step_batch`
-timed inside the same loop).
+timed inside the same loop), and the time to sample the time-varying wind of
+`UAVPayloadRandomized-v0` (random constant + gusts + Dryden) for one hold of 16 environments
+(25 simulation steps) and for one control step of 1,024 (5 steps).
 
     python tools/adapter_speed.py
 """
@@ -72,6 +74,21 @@ def _compiled_share(threads: int, steps: int = 3000) -> tuple[float, float]:
     return 1e3 * total / steps, 1e3 * spent[0] / steps
 
 
+def _wind_block_us(n_envs: int, n_steps: int, calls: int = 300) -> float:
+    """Microseconds per `sample_wind_block` call (the batched sampler of the vector env)."""
+    import gymnasium as gym
+
+    venv = gym.make_vec("UAVPayloadRandomized-v0", num_envs=n_envs, vectorization_mode="vector_entry_point").unwrapped
+    venv.reset(seed=0)
+    out = np.zeros((n_envs, n_steps, 3))
+    for _ in range(10):
+        venv.sample_wind_block(n_steps, out)
+    start = time.perf_counter()
+    for _ in range(calls):
+        venv.sample_wind_block(n_steps, out)
+    return 1e6 * (time.perf_counter() - start) / calls
+
+
 def main() -> None:
     rates = {label: [] for label, _, _ in CASES}
     for _ in range(3):
@@ -86,6 +103,9 @@ def main() -> None:
         print(
             f"train.py default, {threads} thread(s): {total:.3f} ms per agent step of 16 envs, {compiled:.3f} ms of it compiled"
         )
+    for n_envs, n_steps in ((16, 25), (1024, 5)):
+        us = _wind_block_us(n_envs, n_steps)
+        print(f"wind of UAVPayloadRandomized-v0, {n_envs} envs x {n_steps} steps: {us:,.0f} us per call")
 
 
 if __name__ == "__main__":
