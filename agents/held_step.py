@@ -33,11 +33,45 @@ from uav_payload_env.kernels.env_step import action_to_input_into
 from uav_payload_env.kernels.vector_step import step_row
 from uav_payload_env.state import N_DIST, N_INPUT, N_Q
 
-__all__ = ["RESIDUAL_CODES", "held_step_batch"]
+__all__ = ["RESIDUAL_CODES", "command_rows", "held_step_batch"]
 
 # Residual interface -> the code the kernel takes.
 RESIDUAL_CODES = {"torque": 0, "setpoint": 1, "accel": 2}
 _TORQUE, _SETPOINT, _ACCEL = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d,
+             A5, rhs, zeros_u):  # fmt: skip
+    """The baseline's command of row i (U_cmd[i], att[i], ctrl_u[i]) for its observed references
+    shifted by the setpoint or accel residual (`agents.residual.ResidualInterface.command`); ref
+    (3, 3) and the rest after ctrl_u are scratch (`baselines.batched.policy_command_row`)."""
+    for r in range(3):
+        for c in range(3):
+            ref[r, c] = R_pol[i, r, c]
+    if kind == _SETPOINT:
+        for c in range(3):
+            ref[0, c] += res_scale[c] * res[i, c]
+            ref[1, c] += res_scale[3 + c] * res[i, 3 + c]
+    elif kind == _ACCEL:
+        for c in range(3):
+            ref[2, c] += res_scale[c] * res[i, c]
+    policy_command_row(i, X_pol, ref, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d, A5, rhs, zeros_u)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def command_rows(rows, kind, res_scale, res, R_pol, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u):
+    """`_command` for the row indices `rows` (the general path computes it for held rows too)."""
+    ref = np.empty((3, 3))
+    M = np.empty(N_Q * N_Q)
+    hv = np.empty(N_Q)
+    Q_d = np.empty(N_Q)
+    A5 = np.empty((5, 5))
+    rhs = np.empty(5)
+    zeros_u = np.zeros(N_INPUT)
+    for i in rows:
+        _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv,
+                 Q_d, A5, rhs, zeros_u)  # fmt: skip
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
@@ -99,23 +133,12 @@ def held_step_batch(
                 for r in range(N_DIST):
                     D_prev2[i, r] = D_prev[i, r]
                     D_prev[i, r] = D[i, r]
-                # The baseline's command for the (shifted) references.
-                for r in range(3):
-                    for c in range(3):
-                        ref[r, c] = R_pol[i, r, c]
-                if kind == _SETPOINT:
-                    for c in range(3):
-                        ref[0, c] += res_scale[c] * res[i, c]
-                        ref[1, c] += res_scale[3 + c] * res[i, 3 + c]
-                elif kind == _ACCEL:
-                    for c in range(3):
-                        ref[2, c] += res_scale[c] * res[i, c]
-                policy_command_row(i, X_pol, ref, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d, A5, rhs,
-                                   zeros_u)  # fmt: skip
-                if kind == _TORQUE:
+                _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u,
+                         M, hv, Q_d, A5, rhs, zeros_u)  # fmt: skip
+                if kind == _TORQUE:  # agents.residual.combine, with the environment's limits
                     for c in range(N_INPUT):
                         u_sum[c] = U_cmd[i, c] + res_scale[c] * res[i, c]
-                    input_to_action_row(u_sum, pol_lim, act[0])
+                    input_to_action_row(u_sum, env_lim, act[0])
                 else:
                     input_to_action_row(U_cmd[i], pol_lim, act[0])
                 for c in range(N_INPUT):

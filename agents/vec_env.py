@@ -122,6 +122,8 @@ class SB3VectorEnv(VecEnv):
         )
         self._fused_buffers = None
         self._held_threads = None
+        self._held_threads_mode = None
+        self._failed = None  # the error of a step that stopped part-way: reset() before the next
 
     def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if self.base is None:
@@ -142,6 +144,7 @@ class SB3VectorEnv(VecEnv):
         self._lengths[:] = 0
         self._last_obs = self._observe(obs, np.ones(self.num_envs, dtype=bool))
         self._fresh_rows = np.ones(self.num_envs, dtype=bool)
+        self._failed = None
         return self._last_obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -174,13 +177,15 @@ class SB3VectorEnv(VecEnv):
         return penalty, step_penalty
 
     def step_wait(self):
+        if self._failed is not None:
+            raise RuntimeError(f"the last step stopped part-way ({self._failed}): call reset() before stepping again")
         if self.fused and self.venv.held_step_possible(self.action_repeat):
             return self._step_fused()
         return self._step_general()
 
     def _step_fused(self):
         """step_wait as one compiled call (`agents.held_step`), the same bits as `_step_general`."""
-        from .held_step import RESIDUAL_CODES, held_step_batch
+        from .held_step import RESIDUAL_CODES, command_rows, held_step_batch
 
         venv, n, k = self.venv, self.num_envs, self.action_repeat
         actions = np.asarray(self._actions, dtype=np.float64).reshape(n, self.action_space.shape[0])
@@ -206,23 +211,27 @@ class SB3VectorEnv(VecEnv):
         total = np.zeros(n)
         rec = venv._recorder
         max_steps = 0 if venv.max_episode_steps is None else int(venv.max_episode_steps)
-        if self._held_threads is None:
+        if self._held_threads is None or self._held_threads_mode != venv.thread_mode:
             self._held_threads = venv.thread_choice()  # its own timings: a held step is k env steps and more
+            self._held_threads_mode = venv.thread_mode
+        clipped = np.clip(actions, -1.0, 1.0)
+        arrays = self.base.kernel_arrays()
         with self._held_threads.timed():
             held_step_batch(
-                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, np.clip(actions, -1.0, 1.0), penalty,
+                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, penalty,
                 max_steps, venv.states, venv.last_inputs, venv.last_actions, venv._W, buf["block"], venv.winds,
                 venv._invariant, venv._P, venv.sim_dt, venv.n_substeps, venv.max_tilt, venv.max_swing,
                 venv._ctrl_step, venv._sim_step, venv._shared_grid, venv._preview_steps, venv.ctrl_dt,
                 venv._durations, venv.references, venv.hover_action, venv.config.weights_array,
                 venv.config.bounds_array, OBS_SCALE_ARRAY, obs, venv.disturbances, buf["terms"], venv._reasons,
                 venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
-                rec.max_norm, rec.max_swing, rec.effort, venv.limits.as_array(), *self.base.kernel_arrays(),
+                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, *arrays,
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
                 buf["D_prev"], buf["D_prev2"], buf["bad"],
             )  # fmt: skip
         if buf["bad"].any():
-            raise ValueError(f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}")
+            self._failed = f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}"
+            raise ValueError(f"{self._failed}; the agent step stopped part-way (call reset() before stepping again)")
         terminated, truncated = buf["terminated"], buf["truncated"]
         ended = terminated | truncated
         info_list = [{} for _ in range(n)]
@@ -250,6 +259,20 @@ class SB3VectorEnv(VecEnv):
             self._lengths[ended] = 0
             venv.restart_rows(ended, obs)
             self.base.restart_rows(obs, rows)
+        # The baseline's last command of each row, as the general path leaves it: for a row whose
+        # episode ended before the last control step the general path runs (the hold's last, or
+        # the last row's end when every row ended), computed and ignored on its new first observation.
+        U_cmd = arrays[-2]
+        last = int(buf["end_step"].max()) if ended.all() else k - 1
+        early = np.flatnonzero(ended & (buf["end_step"] < last))
+        if early.size:
+            ctrl_u, lim, X_pol, R_pol, D = arrays[6], arrays[22], arrays[23], arrays[24], arrays[25]
+            P, gains, yaw, att = arrays[28], arrays[29], arrays[30], arrays[32]
+            command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, R_pol, X_pol, D, P,
+                         gains, lim, yaw, U_cmd, att, ctrl_u)  # fmt: skip
+            self.base.restart_rows(obs, early)  # the general path restarts them last
+            venv.held_rows_observed(early)
+        self._u_base = U_cmd.copy()
         if self.extras.include_d_hat_rate:
             self.extras._previous = buf["D_prev"].copy()
         new_obs = self.extras(obs, ended)
@@ -273,7 +296,15 @@ class SB3VectorEnv(VecEnv):
         penalty, step_penalty = self._penalties()  # per control step, once per agent step
         for j in range(self.action_repeat):
             active = None if j == 0 or not ended.any() else ~ended
-            obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions), active)
+            try:
+                obs, rewards, terminated, truncated, infos = self.venv.step(self.env_actions(self._actions), active)
+            except ValueError as error:
+                if j > 0:  # the earlier control steps of the hold were applied
+                    self._failed = str(error)
+                    raise ValueError(
+                        f"{error}; the agent step stopped part-way (call reset() before stepping again)"
+                    ) from None
+                raise
             dones = terminated | truncated
             total += rewards - np.where(ended, 0.0, penalty)
             self._returns += rewards

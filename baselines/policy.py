@@ -167,6 +167,7 @@ class BaselinePolicy:
         self._applied = np.empty((n, 4))
         self._advance = np.empty(n, dtype=bool)
         self._P = np.ascontiguousarray(ctrl._params_array.reshape(1, -1))
+        self._U_cmd = np.zeros((n, 4))  # the commands of a compiled step (kernel_arrays)
 
     def command(self, obs: np.ndarray, episode_start=None, disturbance: np.ndarray | None = None) -> np.ndarray:
         """Physical command u (n, 4) or (4,) [N, N m] for the observation(s).
@@ -240,8 +241,8 @@ class BaselinePolicy:
     def kernel_arrays(self) -> tuple:
         """Everything a compiled step needs to run this policy row by row (`agents.held_step`): the
         arguments of `policy_observe_rows` after (obs, starts), on the arrays of the last `observe`
-        (updated in place), then those of `policy_command_row` (P, gains, yaw, U scratch, the
-        attitude references). Only after an `observe` and not for the oracle (whose disturbance
+        (updated in place), then those of `policy_command_row` (P, gains, yaw, the commands U
+        (n, 4) it writes, the attitude references). Only after an `observe` and not for the oracle (whose disturbance
         comes from outside)."""
         if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
             raise RuntimeError("kernel_arrays() before observe()")
@@ -249,8 +250,7 @@ class BaselinePolicy:
             raise ValueError(f"{self.kind!r} takes its disturbance from the caller; it has no kernel arrays")
         ctrl = self._controller
         observe = self._observe_arrays(ctrl._X_observed, self.references, ctrl._D_used)
-        command = (self._P, ctrl._gains_array, ctrl.yaw_reference, np.empty((self.n_envs, 4)),
-                   ctrl.last_attitude_reference)  # fmt: skip
+        command = (self._P, ctrl._gains_array, ctrl.yaw_reference, self._U_cmd, ctrl.last_attitude_reference)
         return observe + command
 
     def restart_rows(self, obs: np.ndarray, rows: np.ndarray) -> None:

@@ -15,10 +15,20 @@ import agents.vec_env as vec_env
 from agents.vec_env import make_sb3_vec_env
 
 
-def _run(fused, env_id, n, steps, seed=3, env_kwargs=None, **kwargs):
-    venv = make_sb3_vec_env(env_id, n, seed=seed, fused=fused, env_kwargs=env_kwargs, **kwargs)
+def _left_behind(venv):
+    """What a step leaves in the adapter, its baseline and its vector env besides its return values."""
+    ctrl, env = venv.base._controller, venv.venv
+    return [ctrl.last_attitude_reference, ctrl._u, venv._u_base, env._reasons, env._errors, env.disturbances,
+            env.states, env.winds, venv.base.d_hat]  # fmt: skip
+
+
+def _run(fused, env_id, n, steps, seed=3, env_kwargs=None, make=None, **kwargs):
+    if make is None:
+        venv = make_sb3_vec_env(env_id, n, seed=seed, fused=fused, env_kwargs=env_kwargs, **kwargs)
+    else:
+        venv = make(fused)
     rng = np.random.default_rng(1)
-    trace = {"obs": [venv.reset().copy()], "rewards": [], "dones": [], "infos": []}
+    trace = {"obs": [venv.reset().copy()], "rewards": [], "dones": [], "infos": [], "state": []}
     for _ in range(steps):
         actions = rng.uniform(-1, 1, (n, venv.action_space.shape[0])).astype(np.float32)
         obs, rewards, dones, infos = venv.step(actions)
@@ -26,11 +36,15 @@ def _run(fused, env_id, n, steps, seed=3, env_kwargs=None, **kwargs):
         trace["rewards"].append(rewards.copy())
         trace["dones"].append(dones.copy())
         trace["infos"].append(infos)
+        trace["state"].append([np.array(x, copy=True) for x in _left_behind(venv)])
     venv.close()
     return trace
 
 
 def _assert_same(a, b):
+    for step, (left_a, left_b) in enumerate(zip(a["state"], b["state"], strict=True)):
+        for k, (x, y) in enumerate(zip(left_a, left_b, strict=True)):
+            np.testing.assert_array_equal(x, y, err_msg=f"agent step {step}, item {k} of _left_behind")
     np.testing.assert_array_equal(np.array(a["obs"]), np.array(b["obs"]))
     np.testing.assert_array_equal(np.array(a["rewards"]), np.array(b["rewards"]))
     np.testing.assert_array_equal(np.array(a["dones"]), np.array(b["dones"]))
@@ -146,3 +160,36 @@ def test_a_non_finite_baseline_command_stops_the_step_with_its_rows():
     with pytest.raises(ValueError, match=r"baseline's command is not finite in rows \[1\]"):
         venv.step(np.zeros((2, 6), dtype=np.float32))
     np.testing.assert_array_equal(venv.venv.states[1], state)
+
+
+def test_torque_residual_with_baseline_limits_other_than_the_environments():
+    """The torque residual is combined and saturated with the environment's limits on both paths,
+    while the baseline computes its command with its own (review finding of issue 15)."""
+    from agents.vec_env import SB3VectorEnv
+    from baselines.policy import BaselinePolicy
+    from uav_payload_env.actuators import ActuatorLimits
+    from uav_payload_env.vector_env import UAVPayloadVectorEnv
+
+    def make(fused):
+        env = UAVPayloadVectorEnv(num_envs=3, max_episode_steps=30)
+        env.reset(seed=0)
+        base = BaselinePolicy("dobc-tuned", env, limits=ActuatorLimits(thrust_max=38.4))
+        return SB3VectorEnv(env, base=base, residual="torque", residual_scale=0.5, action_repeat=4, fused=fused)
+
+    fused, general = _run(True, None, 3, 25, make=make), _run(False, None, 3, 25, make=make)
+    _assert_same(fused, general)
+
+
+def test_a_step_that_stopped_part_way_must_be_reset_first():
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc-tuned", seed=0, residual="setpoint", action_repeat=5)
+    venv.reset()
+    for _ in range(3):
+        venv.step(np.zeros((2, 6), dtype=np.float32))
+    venv.base.kernel_arrays()[25][1, 0] = np.nan
+    with pytest.raises(ValueError, match="stopped part-way"):
+        venv.step(np.zeros((2, 6), dtype=np.float32))
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before stepping again"):
+        venv.step(np.zeros((2, 6), dtype=np.float32))
+    venv.reset()
+    obs, _, _, _ = venv.step(np.zeros((2, 6), dtype=np.float32))
+    assert np.isfinite(obs).all()

@@ -74,3 +74,25 @@ def test_vector_env_modes():
     assert isinstance(env._threads, ThreadChooser) and env.num_threads == 1  # adaptive, starts on one
     assert isinstance(UAVPayloadVectorEnv(num_envs=8, num_threads="auto")._threads, FixedThreads)
     assert UAVPayloadVectorEnv(num_envs=1)._threads.threads == 1  # nothing to split
+
+
+def test_num_threads_can_be_set_after_construction_and_names_bad_values():
+    env = UAVPayloadVectorEnv(num_envs=8)
+    env.num_threads = 1
+    assert env.thread_mode == 1 and isinstance(env._threads, FixedThreads) and env.num_threads == 1
+    env.num_threads = "adaptive"
+    assert env.thread_mode == "adaptive" and isinstance(env._threads, ThreadChooser)
+    with pytest.raises(ValueError, match="'adaptive', 'auto' or an integer"):
+        env.num_threads = "all"
+
+
+def test_adaptive_respects_a_lowered_numba_thread_count():
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        env = UAVPayloadVectorEnv(num_envs=8)
+    finally:
+        numba.set_num_threads(before)
+    assert env._threads.threads == 1  # nothing to choose: the process asked for one thread

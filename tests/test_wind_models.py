@@ -565,3 +565,19 @@ def test_dryden_batch_noise_blocks_across_refills_reloads_and_growth():
             assert winds[k].tobytes() == np.array(expected).tobytes(), (call, i)
         steps[rows] += n
     assert sampler._batch.noise.shape[1] == block + 13  # grown once
+
+
+def test_dryden_step_updates_a_strided_state_in_place():
+    """`dryden_step` is the one implementation (single model and batch): any array layout works."""
+    from uav_payload_env.wind.models import dryden_step
+
+    model = make_wind("dryden_light")
+    model.reset(np.random.default_rng(0), 0.002)
+    columns = np.tile(model.state, (3, 1)).T.copy()  # column 0 is a strided copy of the state
+    xi = np.random.default_rng(1).standard_normal(5)
+    wind_strided, wind_plain = np.empty(3), np.empty(3)
+    plain = model.state.copy()
+    args = (model.Phi_d, model.noise_factor, model.output_matrix, model.mean_wind, xi)
+    dryden_step(columns[:, 0], *args, wind_strided)
+    dryden_step(plain, *args, wind_plain)
+    assert columns[:, 0].tobytes() == plain.tobytes() and wind_strided.tobytes() == wind_plain.tobytes()

@@ -116,8 +116,7 @@ def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
         or not 1 <= num_threads <= available
     ):
         raise ValueError(
-            f"num_threads must be 'adaptive', 'auto' or an integer in [1, {available}] (NUMBA_NUM_THREADS), "
-            f"got {num_threads!r}"
+            f"num_threads must be 'auto' or an integer in [1, {available}] (NUMBA_NUM_THREADS), got {num_threads!r}"
         )
     return int(num_threads)
 
@@ -173,8 +172,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.config = EnvConfig.build(**env_kwargs)  # validates every argument
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / self.ctrl_dt)
         self.num_envs = int(num_envs)
-        self._thread_mode = num_threads if num_threads == "adaptive" else select_num_threads(self.num_envs, num_threads)
-        self._threads = self.thread_choice()
+        self.num_threads = num_threads  # validated; see the property
         if max_episode_steps == "mission":
             max_episode_steps = mission_steps(self.trajectory.duration, self.ctrl_dt)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -219,15 +217,42 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     @property
     def num_threads(self) -> int:
-        """The numba thread count the steps run on now (with "adaptive": the one chosen so far)."""
+        """The numba thread count the steps run on now (with "adaptive": the one chosen so far).
+
+        Assign "adaptive", "auto" or a count to change the setting (as the constructor's argument)."""
         return self._threads.current
+
+    @num_threads.setter
+    def num_threads(self, value: int | str) -> None:
+        if isinstance(value, str) and value == "adaptive":
+            mode = value
+        else:
+            try:
+                mode = select_num_threads(self.num_envs, value)
+            except ValueError:
+                raise ValueError(
+                    f"num_threads must be 'adaptive', 'auto' or an integer in [1, {numba.config.NUMBA_NUM_THREADS}] "
+                    f"(NUMBA_NUM_THREADS), got {value!r}"
+                ) from None
+        self._thread_mode = mode
+        # One chooser per path: a general-path step (resets, other trajectories) costs more than a
+        # common one, and the chooser compares calls of one kind.
+        self._threads = self.thread_choice()
+        self._threads_general = self.thread_choice()
+
+    @property
+    def thread_mode(self) -> int | str:
+        """The `num_threads` setting: "adaptive" or the fixed count it resolved to."""
+        return self._thread_mode
 
     def thread_choice(self) -> ThreadChooser | FixedThreads:
         """A new chooser of thread counts by this env's `num_threads` setting, for a caller that runs
         its own compiled calls over these environments (`agents.held_step`): its `timed()` block
-        runs on the chosen count and restores the caller's."""
+        runs on the chosen count and restores the caller's. "adaptive" chooses between one thread
+        and the caller's numba thread count when the env was set up (numba.get_num_threads(): all
+        cores unless the process lowered it)."""
         if self._thread_mode == "adaptive":
-            return ThreadChooser(1 if self.num_envs == 1 else numba.config.NUMBA_NUM_THREADS)
+            return ThreadChooser(1 if self.num_envs == 1 else numba.get_num_threads())
         return FixedThreads(self._thread_mode)
 
     # ------------------------------------------------------------------ per-environment reset
@@ -350,10 +375,11 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             a = np.clip(actions, -1.0, 1.0)
             u = action_to_input(a, self.limits)
             effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
-        with self._threads.timed():
-            if common:
+        if common:
+            with self._threads.timed():
                 obs, terms = self._advance_common(np.ascontiguousarray(actions))
-            else:
+        else:
+            with self._threads_general.timed():
                 obs, terms = self._advance_general(a, u, effort, active)
         reasons = np.where(active, self._reasons, 0)
         terms[resetting | held] = 0.0
@@ -419,6 +445,20 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         """The episode metrics (arrays (N,) by `metrics.EPISODE_METRIC_KEYS`) of rows whose last
         sample ends their episode, `terminated` (N,) marking the failures: `info["final_info"]`'s."""
         return self._recorder.episode(terminated, self._durations, self.max_position_error)
+
+    def held_rows_observed(self, rows: np.ndarray) -> None:
+        """What a step that holds `rows` (`step(..., active=...)`) recomputes for them at their
+        unchanged state: drag, termination reason and position error (`post_step_batch`), for a
+        caller that stepped the other rows itself (`agents.held_step`)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        n = rows.size
+        dist, reasons, errors = np.empty((n, 6)), np.empty(n, dtype=np.int64), np.empty(n)
+        post_step_batch(
+            self.states[rows], self.references[rows], self.last_actions[rows], self.hover_action, self.winds[rows],
+            self._P[rows], self.config.weights_array, self.config.bounds_array, np.zeros(n, dtype=np.int8),
+            OBS_SCALE_ARRAY, np.empty((n, OBS_DIM), dtype=np.float32), dist, np.empty((n, 4)), reasons, errors,
+        )  # fmt: skip
+        self.disturbances[rows], self._reasons[rows], self._errors[rows] = dist, reasons, errors
 
     def held_step_possible(self, n_steps: int) -> bool:
         """Whether the next n_steps control steps of every environment can run in one compiled call

@@ -379,10 +379,8 @@ def _gust_wind_at(t, amplitudes, onsets, durations, directions, i, out, k, s):
 @numba.njit(cache=True, nogil=True)
 def _gust_wind_into(t, amplitudes, onsets, durations, directions, out):
     """`_gust_wind_at` for one model: amplitudes, onsets, durations (G,), directions (G, 3), out (3,)."""
-    g = amplitudes.shape[0]
     _gust_wind_at(
-        t, amplitudes.reshape((1, g)), onsets.reshape((1, g)), durations.reshape((1, g)),
-        directions.reshape((1, g, 3)), 0, out.reshape((1, 1, 3)), 0, 0,
+        t, amplitudes[None, :], onsets[None, :], durations[None, :], directions[None, :, :], 0, out[None, None, :], 0, 0
     )  # fmt: skip
 
 
@@ -665,10 +663,10 @@ def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_o
     Compiled so that the single and the vector environment share the exact arithmetic
     (`_dryden_step_at`, which the batch calls on its rows).
     """
-    n = state.shape[0]
+    # Views with a leading axis (any layout: a strided state is updated in place too).
     _dryden_step_at(
-        state.reshape((1, n)), 0, Phi_d, noise_factor, output_matrix, mean_wind.reshape((1, 3)),
-        xi.reshape((1, 1, xi.shape[0])), 0, wind_out.reshape((1, 1, 3)), 0, 0, np.empty(n),
+        state[None, :], 0, Phi_d, noise_factor, output_matrix, mean_wind[None, :], xi[None, None, :], 0,
+        wind_out[None, None, :], 0, 0, np.empty(state.shape[0]),
     )  # fmt: skip
 
 
