@@ -27,11 +27,17 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from baselines.batched import input_to_action_row, policy_command_row, policy_observe_row
+from baselines.batched import (
+    control_law_scratch,
+    input_to_action_row,
+    observer_scratch,
+    policy_command_row,
+    policy_observe_row,
+)
 from uav_payload_env.kernels.dynamics import _BATCH_CHUNKS, WORK_SHAPE
 from uav_payload_env.kernels.env_step import action_to_input_into
 from uav_payload_env.kernels.vector_step import step_row
-from uav_payload_env.state import N_DIST, N_INPUT, N_Q
+from uav_payload_env.state import N_DIST, N_INPUT
 
 __all__ = ["RESIDUAL_CODES", "command_rows", "held_step_batch"]
 
@@ -63,12 +69,7 @@ def _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_li
 def command_rows(rows, kind, res_scale, res, R_pol, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u):
     """`_command` for the row indices `rows` (the general path computes it for held rows too)."""
     ref = np.empty((3, 3))
-    M = np.empty(N_Q * N_Q)
-    hv = np.empty(N_Q)
-    Q_d = np.empty(N_Q)
-    A5 = np.empty((5, 5))
-    rhs = np.empty(5)
-    zeros_u = np.zeros(N_INPUT)
+    M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
     for i in rows:
         _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv,
                  Q_d, A5, rhs, zeros_u)  # fmt: skip
@@ -110,17 +111,8 @@ def held_step_batch(
         u_sum = np.empty(N_INPUT)
         act = np.empty((1, N_INPUT), dtype=np.float32)
         act64 = np.empty(N_INPUT)
-        raw = np.empty(36)
-        stages = np.empty((6, N_DIST))
-        zs = np.empty(N_DIST)
-        forcing = np.empty(N_DIST)
-        forcing_rate = np.empty(N_DIST)
-        M = np.empty(N_Q * N_Q)
-        hv = np.empty(N_Q)
-        Q_d = np.empty(N_Q)
-        A5 = np.empty((5, 5))
-        rhs = np.empty(5)
-        zeros_u = np.zeros(N_INPUT)
+        raw, stages, zs, forcing, forcing_rate = observer_scratch()
+        M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             end_step[i] = -1
             terminated[i] = False

@@ -45,7 +45,9 @@ __all__ = [
     "BatchedReferenceController",
     "control_law_batch",
     "gains_as_array",
+    "control_law_scratch",
     "input_to_action_row",
+    "observer_scratch",
     "policy_command_row",
     "policy_act_rows",
     "policy_observe_row",
@@ -221,17 +223,26 @@ def _control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, M, h, Q_d, A, rhs,
 
 
 @numba.njit(cache=True, nogil=True)
+def control_law_scratch():
+    """The scratch arrays of `_control_law_row`: (M (64,), h (8,), Q_d (8,), A (5, 5), rhs (5,),
+    zeros_u (4,) zeros), allocated once per block of rows."""
+    return np.empty(N_Q * N_Q), np.empty(N_Q), np.empty(N_Q), np.empty((5, 5)), np.empty(5), np.zeros(N_INPUT)
+
+
+@numba.njit(cache=True, nogil=True)
+def observer_scratch():
+    """The scratch arrays of `policy_observe_row`: (raw (36,), stages (6, 6), zs, forcing,
+    forcing_rate (6,))."""
+    return np.empty(36), np.empty((6, N_DIST)), np.empty(N_DIST), np.empty(N_DIST), np.empty(N_DIST)
+
+
+@numba.njit(cache=True, nogil=True)
 def _control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, first, stop):
     """Rows first..stop-1 of U (N, 4) and att (N, 3); P is (1, 9) or (N, 9), yaw is (1,) or (N,).
 
     The scratch arrays are allocated once for the block of rows.
     """
-    M = np.empty(N_Q * N_Q)
-    h = np.empty(N_Q)
-    Q_d = np.empty(N_Q)
-    A = np.empty((5, 5))
-    rhs = np.empty(5)
-    zeros_u = np.zeros(N_INPUT)
+    M, h, Q_d, A, rhs, zeros_u = control_law_scratch()
     for i in range(first, stop):
         p = P[i if P.shape[0] > 1 else 0]
         psi_d = yaw[i if yaw.shape[0] > 1 else 0]
@@ -468,17 +479,11 @@ def policy_observe_rows(
     left untouched). The other arrays are the policy's, the controller's and the observer's state
     (their attributes, updated in place), so this and the array path of the classes agree.
     """
-    raw = np.empty(36)
-    stages = np.empty((6, N_DIST))
-    zs = np.empty(N_DIST)
-    forcing = np.empty(N_DIST)
-    forcing_rate = np.empty(N_DIST)
-    for i in range(obs.shape[0]):
-        policy_observe_row(
-            i, obs[i], starts[i], mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
-            hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D,
-            applied, advance, raw, stages, zs, forcing, forcing_rate,
-        )  # fmt: skip
+    policy_observe_selected(
+        np.arange(obs.shape[0]), obs, starts, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
+        hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied,
+        advance,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True)
@@ -501,11 +506,7 @@ def policy_observe_selected(
 ):  # fmt: skip
     """`policy_observe_rows` for the row indices `rows` only (obs and starts have all N rows);
     the other rows are left as they are."""
-    raw = np.empty(36)
-    stages = np.empty((6, N_DIST))
-    zs = np.empty(N_DIST)
-    forcing = np.empty(N_DIST)
-    forcing_rate = np.empty(N_DIST)
+    raw, stages, zs, forcing, forcing_rate = observer_scratch()
     for i in rows:
         policy_observe_row(
             i, obs[i], starts[i], mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
