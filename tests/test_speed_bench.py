@@ -70,6 +70,16 @@ def test_vector_env_meets_its_speed_target_against_numpy(bench):
 
 TARGET_DOBC_RATIO = 8.0  # gym.make stepping with BaselinePolicy("dobc") in the loop, over NumPy RK5 steps/s
 TARGET_PPO_RATIO = 0.8  # PPO in train.py's default configuration over a trivial env of the same shapes
+# PPO timings of two envs are taken one after the other, seconds apart: 0.79-0.97 between runs of
+# the same code on the idle host for the ratio below, so it is asserted at 0.8 of its target.
+PPO_MARGIN = 0.8
+
+
+@pytest.mark.slow
+def test_ppo_over_dobc_at_one_control_step_per_agent_step_meets_its_speed_target(bench):
+    """PPO with a torque residual over the DOBC (the fused adapter step, one control step per agent
+    step) against PPO on a trivial env with the same settings."""
+    assert bench["ppo"]["ratio_dobc_residual_to_trivial"] >= PPO_MARGIN * TARGET_PPO_RATIO
 
 
 @pytest.mark.slow
