@@ -8,7 +8,7 @@ control step, for the k = action_repeat control steps of the agent's held residu
         references = the baseline's observed references, shifted by the residual (setpoint /
                      accel), and its control law (`baselines.batched.policy_command_row`);
         the torque residual added to the command and saturated (`agents.residual.combine`);
-        the vector env's step of that row (`uav_payload_env.kernels.vector_step.step_row`) with
+        the vector env's step of that row (`uav_payload_env.kernels.vector_step.step_rows`) with
         the wind of the hold sampled beforehand;
         reward, return and length; the end of the episode (termination or time limit) stops the row;
         the baseline's observer on the new observation (`baselines.batched.policy_observe_row`).
@@ -36,7 +36,7 @@ from baselines.batched import (
 )
 from uav_payload_env.kernels.dynamics import _BATCH_CHUNKS, WORK_SHAPE
 from uav_payload_env.kernels.env_step import action_to_input_into
-from uav_payload_env.kernels.vector_step import step_row
+from uav_payload_env.kernels.vector_step import step_rows
 from uav_payload_env.state import N_DIST, N_INPUT
 
 __all__ = ["RESIDUAL_CODES", "command_rows", "held_step_batch"]
@@ -155,8 +155,8 @@ def held_step_batch(
                     for p in range(2):
                         for c in range(3):
                             winds[i, p, c] = block[i, base + n_substeps - 1, c]
-                step_row(
-                    i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
+                step_rows(
+                    i, i + 1, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
                     sim_step, grid, preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds,
                     obs_scale, OBS, DIST, TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums,
                     max_norm, max_swing_rec, effort_sum,

@@ -16,6 +16,6 @@ that the single and the vector env share its arithmetic (the gust profile is che
 hand-computed values, tests/test_wind_models.py).
 
 Outside this package, `agents.held_step` runs the residual adapter's agent step (baseline,
-residual and `vector_step.step_row`) in one call; tests/test_held_step.py checks it against the
+residual and `vector_step.step_rows`) in one call; tests/test_held_step.py checks it against the
 adapter's general path.
 """

@@ -20,7 +20,7 @@ import numpy as np
 from .dynamics import _BATCH_CHUNKS, WORK_SHAPE, _integrate
 from .env_step import action_to_input_into, post_step_into, preview_into
 
-__all__ = ["step_row", "vector_step_batch"]
+__all__ = ["step_rows", "vector_step_batch"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -34,44 +34,47 @@ def _maximum(a, b):
 
 
 @numba.njit(**_JIT)
-def step_row(
-    i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step, grid,
-    preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors,
-    status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+def step_rows(
+    first, stop, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
+    grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons,
+    errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
 ):  # fmt: skip
-    """One control step of environment i (the rows of the arrays of `vector_step_batch`), in place;
-    work is a `WORK_SHAPE` scratch. `agents.held_step` calls it inside its own loop."""
-    if invariant[i]:  # the same field at every substep; the other rows arrive filled
-        for s in range(W.shape[1]):
-            for p in range(2):
-                for c in range(3):
-                    W[i, s, p, c] = winds[i, p, c]
-    status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, X[i], max_tilt, max_swing)
-    sim_step[i] += n_substeps
-    ctrl_step[i] += 1
-    k = ctrl_step[i]
-    for r in range(3):
-        for c in range(3):
-            R[i, r, c] = grid[k, r, c]
-    reasons[i], errors[i] = post_step_into(
-        X[i], R[i], A[i], hover_action, winds[i], P[i], weights, bounds, status[i], scale, OBS[i], DIST[i], TERMS[i]
-    )
-    preview_into(OBS[i], X[i], grid, k, preview_steps, k * ctrl_dt / durations[i])
-    # One sample of the episode metrics (EpisodeRecorder.add, Eqs. 33-35).
-    t = k * ctrl_dt
-    dt = t - last_t[i]
-    n_new = errors[i]
-    n_old = last_norm[i]
-    sums[i, 0] += dt * (n_new + n_old) / 2.0
-    sums[i, 1] += dt * (n_new * n_new + n_old * n_old) / 2.0  # numpy squares by multiplying
-    sums[i, 2] += dt * ((t - t0[i]) * n_new + (last_t[i] - t0[i]) * n_old) / 2.0
-    last_t[i] = t
-    last_norm[i] = n_new
-    max_norm[i] = _maximum(max_norm[i], n_new)
-    swing = _maximum(abs(X[i, 6]), abs(X[i, 7]))
-    max_swing_rec[i] = _maximum(max_swing_rec[i], swing)
-    effort_sum[i] += effort[i]
-    count[i] += 1
+    """One control step of environments first..stop-1 (rows of the arrays of `vector_step_batch`,
+    with U, A and effort already set), in place; work is a `WORK_SHAPE` scratch. One call per
+    block of rows (the vector env's chunks; `agents.held_step` calls it for one row at a time):
+    a call per row cost 1.1x the time at N = 1024."""
+    for i in range(first, stop):
+        if invariant[i]:  # the same field at every substep; the other rows arrive filled
+            for s in range(W.shape[1]):
+                for p in range(2):
+                    for c in range(3):
+                        W[i, s, p, c] = winds[i, p, c]
+        status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, X[i], max_tilt, max_swing)
+        sim_step[i] += n_substeps
+        ctrl_step[i] += 1
+        k = ctrl_step[i]
+        for r in range(3):
+            for c in range(3):
+                R[i, r, c] = grid[k, r, c]
+        reasons[i], errors[i] = post_step_into(
+            X[i], R[i], A[i], hover_action, winds[i], P[i], weights, bounds, status[i], scale, OBS[i], DIST[i], TERMS[i]
+        )
+        preview_into(OBS[i], X[i], grid, k, preview_steps, k * ctrl_dt / durations[i])
+        # One sample of the episode metrics (EpisodeRecorder.add, Eqs. 33-35).
+        t = k * ctrl_dt
+        dt = t - last_t[i]
+        n_new = errors[i]
+        n_old = last_norm[i]
+        sums[i, 0] += dt * (n_new + n_old) / 2.0
+        sums[i, 1] += dt * (n_new * n_new + n_old * n_old) / 2.0  # numpy squares by multiplying
+        sums[i, 2] += dt * ((t - t0[i]) * n_new + (last_t[i] - t0[i]) * n_old) / 2.0
+        last_t[i] = t
+        last_norm[i] = n_new
+        max_norm[i] = _maximum(max_norm[i], n_new)
+        swing = _maximum(abs(X[i, 6]), abs(X[i, 7]))
+        max_swing_rec[i] = _maximum(max_swing_rec[i], swing)
+        effort_sum[i] += effort[i]
+        count[i] += 1
 
 
 @numba.njit(parallel=True, **_JIT)
@@ -103,16 +106,17 @@ def vector_step_batch(
     n_chunks = min(n, _BATCH_CHUNKS)
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
-        for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+        first, stop = chunk * n // n_chunks, (chunk + 1) * n // n_chunks
+        for i in range(first, stop):
             # As the general path: np.clip, actuators.action_to_input, the effort's sum in order.
             action_to_input_into(actions[i], lim, A[i], U[i])
             e = 0.0
             for c in range(4):
                 e += (A[i, c] - hover_action[c]) ** 2
             effort[i] = e * ctrl_dt
-            step_row(
-                i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
-                grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS,
-                reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,
-                effort_sum,
-            )  # fmt: skip
+        step_rows(
+            first, stop, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
+            sim_step, grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST,
+            TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,
+            effort_sum,
+        )  # fmt: skip
