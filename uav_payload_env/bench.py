@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,8 +77,8 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
 
     The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
     vector env, timed in turns with it (one vector-env timing, one kernel timing, repeated), so
-    a change in the machine's load hits both alike; `fraction_of_plant_kernel` is the ratio of
-    their median rates (on the loaded 2-core host it still moved over 0.73-0.89 between runs
+    a change in the machine's load hits both alike, after 1.5 s of warm-up steps;
+    `fraction_of_plant_kernel` is the ratio of their median rates (on the loaded 2-core host it still moved over 0.73-0.89 between runs
     of the same code).
     """
     import gymnasium as gym
@@ -93,7 +94,10 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         venv = envs.unwrapped
         hover = np.tile(venv.hover_action.astype(np.float32), (n, 1))
         calls = max(20, total_steps // n)
-        for _ in range(100):  # the kernels compiled, and num_threads="adaptive" past its first probes
+        # Warm-up: the kernels compiled, and num_threads="adaptive" past its first probes (they
+        # thin out, from every 32 calls to every 4,096: steady state, as in a long run).
+        warm_until = time.perf_counter() + 1.5
+        while time.perf_counter() < warm_until:
             envs.step(hover)
         plant = (venv.states.copy(), venv.last_inputs.copy(), venv._W.copy(), venv._P.copy())
         plant_out = np.empty_like(plant[0])

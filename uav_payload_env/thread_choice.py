@@ -49,7 +49,7 @@ class ThreadChooser:
         probe_calls: int = 5,
         margin: float = 0.1,
         window: int = 15,
-        abort_factor: float = 2.0,
+        abort_factor: float = 1.5,
         first_call_slack: float = 10.0,
     ) -> None:
         self.threads = int(numba.config.NUMBA_NUM_THREADS if threads is None else threads)
