@@ -66,9 +66,9 @@ __all__ = [
 # instead of raising ZeroDivisionError out of a whole batch, and costs no branch per division.
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 # The helpers of an RK5 step are inlined into their callers at numba's level (inline="always"):
-# LLVM then schedules a whole stage, and the batched step ran 1.29x as fast (1.06 M against
-# 1.37 M RK5 steps/s, one thread, N = 1024) with the same bits. fastmath was tried and left out:
-# +7 % for results that no longer equal the NumPy model's rounding.
+# LLVM then schedules a whole stage, with the same bits (README "Speed": 1.09 M -> 1.51 M compiled
+# RK5 steps/s between the two benchmark files). fastmath was tried and left out: a few percent
+# more for results that no longer equal the NumPy model's rounding.
 
 STATUS_OK = 0
 # Not finite, or an entry beyond bounds.STATE_BOUND: a diverging integration (a stiff drag, say)
