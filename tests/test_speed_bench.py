@@ -92,7 +92,7 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.64 per agent step on the idle host (each agent step simulates 5 control steps "
+    reason="not reached: 0.64-0.65 per agent step on the idle host (each agent step simulates 5 control steps "
     "of 16 envs with the controller; that compiled call alone bounds the ratio at 0.66 on one thread and "
     "0.79 on two), README 'Speed'",
 )
