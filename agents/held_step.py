@@ -17,8 +17,10 @@ with the same arithmetic in the same order, so the same bits (tests/test_held_st
 adapter with the fused step against its general path). The rows are independent within an agent
 step, so the parallel loop over rows needs no synchronisation between the k control steps.
 
-What stays in Python (`SB3VectorEnv`): sampling the hold's wind (one call of the batched wind
-sampler for k control steps), the episode ends (metrics, resets, the baseline's restart) and the
+What stays in Python (`SB3VectorEnv`): the Dryden noise of the hold drawn from each row's
+generator (`wind.fused`; the winds themselves are computed in the compiled steps, except for a
+wind structure the fused sampler does not know, sampled by one call of the batched wind sampler
+for k control steps), the episode ends (metrics, resets, the baseline's restart) and the
 observation extras.
 """
 
@@ -84,6 +86,7 @@ def held_step_batch(
     mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust, z, x_last, F, G_x, G_u, L,
     u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c, pol_scale, pol_lim, X_pol, R_pol, D, applied, advance,
     P_pol, gains, yaw, U_cmd, att,
+    fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
     total, returns, lengths, end_step, terminated, truncated, D_prev, D_prev2, bad,
 ):  # fmt: skip
     """One agent step (k_repeat control steps) of N environments, in place.
@@ -94,7 +97,8 @@ def held_step_batch(
             agent's per-control-step penalty; max_steps: the time limit in control steps (0: none).
         The vector env's arrays, as `kernels.vector_step.vector_step_batch` takes them, except
         W (N, n_substeps, 2, 3) scratch for the substep winds and block (N, k_repeat n_substeps, 3)
-        the hold's wind of the time-varying rows (steps sim_step + 1 ...); env_lim its limits.
+        the hold's wind of the time-varying rows that are not fused (steps sim_step + 1 ...);
+        env_lim its limits; fused ... cursor the fused winds (`vector_step_batch`'s).
         The baseline's arrays, as `baselines.batched.policy_observe_rows` and `policy_act_rows`
         take them (X_pol, R_pol, D: its last observation's state, references and disturbance).
         Outputs: total (N,) the agent's reward, returns (N,) and lengths (N,) advanced,
@@ -113,6 +117,7 @@ def held_step_batch(
         act64 = np.empty(N_INPUT)
         raw, stages, zs, forcing, forcing_rate = observer_scratch()
         M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
+        part, new, wind_sum = np.empty((1, 1, 3)), np.empty(5), np.empty(3)
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             end_step[i] = -1
             terminated[i] = False
@@ -143,7 +148,7 @@ def held_step_batch(
                 for c in range(N_INPUT):
                     e += (A[i, c] - hover_action[c]) ** 2
                 effort[i] = e * ctrl_dt
-                if not invariant[i]:
+                if not invariant[i] and not fused[i]:
                     base = j * n_substeps
                     for p in range(2):
                         for c in range(3):
@@ -159,7 +164,8 @@ def held_step_batch(
                     i, i + 1, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
                     sim_step, grid, preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds,
                     obs_scale, OBS, DIST, TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums,
-                    max_norm, max_swing_rec, effort_sum,
+                    max_norm, max_swing_rec, effort_sum, fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt,
+                    d_state, Phi, noise_factor, C, d_mean, noise, cursor, part, new, wind_sum,
                 )  # fmt: skip
                 reward = TERMS[i, 0] + TERMS[i, 1] + TERMS[i, 2] + TERMS[i, 3]
                 total[i] += reward - penalty[i]

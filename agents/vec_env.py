@@ -207,6 +207,7 @@ class SB3VectorEnv(VecEnv):
             }
         buf = self._fused_buffers
         venv.sample_wind_block(k * venv.n_substeps, buf["block"])
+        winds = venv.fused_wind_arrays(k * venv.n_substeps)
         obs = np.empty((n, 36), dtype=np.float32)
         total = np.zeros(n)
         rec = venv._recorder
@@ -225,7 +226,7 @@ class SB3VectorEnv(VecEnv):
                 venv._durations, venv.references, venv.hover_action, venv.config.weights_array,
                 venv.config.bounds_array, OBS_SCALE_ARRAY, obs, venv.disturbances, buf["terms"], venv._reasons,
                 venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
-                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, *arrays,
+                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, *arrays, *winds,
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
                 buf["D_prev"], buf["D_prev2"], buf["bad"],
             )  # fmt: skip

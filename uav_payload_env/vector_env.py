@@ -69,6 +69,7 @@ from .registration import mission_steps
 from .thread_choice import FixedThreads, ThreadChooser
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
+from .wind.fused import empty_wind_arrays
 
 __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
@@ -195,6 +196,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.winds = np.zeros((n, 2, 3))
         self.disturbances = np.zeros((n, 6))
         self._invariant = np.zeros(n, dtype=bool)
+        # The time-varying rows whose wind the compiled steps sample (`wind.fused`).
+        self._fused = np.zeros(n, dtype=bool)
+        self._no_wind_arrays = empty_wind_arrays(n)
         self._ctrl_step = np.zeros(n, dtype=np.int64)
         self._sim_step = np.zeros(n, dtype=np.int64)
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
@@ -275,6 +279,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.winds[i] = self._sample(i, 0, x0)
         self._invariant[i] = bool(getattr(wind, "time_invariant", False))
         self._wind_sampler.refresh(i, wind)  # after step 0: the sampler continues from step 1
+        self._fused[i] = (
+            self._wind_sampler.fused is not None and not self._invariant[i] and self._wind_sampler.batched_rows()[i]
+        )
         self.disturbances[i] = disturbance_forces(x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params)
         self.last_actions[i] = self.hover_action
         self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
@@ -375,22 +382,24 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             a = np.clip(actions, -1.0, 1.0)
             u = action_to_input(a, self.limits)
             effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
-        if common:
+        if common:  # the rewards, flags and info arrays filled by the compiled call
             with self._threads.timed():
-                obs, terms = self._advance_common(np.ascontiguousarray(actions))
+                obs, terms, out = self._advance_common(np.ascontiguousarray(actions))
+            rewards, terminated, truncated = out.pop("rewards"), out.pop("terminated"), out.pop("truncated")
+            infos = self._infos_from(out, terms, np.ones(self.num_envs, dtype=bool))
         else:
             with self._threads_general.timed():
                 obs, terms = self._advance_general(a, u, effort, active)
-        reasons = np.where(active, self._reasons, 0)
-        terms[resetting | held] = 0.0
-        rewards = terms.sum(axis=1)
-        terminated = active & (reasons != 0)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        if self.max_episode_steps is not None:
-            truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
+            reasons = np.where(active, self._reasons, 0)
+            terms[resetting | held] = 0.0
+            rewards = terms.sum(axis=1)  # ((t0 + t1) + t2) + t3, as the compiled call adds them
+            terminated = active & (reasons != 0)
+            truncated = np.zeros(self.num_envs, dtype=bool)
+            if self.max_episode_steps is not None:
+                truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
+            # The kernels' ||r_d - r|| (the bits of np.linalg.norm: the same sum in the same order).
+            infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool), self._errors)
         done = terminated | truncated
-        # The kernels' ||r_d - r|| (the bits of np.linalg.norm: the same sum in the same order).
-        infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool), self._errors)
         if done.any():
             self._episode_infos(infos, done, terminated)
         if held.any():  # their observation as it was (the post-step kernels recompute it at the same state)
@@ -473,9 +482,10 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         )
 
     def sample_wind_block(self, n_steps: int, out: np.ndarray) -> None:
-        """The wind of the time-varying rows for the next n_steps simulation steps (sim_step + 1
-        ...) into out (N, n_steps, 3) (the other rows untouched), advancing their wind models."""
-        rows = np.flatnonzero(~self._invariant)
+        """The wind of the time-varying rows that are not fused (`fused_wind_arrays`) for the next
+        n_steps simulation steps (sim_step + 1 ...) into out (N, n_steps, 3) (the other rows
+        untouched), advancing their wind models."""
+        rows = np.flatnonzero(~self._invariant & ~self._fused)
         if rows.size:
             out[rows] = self._wind_sampler.sample(rows, self._sim_step[rows] + 1, n_steps, self.sim_dt, self._points)
 
@@ -492,6 +502,17 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self.winds[rows] = block[:, self.n_substeps - 1, None, :]
         return rows
 
+    def fused_wind_arrays(self, n_steps: int) -> tuple:
+        """The wind arguments of the compiled steps (`vector_step_batch`'s fused ... cursor) for
+        the next n_steps simulation steps: the rows of `self._fused` are sampled inside the
+        compiled call, from the batch's own arrays (their Dryden noise drawn here first)."""
+        fused = self._wind_sampler.fused
+        rows = np.flatnonzero(self._fused)
+        if fused is None or not rows.size:
+            return (self._fused, *self._no_wind_arrays)
+        fused.prepare(rows, n_steps)
+        return (self._fused, *fused.arrays())
+
     def _common_case(self, resetting: np.ndarray) -> bool:
         """Whether this step can run as one `vector_step_batch` call: no environment resets in it,
         and every one tracks the shared reference grid with its preview inside the grid."""
@@ -501,13 +522,29 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             and int(self._ctrl_step.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
         )
 
-    def _advance_common(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _advance_common(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """The step of all environments in one compiled call (`kernels.vector_step`, which also
-        clips and maps the actions); returns the observations and the reward terms."""
-        self._sample_time_varying(np.ones(self.num_envs, dtype=bool))
-        obs = np.empty((self.num_envs, OBS_DIM), dtype=np.float32)
-        terms = np.empty((self.num_envs, 4))
-        effort = np.empty(self.num_envs)
+        clips and maps the actions, samples the fused winds and fills the info arrays); returns
+        the observations, the reward terms and those arrays (`_COMMON_OUTPUTS`)."""
+        n = self.num_envs
+        self._sample_time_varying(~self._fused)
+        obs = np.empty((n, OBS_DIM), dtype=np.float32)
+        terms = np.empty((n, 4))
+        effort = np.empty(n)
+        out = {
+            "time": np.empty(n),
+            "state": np.empty_like(self.states),
+            "reference": np.empty_like(self.references),
+            "disturbance": np.empty_like(self.disturbances),
+            "wind": np.empty_like(self.winds),
+            "input": np.empty_like(self.last_inputs),
+            "position_error": np.empty(n),
+            "rewards": np.empty(n),
+            "termination_code": np.empty(n, dtype=np.int64),
+            "terminated": np.empty(n, dtype=bool),
+            "truncated": np.empty(n, dtype=bool),
+        }
+        max_steps = 0 if self.max_episode_steps is None else int(self.max_episode_steps)
         rec = self._recorder
         vector_step_batch(
             actions, self._limits_array, self.states, self.last_inputs, self.last_actions, self._W, self.winds, self._invariant, self._P,
@@ -516,8 +553,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self.hover_action, self.config.weights_array, self.config.bounds_array, OBS_SCALE_ARRAY, obs,
             self.disturbances, terms, self._reasons, self._errors, self._status, effort, rec.t0, rec.last_t,
             rec.last_norm, rec.count, rec.sums, rec.max_norm, rec.max_swing, rec.effort,
+            *self.fused_wind_arrays(self.n_substeps), max_steps, *out.values(),
         )  # fmt: skip
-        return obs, terms
+        return obs, terms, out
 
     def _advance_general(
         self, a: np.ndarray, u: np.ndarray, effort: np.ndarray, active: np.ndarray
@@ -569,8 +607,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray, errors=None) -> dict:
         infos = self._infos_arrays(errors)
-        infos["termination_reason"] = _REASON_ARRAY[reasons]
         infos["termination_code"] = reasons.astype(np.int64)
+        return self._infos_from(infos, terms, mask)
+
+    def _infos_from(self, infos: dict, terms: np.ndarray | None, mask: np.ndarray) -> dict:
+        """infos (the `_infos_arrays` keys and termination_code) completed in place: the reasons,
+        the reward terms and the masks."""
+        infos["termination_reason"] = _REASON_ARRAY[infos["termination_code"]]
         infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms
         for key in list(infos):
             infos[f"_{key}"] = mask.copy()

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..wind.fused import wind_substeps_row
 from .dynamics import _BATCH_CHUNKS, WORK_SHAPE, _integrate
 from .env_step import action_to_input_into, post_step_into, preview_into
 
@@ -38,17 +39,23 @@ def step_rows(
     first, stop, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step, sim_step,
     grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons,
     errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+    fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
+    part, new, total,
 ):  # fmt: skip
     """One control step of environments first..stop-1 (rows of the arrays of `vector_step_batch`,
-    with U, A and effort already set), in place; work is a `WORK_SHAPE` scratch. One call per
-    block of rows (the vector env's chunks; `agents.held_step` calls it for one row at a time):
-    a call per row cost 1.1x the time at N = 1024."""
+    with U, A and effort already set), in place; work is a `WORK_SHAPE` scratch, and so are part
+    (1, 1, 3), new (5,) and total (3,). One call per block of rows (the vector env's chunks;
+    `agents.held_step` calls it for one row at a time): a call per row cost 1.1x the time at
+    N = 1024."""
     for i in range(first, stop):
-        if invariant[i]:  # the same field at every substep; the other rows arrive filled
+        if invariant[i]:  # the same field at every substep
             for s in range(W.shape[1]):
                 for p in range(2):
                     for c in range(3):
                         W[i, s, p, c] = winds[i, p, c]
+        elif fused[i]:  # sampled here (`wind.fused`); the other rows arrive filled
+            wind_substeps_row(i, sim_step[i], n_substeps, W, winds, order, steady, g_amp, g_on, g_dur, g_dir, g_dt,
+                              d_state, Phi, noise_factor, C, d_mean, noise, cursor, part, new, total)  # fmt: skip
         status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, X[i], max_tilt, max_swing)
         sim_step[i] += n_substeps
         ctrl_step[i] += 1
@@ -82,6 +89,9 @@ def vector_step_batch(
     actions, lim, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid, preview_steps,
     ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors, status, effort,
     t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+    fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
+    max_steps, time_out, state_out, ref_out, dist_out, wind_out, input_out, error_out, reward_out, code_out,
+    terminated, truncated,
 ):  # fmt: skip
     """One control step of N active environments on the shared reference grid, in place.
 
@@ -101,11 +111,20 @@ def vector_step_batch(
         effort (N,) receives the control-effort increments ||a - a_hover||^2 ctrl_dt [s]; the
         `EpisodeRecorder` arrays t0, last_t, last_norm, count, sums (N, 3), max_norm,
         max_swing, effort, advanced by one sample.
+        fused (N,) bool: the time-varying rows whose wind is sampled here, from the arrays of
+        `wind.fused.FusedWind.arrays()` (order ... cursor); the other time-varying rows hold
+        theirs in W on entry.
+        max_steps: the time limit in control steps (0: none). The step's infos, each (N,):
+        time_out [s], state_out (N, 16), ref_out (N, 3, 3), dist_out (N, 6), wind_out (N, 2, 3),
+        input_out (N, 4), error_out (copies of the arrays above after the step),
+        reward_out (the sum of the reward terms, in order), code_out (the reason codes),
+        terminated and truncated (bool).
     """
     n = X.shape[0]
     n_chunks = min(n, _BATCH_CHUNKS)
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
+        part, new, total = np.empty((1, 1, 3)), np.empty(5), np.empty(3)
         first, stop = chunk * n // n_chunks, (chunk + 1) * n // n_chunks
         for i in range(first, stop):
             # As the general path: np.clip, actuators.action_to_input, the effort's sum in order.
@@ -118,5 +137,25 @@ def vector_step_batch(
             first, stop, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
             sim_step, grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST,
             TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,
-            effort_sum,
+            effort_sum, fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean,
+            noise, cursor, part, new, total,
         )  # fmt: skip
+        for i in range(first, stop):  # the infos, as the general path copies them
+            time_out[i] = ctrl_step[i] * ctrl_dt
+            for c in range(X.shape[1]):
+                state_out[i, c] = X[i, c]
+            for r in range(3):
+                for c in range(3):
+                    ref_out[i, r, c] = R[i, r, c]
+            for c in range(DIST.shape[1]):
+                dist_out[i, c] = DIST[i, c]
+            for p in range(2):
+                for c in range(3):
+                    wind_out[i, p, c] = winds[i, p, c]
+            for c in range(U.shape[1]):
+                input_out[i, c] = U[i, c]
+            error_out[i] = errors[i]
+            reward_out[i] = TERMS[i, 0] + TERMS[i, 1] + TERMS[i, 2] + TERMS[i, 3]  # np.sum's order
+            code_out[i] = reasons[i]
+            terminated[i] = reasons[i] != 0
+            truncated[i] = not terminated[i] and max_steps > 0 and ctrl_step[i] >= max_steps

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fused import FusedWind
 from .models import BatchableWind
 
 __all__ = ["BatchedWindSampler"]
@@ -34,6 +35,9 @@ class BatchedWindSampler:
         first = self.models[0]
         self._batch = first.batch(self.n) if isinstance(first, BatchableWind) else None
         self._batched = np.zeros(self.n, dtype=bool)
+        self.fused = None if self._batch is None else FusedWind.of(self._batch)
+        """The batch as arrays for the compiled steps (`wind.fused`), or None (a structure it
+        does not know: the batched rows are then sampled here)."""
 
     def refresh(self, i: int, model) -> None:
         """Read environment i's model after its reset (`model` may be a new object for this episode)."""
