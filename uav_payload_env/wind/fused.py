@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .models import _DrydenBatch, _dryden_step_at, _GustBatch, _gust_wind_at, _SteadyWindBatch, _SumBatch
+from .models import _dryden_step_at, _DrydenBatch, _gust_wind_at, _GustBatch, _SteadyWindBatch, _SumBatch
 
 __all__ = ["PART_DRYDEN", "PART_GUST", "PART_STEADY", "FusedWind", "empty_wind_arrays", "wind_substeps_row"]
 
