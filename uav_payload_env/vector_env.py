@@ -211,6 +211,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
+        self._all_started = False
+        self._row_sets: dict | None = None  # `_rows`: what the resets decide, computed once per reset
         self._recorder = EpisodeRecorder(n)
         self._limits_array = self.limits.as_array()
         self._W = np.zeros((n, self.n_substeps, 2, 3))
@@ -282,9 +284,22 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._fused[i] = (
             self._wind_sampler.fused is not None and not self._invariant[i] and self._wind_sampler.batched_rows()[i]
         )
+        self._row_sets = None
         self.disturbances[i] = disturbance_forces(x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params)
         self.last_actions[i] = self.hover_action
         self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
+
+    def _rows(self) -> dict:
+        """What changes only at resets, for the step: "python_wind" (the time-varying rows sampled
+        in Python), "fused" (those sampled in the compiled steps) and "shared" (whether every
+        environment is on the shared reference grid)."""
+        if self._row_sets is None:
+            self._row_sets = {
+                "python_wind": np.flatnonzero(~self._invariant & ~self._fused),
+                "fused": np.flatnonzero(self._fused),
+                "shared": bool(self._on_shared_grid.all()),
+            }
+        return self._row_sets
 
     def _points(self, i: int) -> np.ndarray:
         x = self.states[i]
@@ -339,6 +354,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self._reset_one(i, seeds[i], options or None)
         self._autoreset[mask] = False
         self._started |= mask
+        self._all_started = bool(self._started.all())
         self._start_metrics(mask)
         obs = build_observation(self.states, self.references, self.last_actions)
         self._observe(np.arange(self.num_envs), obs)
@@ -360,7 +376,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         advanced: reward 0, neither terminated nor truncated, their observation and state as they
         were (their actions are ignored but must still be finite).
         """
-        if not self._started.all():
+        if not self._all_started and not self._started.all():
             never = np.flatnonzero(~self._started).tolist()
             raise RuntimeError(f"call reset() before step() (environments {never} were never reset)")
         actions = as_real_array(actions, "actions")
@@ -476,7 +492,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         varying = ~self._invariant
         return (
             not self._autoreset.any()
-            and bool(self._on_shared_grid.all())
+            and self._rows()["shared"]
             and int(self._ctrl_step.max()) + n_steps + self._max_preview < self._shared_grid.shape[0]
             and bool(self._wind_sampler.batched_rows()[varying].all())
         )
@@ -485,14 +501,15 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         """The wind of the time-varying rows that are not fused (`fused_wind_arrays`) for the next
         n_steps simulation steps (sim_step + 1 ...) into out (N, n_steps, 3) (the other rows
         untouched), advancing their wind models."""
-        rows = np.flatnonzero(~self._invariant & ~self._fused)
+        rows = self._rows()["python_wind"]
         if rows.size:
             out[rows] = self._wind_sampler.sample(rows, self._sim_step[rows] + 1, n_steps, self.sim_dt, self._points)
 
-    def _sample_time_varying(self, active: np.ndarray) -> np.ndarray:
+    def _sample_time_varying(self, active: np.ndarray | None) -> np.ndarray:
         """Fill self._W for the active rows whose wind varies in time (steps s+1 .. s+n), and
-        advance their self.winds to step s+n; returns those rows."""
-        rows = np.flatnonzero(active & ~self._invariant)
+        advance their self.winds to step s+n; returns those rows. active None: the rows whose
+        wind the compiled step does not sample (`_rows()["python_wind"]`)."""
+        rows = self._rows()["python_wind"] if active is None else np.flatnonzero(active & ~self._invariant)
         if rows.size:  # all rows at once
             block = self._wind_sampler.sample(
                 rows, self._sim_step[rows] + 1, self.n_substeps, self.sim_dt, self._points
@@ -507,7 +524,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         the next n_steps simulation steps: the rows of `self._fused` are sampled inside the
         compiled call, from the batch's own arrays (their Dryden noise drawn here first)."""
         fused = self._wind_sampler.fused
-        rows = np.flatnonzero(self._fused)
+        rows = self._rows()["fused"]
         if fused is None or not rows.size:
             return (self._fused, *self._no_wind_arrays)
         fused.prepare(rows, n_steps)
@@ -518,7 +535,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         and every one tracks the shared reference grid with its preview inside the grid."""
         return (
             not resetting.any()
-            and bool(self._on_shared_grid.all())
+            and self._rows()["shared"]
             and int(self._ctrl_step.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
         )
 
@@ -527,7 +544,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         clips and maps the actions, samples the fused winds and fills the info arrays); returns
         the observations, the reward terms and those arrays (`_COMMON_OUTPUTS`)."""
         n = self.num_envs
-        self._sample_time_varying(~self._fused)
+        self._sample_time_varying(None)
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         terms = np.empty((n, 4))
         effort = np.empty(n)
