@@ -117,7 +117,7 @@ def held_step_batch(
         act64 = np.empty(N_INPUT)
         raw, stages, zs, forcing, forcing_rate = observer_scratch()
         M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
-        part, new, wind_sum = np.empty((1, 1, 3)), np.empty(5), np.empty(3)
+        part, new, wind_sum = np.empty((1, n_substeps, 3)), np.empty(5), np.empty((n_substeps, 3))
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             end_step[i] = -1
             terminated[i] = False

@@ -193,7 +193,7 @@ def test_one_call_step_equals_the_general_path_bit_for_bit(env_id, monkeypatch):
     """The compiled one-call step (`kernels.vector_step`) gives the bits of the general NumPy path."""
     fast, n_common = _rollout(env_id, False, monkeypatch)
     general, n_general_common = _rollout(env_id, True, monkeypatch)
-    assert n_general_common == 0 and n_common >= 200  # all but the steps with a reset
+    assert n_general_common == 0 and n_common == 260  # the steps with resets too (those rows skipped)
     assert len(fast) == len(general)
     for a, b in zip(fast, general, strict=True):
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes()

@@ -50,7 +50,7 @@ def test_fused_winds_are_the_bits_of_each_models_sample(name):
     assert fused is not None and fused._order.tolist() == order
     points = np.zeros((2, 3))
     W = np.empty((n, n_sub, 2, 3))
-    part, new, total = np.empty((1, 1, 3)), np.empty(5), np.empty(3)
+    part, new, total = np.empty((1, n_sub, 3)), np.empty(5), np.empty((n_sub, 3))
     steps = np.zeros(n, dtype=np.int64)
     block = sampler._batch.noise.shape[1] if order == [PART_DRYDEN] else 100
     last = [model.sample(0.0, points) for model in own]  # each model's wind at its current step

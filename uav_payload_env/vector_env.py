@@ -393,14 +393,14 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
                 raise ValueError(f"active must be booleans of shape ({self.num_envs},), got {mask.dtype} {mask.shape}")
             held = ~mask & ~resetting
         active = ~resetting & ~held
-        common = self._common_case(resetting | held)
+        common = not held.any() and self._common_case(resetting)
         if not common:
             a = np.clip(actions, -1.0, 1.0)
             u = action_to_input(a, self.limits)
             effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
         if common:  # the rewards, flags and info arrays filled by the compiled call
             with self._threads.timed():
-                obs, terms, out = self._advance_common(np.ascontiguousarray(actions))
+                obs, terms, out = self._advance_common(np.ascontiguousarray(actions), resetting)
             rewards, terminated, truncated = out.pop("rewards"), out.pop("terminated"), out.pop("truncated")
             infos = self._infos_from(out, terms, np.ones(self.num_envs, dtype=bool))
         else:
@@ -531,20 +531,24 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         return (self._fused, *fused.arrays())
 
     def _common_case(self, resetting: np.ndarray) -> bool:
-        """Whether this step can run as one `vector_step_batch` call: no environment resets in it,
-        and every one tracks the shared reference grid with its preview inside the grid."""
-        return (
-            not resetting.any()
-            and self._rows()["shared"]
-            and int(self._ctrl_step.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
-        )
+        """Whether this step can run as one `vector_step_batch` call (with no environment held):
+        every one tracks the shared reference grid, and the preview of those that do not reset
+        in this step stays inside the grid."""
+        if not self._rows()["shared"]:
+            return False
+        steps = self._ctrl_step[~resetting] if resetting.any() else self._ctrl_step
+        return steps.size == 0 or int(steps.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
 
-    def _advance_common(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
-        """The step of all environments in one compiled call (`kernels.vector_step`, which also
-        clips and maps the actions, samples the fused winds and fills the info arrays); returns
-        the observations, the reward terms and those arrays (`_COMMON_OUTPUTS`)."""
+    def _advance_common(self, actions: np.ndarray, resetting: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """The step of all environments but the `resetting` ones in one compiled call
+        (`kernels.vector_step`, which also clips and maps the actions, samples the fused winds
+        and fills the info arrays); returns the observations, the reward terms and those arrays
+        (the rewards and flags among them)."""
         n = self.num_envs
-        self._sample_time_varying(None)
+        if resetting.any():
+            self._sample_time_varying(~resetting & ~self._fused)
+        else:
+            self._sample_time_varying(None)
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         terms = np.empty((n, 4))
         effort = np.empty(n)
@@ -569,7 +573,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self._shared_grid, self._preview_steps, self.ctrl_dt, self._durations, self.references,
             self.hover_action, self.config.weights_array, self.config.bounds_array, OBS_SCALE_ARRAY, obs,
             self.disturbances, terms, self._reasons, self._errors, self._status, effort, rec.t0, rec.last_t,
-            rec.last_norm, rec.count, rec.sums, rec.max_norm, rec.max_swing, rec.effort,
+            rec.last_norm, rec.count, rec.sums, rec.max_norm, rec.max_swing, rec.effort, resetting,
             *self.fused_wind_arrays(self.n_substeps), max_steps, *out.values(),
         )  # fmt: skip
         return obs, terms, out

@@ -7,9 +7,12 @@ integration (`dynamics._integrate`, as `step_batch`), the reference and its prev
 shared reference grid, observation, drag, termination and reward terms (`env_step.post_step_into`),
 and one sample of the episode metrics (the arithmetic of `metrics.EpisodeRecorder.add`).
 
-The common case is every environment active (none resetting this step) and on the shared grid
-with the preview inside it; the vector env checks that and otherwise takes its general path.
-tests/test_vector_env.py checks both paths against the single env.
+The common case is every environment on the shared grid with the preview inside it and none
+held (`step(..., active=...)`); the environments that reset in this step are skipped (`skip`:
+the vector env resets them after the call). The time-varying winds whose structure
+`wind.fused` knows are sampled here too, and the step's info arrays are filled. The vector env
+checks the case and otherwise takes its general path; tests/test_vector_env.py checks both paths
+against the single env.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ def step_rows(
 ):  # fmt: skip
     """One control step of environments first..stop-1 (rows of the arrays of `vector_step_batch`,
     with U, A and effort already set), in place; work is a `WORK_SHAPE` scratch, and so are part
-    (1, 1, 3), new (5,) and total (3,). One call per block of rows (the vector env's chunks;
+    (1, n_substeps, 3), new (5,) and total (n_substeps, 3). One call per block of rows (the vector env's chunks;
     `agents.held_step` calls it for one row at a time): a call per row cost 1.1x the time at
     N = 1024."""
     for i in range(first, stop):
@@ -88,12 +91,13 @@ def step_rows(
 def vector_step_batch(
     actions, lim, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid, preview_steps,
     ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST, TERMS, reasons, errors, status, effort,
-    t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum,
+    t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum, skip,
     fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
     max_steps, time_out, state_out, ref_out, dist_out, wind_out, input_out, error_out, reward_out, code_out,
     terminated, truncated,
 ):  # fmt: skip
-    """One control step of N active environments on the shared reference grid, in place.
+    """One control step of N environments on the shared reference grid, in place, but for the
+    `skip` rows (the environments the vector env resets after this step).
 
     Args:
         actions (N, 4) the finite actions; lim `ActuatorLimits.as_array()`.
@@ -111,6 +115,9 @@ def vector_step_batch(
         effort (N,) receives the control-effort increments ||a - a_hover||^2 ctrl_dt [s]; the
         `EpisodeRecorder` arrays t0, last_t, last_norm, count, sums (N, 3), max_norm,
         max_swing, effort, advanced by one sample.
+        skip (N,) bool: rows left as they are (their action ignored, no sample recorded), with
+        reward terms 0, reward 0, code 0, neither terminated nor truncated, and the infos of
+        their current arrays; the caller resets them.
         fused (N,) bool: the time-varying rows whose wind is sampled here, from the arrays of
         `wind.fused.FusedWind.arrays()` (order ... cursor); the other time-varying rows hold
         theirs in W on entry.
@@ -124,22 +131,30 @@ def vector_step_batch(
     n_chunks = min(n, _BATCH_CHUNKS)
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
-        part, new, total = np.empty((1, 1, 3)), np.empty(5), np.empty(3)
+        part, new, total = np.empty((1, n_substeps, 3)), np.empty(5), np.empty((n_substeps, 3))
         first, stop = chunk * n // n_chunks, (chunk + 1) * n // n_chunks
         for i in range(first, stop):
+            if skip[i]:
+                continue
             # As the general path: np.clip, actuators.action_to_input, the effort's sum in order.
             action_to_input_into(actions[i], lim, A[i], U[i])
             e = 0.0
             for c in range(4):
                 e += (A[i, c] - hover_action[c]) ** 2
             effort[i] = e * ctrl_dt
-        step_rows(
-            first, stop, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
-            sim_step, grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS, DIST,
-            TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec,
-            effort_sum, fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean,
-            noise, cursor, part, new, total,
-        )  # fmt: skip
+        start = first
+        for i in range(first, stop + 1):  # step_rows on each run of rows not skipped
+            if i < stop and not skip[i]:
+                continue
+            if start < i:
+                step_rows(
+                    start, i, X, U, A, W, winds, invariant, P, h, n_substeps, max_tilt, max_swing, work, ctrl_step,
+                    sim_step, grid, preview_steps, ctrl_dt, durations, R, hover_action, weights, bounds, scale, OBS,
+                    DIST, TERMS, reasons, errors, status, effort, t0, last_t, last_norm, count, sums, max_norm,
+                    max_swing_rec, effort_sum, fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi,
+                    noise_factor, C, d_mean, noise, cursor, part, new, total,
+                )  # fmt: skip
+            start = i + 1
         for i in range(first, stop):  # the infos, as the general path copies them
             time_out[i] = ctrl_step[i] * ctrl_dt
             for c in range(X.shape[1]):
@@ -155,6 +170,14 @@ def vector_step_batch(
             for c in range(U.shape[1]):
                 input_out[i, c] = U[i, c]
             error_out[i] = errors[i]
+            if skip[i]:
+                for c in range(TERMS.shape[1]):
+                    TERMS[i, c] = 0.0
+                reward_out[i] = 0.0
+                code_out[i] = 0
+                terminated[i] = False
+                truncated[i] = False
+                continue
             reward_out[i] = TERMS[i, 0] + TERMS[i, 1] + TERMS[i, 2] + TERMS[i, 3]  # np.sum's order
             code_out[i] = reasons[i]
             terminated[i] = reasons[i] != 0

@@ -94,41 +94,38 @@ class FusedWind:
 
 
 @numba.njit(cache=True, nogil=True)
-def _wind_at(i, q, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise,
-             cursor, part, new, total):  # fmt: skip
-    """The wind of row i at simulation step q into total (3,), advancing its Dryden state and
-    noise cursor by one step; part (1, 1, 3) and new (5,) are scratch."""
-    for k in range(order.shape[0]):
-        kind = order[k]
-        if kind == PART_STEADY:
-            for c in range(3):
-                part[0, 0, c] = steady[i, c]
-        elif kind == PART_GUST:
-            _gust_wind_at(q * g_dt, g_amp, g_on, g_dur, g_dir, i, part, 0, 0)
-        else:
-            _dryden_step_at(d_state, i, Phi, noise_factor, C, d_mean, noise, cursor[i], part, 0, 0, new)
-            cursor[i] += 1
-        for c in range(3):
-            total[c] = part[0, 0, c] if k == 0 else total[c] + part[0, 0, c]
-
-
-@numba.njit(cache=True, nogil=True)
 def wind_substeps_row(i, step, n_substeps, W, winds, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi,
                       noise_factor, C, d_mean, noise, cursor, part, new, total):  # fmt: skip
     """The substep winds of row i for the control step that starts at simulation step `step`, as
     the vector env fills them from `BatchedWindSampler.sample(..., step + 1, n_substeps)`:
     W[i, 0] = winds[i] (the wind at the start), W[i, s] the wind at step + s (both points) for
-    s < n_substeps, and winds[i] the wind at step + n_substeps. part (1, 1, 3), new (5,) and
-    total (3,) are scratch."""
+    s < n_substeps, and winds[i] the wind at step + n_substeps; the row's Dryden state and noise
+    cursor advanced n_substeps steps. part (1, n_substeps, 3), new (5,) and total
+    (n_substeps, 3) are scratch.
+
+    Part by part over the substeps (the batches' own loops), each added to the running sum in
+    the order of the parts: the sum's additions in `_SumBatch.sample`'s order. One part's loop at
+    a time also keeps the arrays of the other parts out of the inner loops (a loop with all of
+    them in it ran 4x slower, for the reference counts of its array arguments)."""
+    for k in range(order.shape[0]):
+        kind = order[k]
+        if kind == PART_STEADY:
+            for s in range(n_substeps):
+                for c in range(3):
+                    part[0, s, c] = steady[i, c]
+        elif kind == PART_GUST:
+            for s in range(n_substeps):
+                _gust_wind_at((step + 1 + s) * g_dt, g_amp, g_on, g_dur, g_dir, i, part, 0, s)
+        else:
+            for s in range(n_substeps):
+                _dryden_step_at(d_state, i, Phi, noise_factor, C, d_mean, noise, cursor[i], part, 0, s, new)
+                cursor[i] += 1
+        for s in range(n_substeps):
+            for c in range(3):
+                total[s, c] = part[0, s, c] if k == 0 else total[s, c] + part[0, s, c]
     for p in range(2):
         for c in range(3):
             W[i, 0, p, c] = winds[i, p, c]
-    for s in range(1, n_substeps + 1):
-        _wind_at(i, step + s, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean,
-                 noise, cursor, part, new, total)  # fmt: skip
-        for p in range(2):
-            for c in range(3):
-                if s < n_substeps:
-                    W[i, s, p, c] = total[c]
-                else:
-                    winds[i, p, c] = total[c]
+            for s in range(1, n_substeps):
+                W[i, s, p, c] = total[s - 1, c]
+            winds[i, p, c] = total[n_substeps - 1, c]
