@@ -24,11 +24,14 @@ _FUSED_SPECS = {
 }
 
 
-def _models(spec, n, dt):
+def _models(spec, n, dt, noise_block=None):
     """N pairs of models reset alike (one for the sampler, one sampled on its own), the sampler's
-    model sampled at step 0 before `refresh`, as the vector env's reset does."""
+    model sampled at step 0 before `refresh`, as the vector env's reset does; noise_block: the
+    Dryden batch's noise block made that short."""
     batched, own = [make_wind(spec) for _ in range(n)], [make_wind(spec) for _ in range(n)]
     sampler = BatchedWindSampler(batched)
+    if noise_block is not None:
+        sampler.fused._parts[PART_DRYDEN].noise = np.zeros((n, noise_block, 5))
     winds = np.empty((n, 2, 3))
     for i in range(n):
         batched[i].reset(np.random.default_rng(i), dt)
@@ -38,14 +41,18 @@ def _models(spec, n, dt):
     return sampler, own, winds
 
 
-@pytest.mark.parametrize("name", sorted(_FUSED_SPECS))
-def test_fused_winds_are_the_bits_of_each_models_sample(name):
+@pytest.mark.parametrize(
+    "name, n_sub, noise_block",
+    [(name, 7, None) for name in sorted(_FUSED_SPECS)] + [("dryden", 11, 8), ("dryden_gust_steady", 11, 8)],
+)
+def test_fused_winds_are_the_bits_of_each_models_sample(name, n_sub, noise_block):
     """Control steps of 7 substeps from every row, some rows skipped now and then, over more steps
-    than a Dryden noise block (refills at odd places): W and the end wind equal each model's own
-    sample at those steps, to the bit."""
+    than a Dryden noise block (refills at odd places); with a block of 8, the sixth call takes
+    n_sub = 11 steps (the block grows, and `arrays` must hand over the new one). W and the end
+    wind equal each model's own sample at those steps, to the bit."""
     spec, order = _FUSED_SPECS[name]
-    dt, n, n_sub = 0.002, 3, 7
-    sampler, own, winds = _models(spec, n, dt)
+    dt, n = 0.002, 3
+    sampler, own, winds = _models(spec, n, dt, noise_block)
     fused = sampler.fused
     assert fused is not None and fused._order.tolist() == order
     points = np.zeros((2, 3))
@@ -53,18 +60,23 @@ def test_fused_winds_are_the_bits_of_each_models_sample(name):
     part, new, total = np.empty((1, n_sub, 3)), np.empty(5), np.empty((n_sub, 3))
     steps = np.zeros(n, dtype=np.int64)
     block = sampler._batch.noise.shape[1] if order == [PART_DRYDEN] else 100
+    if noise_block is not None:
+        assert PART_DRYDEN in order and fused._parts[PART_DRYDEN].noise.shape[1] == noise_block
     last = [model.sample(0.0, points) for model in own]  # each model's wind at its current step
-    for call in range(2 * block // n_sub + 3):
+    for call in range(max(2 * block // 7 + 3, 12)):
+        m = n_sub if call == 5 else 7  # substeps in this call
         rows = np.arange(n) if call % 4 else np.array([0, 2])
-        fused.prepare(rows, n_sub)
+        fused.prepare(rows, m)
         arrays = fused.arrays()
         for i in rows:
-            wind_substeps_row(i, steps[i], n_sub, W, winds, *arrays, part, new, total)
-            expected = [last[i]] + [own[i].sample((steps[i] + s) * dt, points) for s in range(1, n_sub + 1)]
-            assert W[i].tobytes() == np.array(expected[:n_sub]).tobytes(), (call, i)
-            assert winds[i].tobytes() == expected[n_sub].tobytes(), (call, i)
-            last[i] = expected[n_sub]
-        steps[rows] += n_sub
+            wind_substeps_row(i, steps[i], m, W, winds, *arrays, part, new, total)
+            expected = [last[i]] + [own[i].sample((steps[i] + s) * dt, points) for s in range(1, m + 1)]
+            assert W[i, :m].tobytes() == np.array(expected[:m]).tobytes(), (call, i)
+            assert winds[i].tobytes() == expected[m].tobytes(), (call, i)
+            last[i] = expected[m]
+        steps[rows] += m
+    if noise_block is not None:
+        assert fused._parts[PART_DRYDEN].noise.shape[1] == n_sub  # grown once
 
 
 @pytest.mark.parametrize(

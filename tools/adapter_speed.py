@@ -6,9 +6,9 @@ one vector-env step and two baseline calls per control step), and the default co
 with numba's two threads; 16 environments, zero actions, 3,000 agent steps after 200 of warm-up,
 the cases in turns, the median of 3 rounds. Then, for the default configuration on one and on two
 threads, the share of the agent step spent in its compiled call (`agents.held_step.held_step_batch`
-timed inside the same loop), and the time to sample the time-varying wind of
-`UAVPayloadRandomized-v0` (random constant + gusts + Dryden) for one hold of 16 environments
-(25 simulation steps) and for one control step of 1,024 (5 steps).
+timed inside the same loop), and the wind work of `UAVPayloadRandomized-v0` (random constant +
+gusts + Dryden) left in Python, for one hold of 16 environments (25 simulation steps) and for one
+control step of 1,024 (5 steps).
 
     python tools/adapter_speed.py
 """
@@ -75,17 +75,26 @@ def _compiled_share(threads: int, steps: int = 3000) -> tuple[float, float]:
 
 
 def _wind_block_us(n_envs: int, n_steps: int, calls: int = 300) -> float:
-    """Microseconds per `sample_wind_block` call (the batched sampler of the vector env)."""
+    """Microseconds per hold of the wind work left in Python: `sample_wind_block` (the rows whose
+    wind structure `wind.fused` does not know: none here) and `fused_wind_arrays` (the Dryden
+    noise drawn from each row's generator, a block at a time); the winds themselves are computed
+    inside the compiled steps."""
     import gymnasium as gym
 
     venv = gym.make_vec("UAVPayloadRandomized-v0", num_envs=n_envs, vectorization_mode="vector_entry_point").unwrapped
     venv.reset(seed=0)
     out = np.zeros((n_envs, n_steps, 3))
-    for _ in range(10):
+
+    def hold():
         venv.sample_wind_block(n_steps, out)
+        venv.fused_wind_arrays(n_steps)
+        venv._wind_sampler._batch.parts[2].cursor += n_steps  # as the compiled steps advance it
+
+    for _ in range(10):
+        hold()
     start = time.perf_counter()
     for _ in range(calls):
-        venv.sample_wind_block(n_steps, out)
+        hold()
     return 1e6 * (time.perf_counter() - start) / calls
 
 
@@ -105,7 +114,7 @@ def main() -> None:
         )
     for n_envs, n_steps in ((16, 25), (1024, 5)):
         us = _wind_block_us(n_envs, n_steps)
-        print(f"wind of UAVPayloadRandomized-v0, {n_envs} envs x {n_steps} steps: {us:,.0f} us per call")
+        print(f"wind of UAVPayloadRandomized-v0 left in Python, {n_envs} envs x {n_steps} steps: {us:,.1f} us per hold")
 
 
 if __name__ == "__main__":

@@ -56,6 +56,7 @@ class FusedWind:
     def __init__(self, parts: dict) -> None:
         self._parts = parts  # kind -> batch
         self._order = np.array(list(parts), dtype=np.int64)
+        self._arrays: tuple | None = None
 
     @classmethod
     def of(cls, batch) -> FusedWind | None:
@@ -75,12 +76,20 @@ class FusedWind:
                 dryden._refill(int(i), n_steps)
 
     def arrays(self) -> tuple:
-        """The `N_WIND_ARRAYS` arguments of `wind_substeps_row` (the batch's arrays themselves;
-        call after `prepare`, which may grow the noise array)."""
+        """The `N_WIND_ARRAYS` arguments of `wind_substeps_row` (the batch's arrays themselves,
+        which its loads update in place; call after `prepare`, which may grow the noise array).
+        Kept between calls while they are the batch's current arrays."""
+        dryden = self._parts.get(PART_DRYDEN)
+        gust = self._parts.get(PART_GUST)
+        kept = self._arrays
+        if (
+            kept is not None
+            and (dryden is None or kept[12] is dryden.noise)  # the noise block grows by a new array
+            and (gust is None or kept[6] == gust.dt)  # set by the first load
+        ):
+            return kept
         empty = empty_wind_arrays(1)
         steady = self._parts.get(PART_STEADY)
-        gust = self._parts.get(PART_GUST)
-        dryden = self._parts.get(PART_DRYDEN)
         out = [self._order, empty[1] if steady is None else steady.velocity]
         if gust is None:
             out += empty[2:7]
@@ -90,7 +99,10 @@ class FusedWind:
             out += empty[7:]
         else:
             out += [dryden.state, *dryden.filter, dryden.mean_wind, dryden.noise, dryden.cursor]
-        return tuple(out)
+        if dryden is not None and dryden.filter is None:  # no row loaded yet: not kept
+            return tuple(out)
+        self._arrays = tuple(out)
+        return self._arrays
 
 
 @numba.njit(cache=True, nogil=True)
