@@ -291,13 +291,15 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     def _rows(self) -> dict:
         """What changes only at resets, for the step: "python_wind" (the time-varying rows sampled
-        in Python), "fused" (those sampled in the compiled steps) and "shared" (whether every
-        environment is on the shared reference grid)."""
+        in Python), "fused" (those sampled in the compiled steps), "shared" (whether every
+        environment is on the shared reference grid) and "batched" (whether every time-varying
+        wind is in the batched sampler)."""
         if self._row_sets is None:
             self._row_sets = {
                 "python_wind": np.flatnonzero(~self._invariant & ~self._fused),
                 "fused": np.flatnonzero(self._fused),
                 "shared": bool(self._on_shared_grid.all()),
+                "batched": bool(self._wind_sampler.batched_rows()[~self._invariant].all()),
             }
         return self._row_sets
 
@@ -489,12 +491,12 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         """Whether the next n_steps control steps of every environment can run in one compiled call
         (`agents.held_step`): no reset pending, every environment on the shared reference grid with
         its preview inside it for those steps, and every time-varying wind in the batched sampler."""
-        varying = ~self._invariant
+        rows = self._rows()
         return (
-            not self._autoreset.any()
-            and self._rows()["shared"]
+            rows["shared"]
+            and rows["batched"]
+            and not self._autoreset.any()
             and int(self._ctrl_step.max()) + n_steps + self._max_preview < self._shared_grid.shape[0]
-            and bool(self._wind_sampler.batched_rows()[varying].all())
         )
 
     def sample_wind_block(self, n_steps: int, out: np.ndarray) -> None:
