@@ -76,6 +76,9 @@ __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "sele
 # Old name of metrics.EPISODE_METRIC_KEYS, kept while agents/vec_env.py imports it from here.
 EPISODE_KEYS = EPISODE_METRIC_KEYS
 _REASON_ARRAY = np.array([TerminationReason[name] for name in REASON_CODES], dtype=object)
+# Their messages, by code: `infos["termination_message"]` indexes this (str() of 1,024 enum
+# members took 3.4 ms per step with an episode end at N = 1024).
+_REASON_TEXT = np.array([str(reason) for reason in _REASON_ARRAY])
 
 # "auto" runs one thread below this many environments and all of numba's threads from it on
 # (measurements in select_num_threads).
@@ -432,16 +435,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
                 self.states[resetting], self.references[resetting], self.last_actions[resetting]
             )
             self._observe(np.flatnonzero(resetting), obs)
-            for key in (
-                "time",
-                "state",
-                "reference",
-                "disturbance",
-                "wind",
-                "input",
-                "position_error",
-            ):
-                infos[key][resetting] = self._infos_arrays()[key][resetting]
+            fresh = self._infos_arrays()
+            for key in ("time", "state", "reference", "disturbance", "wind", "input", "position_error"):
+                infos[key][resetting] = fresh[key][resetting]
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             if done.any():
                 infos["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
@@ -647,7 +643,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         for key in EPISODE_METRIC_KEYS:
             infos[key] = np.where(done, result[key], 0.0)
             infos[f"_{key}"] = done.copy()
-        infos["termination_message"] = np.where(done, infos["termination_reason"].astype(str), "")
+        infos["termination_message"] = np.where(done, _REASON_TEXT[infos["termination_code"]], "")
         infos["_termination_message"] = done.copy()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
