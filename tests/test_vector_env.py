@@ -197,3 +197,20 @@ def test_one_call_step_equals_the_general_path_bit_for_bit(env_id, monkeypatch):
     assert len(fast) == len(general)
     for a, b in zip(fast, general, strict=True):
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def test_episode_end_messages_are_the_reasons_text():
+    """infos["termination_message"]: the ended rows' str(termination_reason), "" elsewhere (built
+    from the codes, not from each row's enum)."""
+    venv = make_vec("UAVPayload-v0", 4, max_episode_steps=60)
+    venv.reset(seed=2)
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(200):
+        _, _, term, trunc, infos = venv.step(rng.uniform(-1, 1, (4, 4)).astype(np.float32))
+        done = term | trunc
+        if done.any():
+            expected = [str(r) if d else "" for r, d in zip(infos["termination_reason"], done, strict=True)]
+            assert infos["termination_message"].tolist() == expected
+            seen |= {str(r) for r in infos["termination_reason"][done]}
+    assert len(seen) >= 2, seen  # a failure and a time limit at least
