@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 from baselines.policy import BaselinePolicy
@@ -142,6 +143,34 @@ def augment_observation(obs, d_hat, u_base, limits, include_d_hat: bool, include
     return np.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clip100(x):
+    """np.clip(x, -100, 100) for a float (NaN stays NaN)."""
+    if x != x:
+        return x
+    return min(max(x, -100.0), 100.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _extras_into(obs, d_hat, previous, starts, ctrl_dt, include_d_hat, include_rate, out):
+    """`augment_observation` without the base action, row by row with the same arithmetic: obs
+    (n, m) float32, d_hat and previous (n, 6), starts (n,) bool (a zero rate), into out
+    (n, m + 6 include_d_hat + 6 include_rate) float32 (tests/test_residual.py compares them)."""
+    m = obs.shape[1]
+    for i in range(obs.shape[0]):
+        for c in range(m):
+            out[i, c] = obs[i, c]
+        k = m
+        if include_d_hat:
+            for c in range(6):
+                out[i, k + c] = np.float32(_clip100(d_hat[i, c] / D_HAT_SCALE))
+            k += 6
+        if include_rate:
+            for c in range(6):
+                rate = 0.0 if starts[i] else (d_hat[i, c] - previous[i, c]) / ctrl_dt
+                out[i, k + c] = np.float32(_clip100(rate / D_HAT_RATE_SCALE))
+
+
 class ObservationExtras:
     """The baseline's values appended to the agent's observation, for n rows (shared by the
     single-env wrapper and the vector adapter so both give the same layout)."""
@@ -162,6 +191,26 @@ class ObservationExtras:
         if self.size == 0:
             return obs
         d_hat = self.base.d_hat
+        starts = np.asarray(starts)
+        if (  # the batch's common case, compiled (the vector adapter's every agent step)
+            not self.include_base_action
+            and isinstance(obs, np.ndarray)
+            and obs.dtype == np.float32
+            and obs.ndim == 2
+            and d_hat.shape == (obs.shape[0], 6)
+            and starts.shape == (obs.shape[0],)
+            and starts.dtype == bool
+        ):
+            d_hat = np.array(d_hat, dtype=np.float64)  # a copy: kept as the next step's previous
+            previous = d_hat
+            if self.include_d_hat_rate and self._previous is not None and self._previous.shape == d_hat.shape:
+                previous = self._previous
+            out = np.empty((obs.shape[0], obs.shape[1] + self.size), dtype=np.float32)
+            _extras_into(np.ascontiguousarray(obs), d_hat, np.ascontiguousarray(previous, dtype=np.float64),
+                         starts, self.ctrl_dt, self.include_d_hat, self.include_d_hat_rate, out)  # fmt: skip
+            if self.include_d_hat_rate:
+                self._previous = d_hat
+            return out
         rate = None
         if self.include_d_hat_rate:
             if self._previous is None or self._previous.shape != d_hat.shape:

@@ -64,3 +64,33 @@ def test_observation_extras():
     # d_hat of the UAV drag in x and y [N], against the applied drag (the observer lags ~0.2 s).
     np.testing.assert_allclose(obs[36:38], info["disturbance"][:2], atol=0.1)
     np.testing.assert_allclose(obs[42:46], env.command(np.zeros(4)), atol=1e-6)  # base command
+
+
+@pytest.mark.parametrize("include_d_hat, include_rate", [(True, True), (True, False), (False, True)])
+def test_compiled_extras_are_the_bits_of_augment_observation(include_d_hat, include_rate):
+    """The batch's compiled extras (`residual._extras_into`) against `augment_observation` with the
+    rate computed as the single-env path computes it: values beyond the +-100 clip, a NaN, episode
+    starts (zero rate), over three calls (the previous d_hat carried)."""
+    from agents.residual import ObservationExtras, augment_observation
+
+    class _Base:  # the two attributes ObservationExtras reads
+        d_hat = None
+
+    rng = np.random.default_rng(0)
+    base = _Base()
+    extras = ObservationExtras(base, ActuatorLimits(), 0.01, include_d_hat, False, include_rate)
+    previous = None
+    for call in range(3):
+        obs = rng.normal(size=(5, 36)).astype(np.float32)
+        base.d_hat = rng.normal(scale=200.0 if call else 1.0, size=(5, 6))
+        base.d_hat[1, 2] = np.nan
+        starts = np.array([call == 0, False, True, False, False])
+        got = extras(obs, starts)
+        rate = None
+        if include_rate:
+            previous = base.d_hat.copy() if previous is None else previous
+            rate = (base.d_hat - previous) / 0.01
+            rate[starts] = 0.0
+            previous = base.d_hat.copy()
+        expected = augment_observation(obs, base.d_hat, None, None, include_d_hat, False, rate)
+        assert got.dtype == expected.dtype and got.tobytes() == expected.tobytes(), call
