@@ -9,6 +9,8 @@ CLI (`uav_payload_env.bench`) imports this module when it runs, and its JSON key
 
 from __future__ import annotations
 
+import time
+
 import gymnasium as gym
 import numpy as np
 
@@ -60,6 +62,26 @@ class _TrivialEnv(gym.Env):
         return np.zeros(self.observation_space.shape, np.float32), 0.0, False, self.k >= self.episode_steps, {}
 
 
+def seconds_in_turns(runs: dict, repeats: int) -> dict:
+    """Wall times [s] of `repeats` rounds, each calling every run of `runs` (name -> callable)
+    once in turn: name -> list of times. A ratio of two runs is taken round by round (their
+    neighbouring calls), so that a host whose speed drifts (2x within minutes on the 2-core VM)
+    moves both alike."""
+    seconds = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            seconds[name].append(time.perf_counter() - start)
+    return seconds
+
+
+def _ratio(seconds: dict, reference: str, subject: str) -> float:
+    """The speed of `subject` relative to `reference`: the median over the rounds of
+    (time of reference) / (time of subject)."""
+    return float(np.median(np.array(seconds[reference]) / np.array(seconds[subject])))
+
+
 def bench_ppo(timesteps: int, repeats: int) -> dict:
     """PPO steps per second on `UAVPayload-v0` (plain and as a DOBC residual) and on a trivial env."""
     import torch
@@ -70,27 +92,33 @@ def bench_ppo(timesteps: int, repeats: int) -> dict:
 
     torch.set_num_threads(1)
 
-    def rate(make):
+    def training(make):
         def run():
             venv = make()
             model = PPO("MlpPolicy", venv, n_steps=256, batch_size=1024, n_epochs=10, device="cpu", seed=0)
             model.learn(timesteps)
             venv.close()
 
-        return timesteps / median_seconds(run, repeats)
+        return run
 
-    ours = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base=None, seed=0))
-    ours_residual = rate(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base="dobc", seed=0))
-    trivial = rate(lambda: make_vec_env(_TrivialEnv, n_envs=16))
+    seconds = seconds_in_turns(
+        {
+            "ours": training(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base=None, seed=0)),
+            "residual": training(lambda: make_sb3_vec_env("UAVPayload-v0", 16, base="dobc", seed=0)),
+            "trivial": training(lambda: make_vec_env(_TrivialEnv, n_envs=16)),
+        },
+        repeats,
+    )
+    ours, ours_residual, trivial = (timesteps / float(np.median(seconds[k])) for k in ("ours", "residual", "trivial"))
     shipped = bench_shipped_configuration(timesteps, repeats)
     return {
         **shipped,
         "ppo_steps_per_s_uav_env": ours,
         "ppo_steps_per_s_uav_env_dobc_residual": ours_residual,
         "ppo_steps_per_s_trivial_env": trivial,
-        "ratio_uav_to_trivial": ours / trivial,
-        "ratio_dobc_residual_to_trivial": ours_residual / trivial,
-        "simulator_share_of_training_time": max(0.0, 1.0 - ours / trivial),
+        "ratio_uav_to_trivial": _ratio(seconds, "trivial", "ours"),
+        "ratio_dobc_residual_to_trivial": _ratio(seconds, "trivial", "residual"),
+        "simulator_share_of_training_time": max(0.0, 1.0 - _ratio(seconds, "trivial", "ours")),
         "settings": {
             "n_envs": 16,
             "n_steps": 256,
@@ -131,21 +159,24 @@ def bench_shipped_configuration(timesteps: int, repeats: int) -> dict:
     obs_dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     probe.close()
 
-    def rate(make):
+    def training(make):
         def run():
             venv = make()
             model = make_ppo(venv, config, seed=0)
             model.learn(steps)
             venv.close()
 
-        return steps / median_seconds(run, repeats)
+        return run
 
-    ours = rate(shipped)
-    trivial = rate(lambda: make_vec_env(_TrivialEnv, n_envs=config.n_envs, env_kwargs={
-        "obs_dim": obs_dim, "act_dim": act_dim, "episode_steps": 2048 // kwargs.get("action_repeat", 1)}))  # fmt: skip
+    def trivial_env():
+        return make_vec_env(_TrivialEnv, n_envs=config.n_envs, env_kwargs={
+            "obs_dim": obs_dim, "act_dim": act_dim, "episode_steps": 2048 // kwargs.get("action_repeat", 1)})  # fmt: skip
+
+    seconds = seconds_in_turns({"ours": training(shipped), "trivial": training(trivial_env)}, repeats)
+    ours, trivial = (steps / float(np.median(seconds[k])) for k in ("ours", "trivial"))
     return {
         "ppo_steps_per_s_shipped_configuration": ours,
         "ppo_steps_per_s_trivial_env_shipped_shapes": trivial,
-        "ratio_shipped_configuration_to_trivial": ours / trivial,
+        "ratio_shipped_configuration_to_trivial": _ratio(seconds, "trivial", "ours"),
         "shipped_configuration": {"base": args.base, **kwargs, **config.to_dict(), "timesteps": steps},
     }

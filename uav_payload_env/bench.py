@@ -10,7 +10,9 @@ Medians over repeated timings, on this machine:
   bare compiled `step_batch` at the same N (all threads, 10 substeps), and in turns with each
   vector env timing on that env's N, substeps and threads (`fraction_of_plant_kernel`);
 - PPO (stable-baselines3) training throughput on this env against a trivial constant-time env with
-  the same spaces and PPO settings, so the share of training time spent in the simulator is known.
+  the same spaces and PPO settings, so the share of training time spent in the simulator is known;
+  the runs are timed in turns and each ratio is the median of the rounds' ratios
+  (`agents.bench_training.seconds_in_turns`).
 
 Every `*steps_per_s` figure has a `*steps_per_s_ratio_to_numpy` beside it: the figure over the
 NumPy reference's RK5 steps/s measured in the same run, so runs under different load compare
