@@ -43,7 +43,7 @@ def bench(tmp_path_factory):
 @pytest.mark.slow
 def test_speed_benchmark_writes_its_json(bench):
     assert bench["rk5"]["compiled_steps_per_s"] > 0 and bench["ppo"]["ppo_steps_per_s_trivial_env"] > 0
-    reference = bench["rk5"]["reference_numpy_steps_per_s"]
+    reference = bench["rk5"]["reference_numpy_steps_per_s_used"]  # the geometric mean of start and end
     env = bench["env"]
     assert env["env_steps_per_s_random_ratio_to_numpy"] == pytest.approx(env["env_steps_per_s_random"] / reference)
     vector = bench["vector_env"]["1024"]
@@ -70,10 +70,10 @@ def test_vector_env_meets_its_speed_target_against_numpy(bench):
 
 TARGET_DOBC_RATIO = 8.0  # gym.make stepping with BaselinePolicy("dobc") in the loop, over NumPy RK5 steps/s
 TARGET_PPO_RATIO = 0.8  # PPO in train.py's default configuration over a trivial env of the same shapes
-# PPO timings of two envs are taken one after the other, seconds apart: 0.81-0.97 between full
-# runs of the same code on the idle host for the ratio below, 0.77-0.80 in three --quick runs
-# (2,048 steps, so set-up weighs more), and on one thread (a busy host) it was 0.76 in a full run
-# before the fused step: asserted at 0.7 of its target.
+# PPO timings of the envs are taken in turns (the ratio is the median of the rounds'; --quick has
+# one round of 2,048 steps, so set-up weighs more): 0.81-0.97 between full runs of the same code
+# on the idle host for the ratio below, 0.77-0.80 in three --quick runs, and on one thread (a busy
+# host) it was 0.76 in a full run before the fused step: asserted at 0.7 of its target.
 PPO_MARGIN = 0.7
 
 
@@ -92,9 +92,8 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.64-0.65 per agent step on the idle host (each agent step simulates 5 control steps "
-    "of 16 envs with the controller; that compiled call alone bounds the ratio at 0.66 on one thread and "
-    "0.79 on two), README 'Speed'",
+    reason="not reached reliably: 0.62-0.79 in the runs of 2026-12-18 (each agent step simulates 5 control steps "
+    "of 16 envs with the controller and its observer in one compiled call, which bounds it), README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO

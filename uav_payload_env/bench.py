@@ -80,8 +80,9 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
     The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
     vector env, timed in turns with it (one vector-env timing, one kernel timing, repeated), so
     a change in the machine's load hits both alike, after 1.5 s of warm-up steps;
-    `fraction_of_plant_kernel` is the ratio of their median rates (on the loaded 2-core host it still moved over 0.73-0.89 between runs
-    of the same code).
+    `fraction_of_plant_kernel` is the median over the rounds of the ratio of the two timings (on
+    the loaded 2-core host the ratio of the median rates moved over 0.73-0.89 between runs of the
+    same code).
     """
     import gymnasium as gym
     import numba
@@ -129,7 +130,8 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
             "env_steps_per_s": rate,
             "rk5_steps_per_s": rate * venv.n_substeps,
             "plant_kernel_rk5_steps_per_s": kernel_rate,
-            "fraction_of_plant_kernel": rate * venv.n_substeps / kernel_rate,
+            # Round by round (the neighbouring timings), then the median.
+            "fraction_of_plant_kernel": float(np.median(np.array(kernel_seconds) / np.array(env_seconds))),
             "num_threads": venv.num_threads,  # at the end (num_threads="adaptive": the count chosen)
             "thread_switches": venv._threads.switches,
         }
@@ -164,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     # The training figures need agents (stable-baselines3), which builds on this package: imported
     # only when the benchmark runs, so that importing uav_payload_env never pulls it in.
     from agents.bench_training import bench_ppo
-    from uav_payload_env.bench_rk5 import benchmark_rk5
+    from uav_payload_env.bench_rk5 import benchmark_rk5, reference_steps_per_s
     from uav_payload_env.io import atomic_write_text
     from uav_payload_env.kernels import dynamics
 
@@ -192,15 +194,23 @@ def main(argv: list[str] | None = None) -> int:
         },
         "env": bench_env(500 if args.quick else 10000, repeats),
         "vector_env": bench_vector(
-            2000 if args.quick else 100_000, 7 if args.quick else 3, QUICK_VECTOR_SIZES if args.quick else VECTOR_SIZES
+            2000 if args.quick else 100_000, 7 if args.quick else 5, QUICK_VECTOR_SIZES if args.quick else VECTOR_SIZES
         ),
         "ppo": bench_ppo(2048 if args.quick else 32768, 1 if args.quick else 3),
     }
-    add_ratios_to_numpy(result, kernels["reference_plant_step"])
+    # The reference again at the end: the ratios divide by the geometric mean of both, so that a
+    # host whose speed drifts during the run (2x within minutes on the 2-core VM) shows in the
+    # two figures instead of skewing every ratio one way.
+    end = reference_steps_per_s(300 if args.quick else 1000, repeats)
+    used = float(np.sqrt(kernels["reference_plant_step"] * end))
+    result["rk5"]["reference_numpy_steps_per_s_end"] = end
+    result["rk5"]["reference_numpy_steps_per_s_used"] = used
+    add_ratios_to_numpy(result, used)
     atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     r, e, p = result["rk5"], result["env"], result["ppo"]
     print(
-        f"RK5 steps/s: reference {r['reference_numpy_steps_per_s']:,.0f}, compiled {r['compiled_steps_per_s']:,.0f} (x{r['ratio']:.0f})"
+        f"RK5 steps/s: reference {r['reference_numpy_steps_per_s']:,.0f} (at the end {r['reference_numpy_steps_per_s_end']:,.0f}; "
+        f"the ratios use {r['reference_numpy_steps_per_s_used']:,.0f}), compiled {r['compiled_steps_per_s']:,.0f} (x{r['ratio']:.0f})"
     )
     print(
         f"gym.make('UAVPayload-v0').step: {e['env_steps_per_s_random']:,.0f}/s random actions "

@@ -33,6 +33,23 @@ def median_seconds(run, repeats: int) -> float:
     return float(np.median(times))
 
 
+def reference_steps_per_s(n_reference_steps: int = 1000, repeats: int = 5) -> float:
+    """RK5 steps per second of the NumPy reference (`simulation.plant_step`, one Python call per
+    step; the median of repeats), on the flight of `benchmark_rk5`."""
+    params = UAVParams()
+    u = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
+    wind = np.array(params.wind)
+    x0 = np.zeros(N_STATE)
+    x0[6], x0[7] = 0.1, -0.2  # swinging payload: every term of the model is exercised
+
+    def reference():
+        x = x0
+        for _ in range(n_reference_steps):
+            x = plant_step(x, u, wind, wind, params, _H)
+
+    return n_reference_steps / median_seconds(reference, repeats)
+
+
 def benchmark_rk5(
     n_steps: int = 20000,
     n_reference_steps: int = 1000,
@@ -62,11 +79,6 @@ def benchmark_rk5(
     x0 = np.zeros(N_STATE)
     x0[6], x0[7] = 0.1, -0.2  # swinging payload: every term of the model is exercised
 
-    def reference():
-        x = x0
-        for _ in range(n_reference_steps):
-            x = plant_step(x, u, wind, wind, params, _H)
-
     work = np.empty(plant.WORK_SHAPE)
     out = np.empty(N_STATE)
 
@@ -82,7 +94,7 @@ def benchmark_rk5(
             raise RuntimeError("benchmark flight became non-finite")
 
     result = {
-        "reference_plant_step": n_reference_steps / median_seconds(reference, repeats),
+        "reference_plant_step": reference_steps_per_s(n_reference_steps, repeats),
         "compiled_rk5_python_loop": n_steps / median_seconds(python_loop, repeats),
         "compiled_rk5": n_steps / median_seconds(single, repeats),
         "batch": {},
