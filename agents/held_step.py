@@ -8,8 +8,8 @@ control step, for the k = action_repeat control steps of the agent's held residu
         references = the baseline's observed references, shifted by the residual (setpoint /
                      accel), and its control law (`baselines.batched.policy_command_row`);
         the torque residual added to the command and saturated (`agents.residual.combine`);
-        the vector env's step of that row (`uav_payload_env.kernels.vector_step.step_rows`) with
-        the wind of the hold sampled beforehand;
+        the vector env's step of that row (`uav_payload_env.kernels.vector_step.step_rows`), its
+        wind computed there (`uav_payload_env.wind.fused`) or taken from the hold's block;
         reward, return and length; the end of the episode (termination or time limit) stops the row;
         the baseline's observer on the new observation (`baselines.batched.policy_observe_row`).
 

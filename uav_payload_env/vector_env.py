@@ -2,11 +2,14 @@
 
     envs = gym.make_vec("UAVPayload-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
-In the common case (no environment resets in the step, all on the shared reference grid with the
-preview inside it) the whole step is one compiled call, `kernels.vector_step.vector_step_batch`:
-the held or sampled wind, the RK5 plant, the reference and preview, observation, drag,
-termination, reward terms and the episode-metric sample, with the arrays updated in place; the
-time-varying winds (gust, Dryden, ...) are sampled for all rows at once just before it
+In the common case (every environment on the shared reference grid with the preview inside it,
+none held by `step(..., active=...)`) the whole step is one compiled call,
+`kernels.vector_step.vector_step_batch`: the wind (held, or sampled inside the call for the
+constant, random-constant, gust and Dryden scenarios and their sums, `wind.fused`), the RK5
+plant, the reference and preview, observation, drag, termination, reward terms, the
+episode-metric sample, the rewards, flags and info arrays, with the arrays updated in place. The
+environments that reset in the step are skipped by the call and reset in Python after it; a wind
+structure `wind.fused` does not know is sampled for all its rows at once just before the call
 (`wind.batched`). Other steps take the general path: the plant in
 `uav_payload_env.kernels.dynamics.step_batch` and the observation, drag, termination and reward
 in `kernels.env_step.post_step_batch`, with NumPy around them (any trajectory, any wind model).
