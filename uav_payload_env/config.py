@@ -128,6 +128,12 @@ def reference_grid(trajectory, ctrl_dt: float) -> np.ndarray:
     return grid
 
 
+def _read_only(array) -> np.ndarray:
+    out = np.array(array, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class EnvConfig:
     """Validated settings of an environment and the arrays its kernels read (build with `build`).
@@ -147,6 +153,8 @@ class EnvConfig:
             bounds_array: (N_BOUNDS,) at `kernels.env_step.BOUND_*`.
         nominal_grid: the default trajectory on the control grid (`reference_grid`).
         preview_steps: control steps ahead of each preview time.
+        initial_reference: `trajectory.evaluate(0.0)`, kept for the resets on the default
+            trajectory (None: evaluated at each reset).
     """
 
     ctrl_dt: float
@@ -168,6 +176,7 @@ class EnvConfig:
     bounds_array: np.ndarray
     nominal_grid: np.ndarray
     preview_steps: tuple[int, ...]
+    initial_reference: np.ndarray | None = None
 
     @classmethod
     def build(
@@ -242,6 +251,7 @@ class EnvConfig:
             bounds_array=bounds_array,
             nominal_grid=reference_grid(trajectory, ctrl_dt),  # validated here, reused at resets
             preview_steps=preview_steps(ctrl_dt),
+            initial_reference=_read_only(trajectory.evaluate(0.0)),
         )
 
 

@@ -71,6 +71,11 @@ def as_real_array(value, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be real numbers, got {value!r}") from error
 
 
+# The initial-state noise per unit of `initial_noise`: 1 m on the position, 0.2 elsewhere.
+_NOISE_SHAPE = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)])
+_NOISE_SHAPE.setflags(write=False)
+
+
 def sample_episode(config: EnvConfig, rng: np.random.Generator, options: Mapping | None, wind_model):
     """Draw what an episode starts from, in a fixed order (same seed, same episode).
 
@@ -92,7 +97,10 @@ def sample_episode(config: EnvConfig, rng: np.random.Generator, options: Mapping
         params = config.randomization.sample(rng, params)
     if "params" in options:
         params = resolve_params(options["params"], params)
-    start = trajectory.evaluate(0.0)
+    if trajectory is config.trajectory and config.initial_reference is not None:
+        start = config.initial_reference  # the same call's result, kept
+    else:
+        start = trajectory.evaluate(0.0)
     if "initial_state" in options:
         x0 = np.array(options["initial_state"], dtype=np.float64)
         if x0.shape != (16,) or not np.all(np.isfinite(x0)):
@@ -108,8 +116,7 @@ def sample_episode(config: EnvConfig, rng: np.random.Generator, options: Mapping
         x0 = np.zeros(16)
         x0[:3] = start[0]
         if config.initial_noise > 0:
-            scale = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)]) * config.initial_noise
-            x0 += rng.uniform(-1.0, 1.0, 16) * scale
+            x0 += rng.uniform(-1.0, 1.0, 16) * (_NOISE_SHAPE * config.initial_noise)
     wind.reset(rng, config.sim_dt)
     return params, trajectory, wind, x0
 

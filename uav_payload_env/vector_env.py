@@ -221,6 +221,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._row_sets: dict | None = None  # `_rows`: what the resets decide, computed once per reset
         self._recorder = EpisodeRecorder(n)
         self._limits_array = self.limits.as_array()
+        self._hover_input = action_to_input(self.hover_action, self.limits)  # every reset's last input
         self._W = np.zeros((n, self.n_substeps, 2, 3))
         self._X_next = np.zeros((n, 16))
         self._status = np.zeros(n, dtype=np.int8)
@@ -293,7 +294,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._row_sets = None
         self.disturbances[i] = disturbance_forces(x0[:8], x0[8:], self.winds[i, 0], self.winds[i, 1], params)
         self.last_actions[i] = self.hover_action
-        self.last_inputs[i] = action_to_input(self.hover_action, self.limits)
+        self.last_inputs[i] = self._hover_input
 
     def _rows(self) -> dict:
         """What changes only at resets, for the step: "python_wind" (the time-varying rows sampled
