@@ -1,7 +1,7 @@
 # Convenience targets; each is one command of the README.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint check-wheel reproduce bench benchmark train
+.PHONY: setup test test-all lint check-wheel reproduce bench benchmark train clean-numba-cache
 
 setup:
 	bash scripts/setup_env.sh
@@ -30,3 +30,9 @@ benchmark: setup
 
 train: setup
 	$(PY) train.py --base dobc --seed 0 --out runs/residual_dobc
+
+# numba's on-disk cache does not see edits to the functions a kernel inlines from other modules
+# (e.g. wind/fused.py and wind/models.py inside kernels/vector_step.py and agents/held_step.py):
+# clear it after editing a compiled function (README "Documentation").
+clean-numba-cache:
+	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -delete

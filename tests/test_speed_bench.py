@@ -92,7 +92,7 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached reliably: 0.62-0.79 in the runs of 2026-12-18 (each agent step simulates 5 control steps "
+    reason="not reached: 0.46-0.73 in the three runs of 2026-12-18 (docs/bench*.json) (each agent step simulates 5 control steps "
     "of 16 envs with the controller and its observer in one compiled call, which bounds it), README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):

@@ -212,5 +212,7 @@ def test_episode_end_messages_are_the_reasons_text():
         if done.any():
             expected = [str(r) if d else "" for r, d in zip(infos["termination_reason"], done, strict=True)]
             assert infos["termination_message"].tolist() == expected
+            # and the dtype str() of every row's reason gives (the width of the longest of them)
+            assert infos["termination_message"].dtype == infos["termination_reason"].astype(str).dtype
             seen |= {str(r) for r in infos["termination_reason"][done]}
     assert len(seen) >= 2, seen  # a failure and a time limit at least

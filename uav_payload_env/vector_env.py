@@ -4,8 +4,9 @@
 
 In the common case (every environment on the shared reference grid with the preview inside it,
 none held by `step(..., active=...)`) the whole step is one compiled call,
-`kernels.vector_step.vector_step_batch`: the wind (held, or sampled inside the call for the
-constant, random-constant, gust and Dryden scenarios and their sums, `wind.fused`), the RK5
+`kernels.vector_step.vector_step_batch`: the wind (held for the time-invariant ones, constant
+and random-constant; computed inside the call for gusts, Dryden turbulence and their sums with
+a steady wind, `wind.fused`), the RK5
 plant, the reference and preview, observation, drag, termination, reward terms, the
 episode-metric sample, the rewards, flags and info arrays, with the arrays updated in place. The
 environments that reset in the step are skipped by the call and reset in Python after it; a wind
@@ -80,8 +81,10 @@ __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "sele
 EPISODE_KEYS = EPISODE_METRIC_KEYS
 _REASON_ARRAY = np.array([TerminationReason[name] for name in REASON_CODES], dtype=object)
 # Their messages, by code: `infos["termination_message"]` indexes this (str() of 1,024 enum
-# members took 3.4 ms per step with an episode end at N = 1024).
+# members took 3.4 ms per step with an episode end at N = 1024), at the width of the longest
+# message among the step's codes (as str() of each row's reason gave it).
 _REASON_TEXT = np.array([str(reason) for reason in _REASON_ARRAY])
+_REASON_TEXT_LENGTH = np.array([len(str(reason)) for reason in _REASON_ARRAY])
 
 # "auto" runs one thread below this many environments and all of numba's threads from it on
 # (measurements in select_num_threads).
@@ -205,6 +208,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         # The time-varying rows whose wind the compiled steps sample (`wind.fused`).
         self._fused = np.zeros(n, dtype=bool)
         self._no_wind_arrays = empty_wind_arrays(n)
+        self._not_fused = np.zeros(n, dtype=bool)
         self._ctrl_step = np.zeros(n, dtype=np.int64)
         self._sim_step = np.zeros(n, dtype=np.int64)
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
@@ -270,6 +274,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     # ------------------------------------------------------------------ per-environment reset
     def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
+        self._row_sets = None  # (again at the end: a reset that raises part-way leaves it cleared)
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(seed)
         params, trajectory, wind, x0 = sample_episode(self.config, self._rngs[i], options, self._wind_models[i])
@@ -527,8 +532,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         compiled call, from the batch's own arrays (their Dryden noise drawn here first)."""
         fused = self._wind_sampler.fused
         rows = self._rows()["fused"]
-        if fused is None or not rows.size:
-            return (self._fused, *self._no_wind_arrays)
+        if fused is None or not rows.size:  # no row to sample (and none marked, whatever _fused says)
+            return (self._not_fused, *self._no_wind_arrays)
         fused.prepare(rows, n_steps)
         return (self._fused, *fused.arrays())
 
@@ -647,7 +652,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         for key in EPISODE_METRIC_KEYS:
             infos[key] = np.where(done, result[key], 0.0)
             infos[f"_{key}"] = done.copy()
-        infos["termination_message"] = np.where(done, _REASON_TEXT[infos["termination_code"]], "")
+        codes = infos["termination_code"]
+        texts = _REASON_TEXT[codes].astype(f"<U{int(_REASON_TEXT_LENGTH[codes].max())}")
+        infos["termination_message"] = np.where(done, texts, "")
         infos["_termination_message"] = done.copy()
 
     def render(self) -> tuple[np.ndarray, ...] | None:

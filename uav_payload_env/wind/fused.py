@@ -8,7 +8,8 @@ and noise cursors), and `wind_substeps_row` computes, for one row and one contro
 that `BatchedWindSampler.sample` would give: the same arithmetic in the same order (the sum's
 parts added left to right, each part as its batch computes it), so the same bits.
 tests/test_wind_fused.py checks that, and tests/test_vector_env.py checks the whole step against
-the single env.
+the single env. (A steady wind alone is time-invariant: the vector env holds it over the
+substeps and never samples it here; it is computed here as a part of a sum.)
 
 The Dryden noise is drawn in Python (`prepare`, before a compiled call) from each row's generator
 a block at a time, as the batch draws it for its own `sample`.
