@@ -169,7 +169,7 @@ def _rollout(env_id: str, general_only: bool, monkeypatch) -> tuple[list, int]:
     with monkeypatch.context() as patch:
         patch.setattr(UAVPayloadVectorEnv, "_advance_common", counted)
         if general_only:
-            patch.setattr(UAVPayloadVectorEnv, "_common_case", lambda self, resetting: False)
+            patch.setattr(UAVPayloadVectorEnv, "_common_case", lambda self, *args: False)
         venv = make_vec(env_id, 3, max_episode_steps=100)
         out = [venv.reset(seed=5)[0]]
         rng = np.random.default_rng(1)
@@ -216,3 +216,33 @@ def test_episode_end_messages_are_the_reasons_text():
             assert infos["termination_message"].dtype == infos["termination_reason"].astype(str).dtype
             seen |= {str(r) for r in infos["termination_reason"][done]}
     assert len(seen) >= 2, seen  # a failure and a time limit at least
+
+
+def test_step_infos_are_the_callers_own_arrays():
+    """Every info array and mask of a step is its own: writing into one (a caller's
+    bookkeeping) changes no other key, no later step's infos and not the environment (the masks
+    are rows of one block, the reasons a copy of one all-NONE array)."""
+    venv = make_vec("UAVPayload-v0", 3)
+    venv.reset(seed=0)
+    hover = np.tile(venv.unwrapped.hover_action, (3, 1))
+    _, _, _, _, first = venv.step(hover)
+    assert set(first["termination_reason"]) == {first["termination_reason"][0]}
+    keys = [key for key in first if isinstance(first[key], np.ndarray)]
+    for key in keys:
+        if first[key].dtype == bool:
+            first[key][:] = False
+        elif first[key].dtype == object:
+            first[key][:] = None
+        else:
+            first[key][...] = -7
+    _, _, _, _, second = venv.step(hover)
+    for key in keys:
+        if key.startswith("_"):
+            assert second[key].all(), key
+        elif second[key].dtype == object:
+            assert not any(reason is None for reason in second[key]), key
+        else:
+            assert not np.any(second[key] == -7), key
+    masks = [key for key in second if key.startswith("_")]
+    second[masks[0]][:] = False
+    assert all(second[key].all() for key in masks[1:])

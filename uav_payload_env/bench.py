@@ -78,11 +78,16 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
     """Native vector env steps per second at each N, and the plant kernel alone in its conditions.
 
     The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
-    vector env, timed in turns with it (one vector-env timing, one kernel timing, repeated), so
-    a change in the machine's load hits both alike, after 1.5 s of warm-up steps;
-    `fraction_of_plant_kernel` is the median over the rounds of the ratio of the two timings (on
-    the loaded 2-core host the ratio of the median rates moved over 0.73-0.89 between runs of the
-    same code).
+    vector env (a copy of its arrays), timed in turns with it call by call (one env step, one
+    kernel call, repeated), so that the host's drift hits both alike, after 1.5 s of warm-up
+    steps; `fraction_of_plant_kernel` is the median over the rounds of the ratio of their summed
+    times. Timed a round of ~100 calls at a time (one round of env steps, then one of kernel
+    calls) the host's speed moved 1.6x between rounds and the rounds' ratios spread over
+    0.67-0.95 (median 0.87) at N = 1024; the ratio of the median rates of whole rounds moved over
+    0.73-0.89 between runs of the same code. There are 3 x `repeats` rounds, each starting from a
+    reset that is not timed: the hover actions end every episode of `UAVPayload-v0` in the same
+    step (990, the position-error bound), and the 1,024 resets of that one step in a timed round
+    made it an outlier (resets are timed apart: tools/reset_speed.py).
     """
     import gymnasium as gym
     import numba
@@ -96,7 +101,8 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         envs.reset(seed=0)
         venv = envs.unwrapped
         hover = np.tile(venv.hover_action.astype(np.float32), (n, 1))
-        calls = max(20, total_steps // n)
+        rounds = 3 * repeats
+        calls = max(20, total_steps // n // 3)
         # Warm-up: the kernels compiled, and num_threads="adaptive" past its first probes (they
         # thin out, from every 32 calls to every 4,096: steady state, as in a long run).
         warm_until = time.perf_counter() + 1.5
@@ -106,24 +112,37 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         plant_out = np.empty_like(plant[0])
         status = np.empty(n, dtype=np.int8)
 
-        def run(envs=envs, hover=hover, calls=calls):
-            for _ in range(calls):
-                envs.step(hover)
+        def fresh(envs=envs, hover=hover):  # a reset, not timed, then one step (its resets done)
+            envs.reset(seed=0)
+            envs.step(hover)
 
-        def kernel(plant=plant, plant_out=plant_out, status=status, calls=calls, venv=venv):
+        def round_seconds(envs=envs, hover=hover, plant=plant, plant_out=plant_out, status=status, venv=venv):
+            """One round: `calls` env steps and `calls` kernel calls, one of each in turn."""
+            env_s = kernel_s = 0.0
             caller_threads = numba.get_num_threads()
-            numba.set_num_threads(venv.num_threads)
             try:
                 for _ in range(calls):
+                    start = time.perf_counter()
+                    envs.step(hover)
+                    middle = time.perf_counter()
+                    numba.set_num_threads(venv.num_threads)  # the count the step just ran on
+                    middle_kernel = time.perf_counter()
                     step_batch(*plant, venv.sim_dt, venv.n_substeps, plant_out, status)
+                    end = time.perf_counter()
+                    numba.set_num_threads(caller_threads)
+                    env_s += middle - start
+                    kernel_s += end - middle_kernel
             finally:
                 numba.set_num_threads(caller_threads)
+            return env_s, kernel_s
 
-        kernel()  # warm up
+        step_batch(*plant, venv.sim_dt, venv.n_substeps, plant_out, status)  # warm up
         env_seconds, kernel_seconds = [], []
-        for _ in range(repeats):
-            env_seconds.append(median_seconds(run, 1))
-            kernel_seconds.append(median_seconds(kernel, 1))
+        for _ in range(rounds):
+            fresh()
+            env_s, kernel_s = round_seconds()
+            env_seconds.append(env_s)
+            kernel_seconds.append(kernel_s)
         rate = calls * n / float(np.median(env_seconds))
         kernel_rate = calls * n * venv.n_substeps / float(np.median(kernel_seconds))
         out[n] = {

@@ -75,6 +75,15 @@ from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
 from .wind.fused import empty_wind_arrays
 
+
+@numba.njit(cache=True, nogil=True)
+def _all_finite(a):
+    """np.all(np.isfinite(a)) for a float64 array."""
+    for v in a.flat:
+        if not np.isfinite(v):
+            return False
+    return True
+
 __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
 # Old name of metrics.EPISODE_METRIC_KEYS, kept while agents/vec_env.py imports it from here.
@@ -222,6 +231,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
         self._all_started = False
+        self._no_reasons = None  # `_infos_from`: the all-NONE reasons array, built once
         self._row_sets: dict | None = None  # `_rows`: what the resets decide, computed once per reset
         self._recorder = EpisodeRecorder(n)
         self._limits_array = self.limits.as_array()
@@ -396,28 +406,30 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         actions = as_real_array(actions, "actions")
         if actions.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {actions.shape}")
-        if not np.all(np.isfinite(actions)):
+        if not _all_finite(actions):  # compiled: np.isfinite over (N, 4) cost 5-15 us a step
             bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
             raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
         resetting = self._autoreset.copy()
+        any_resetting = bool(resetting.any())  # each flag's any() once: the common step is ~70 us of Python
         held = np.zeros(self.num_envs, dtype=bool)
+        any_held = False
         if active is not None:
             mask = np.asarray(active)
             if mask.shape != (self.num_envs,) or mask.dtype != bool:
                 raise ValueError(f"active must be booleans of shape ({self.num_envs},), got {mask.dtype} {mask.shape}")
             held = ~mask & ~resetting
-        active = ~resetting & ~held
-        common = not held.any() and self._common_case(resetting)
-        if not common:
+            any_held = bool(held.any())
+        common = not any_held and self._common_case(resetting, any_resetting)
+        if common:  # the rewards, flags and info arrays filled by the compiled call
+            with self._threads.timed():
+                obs, terms, out = self._advance_common(np.ascontiguousarray(actions), resetting, any_resetting)
+            rewards, terminated, truncated = out.pop("rewards"), out.pop("terminated"), out.pop("truncated")
+            infos = self._infos_from(out, terms, None)
+        else:
+            active = ~resetting & ~held
             a = np.clip(actions, -1.0, 1.0)
             u = action_to_input(a, self.limits)
             effort = np.sum((a - self.hover_action) ** 2, axis=1) * self.ctrl_dt
-        if common:  # the rewards, flags and info arrays filled by the compiled call
-            with self._threads.timed():
-                obs, terms, out = self._advance_common(np.ascontiguousarray(actions), resetting)
-            rewards, terminated, truncated = out.pop("rewards"), out.pop("terminated"), out.pop("truncated")
-            infos = self._infos_from(out, terms, np.ones(self.num_envs, dtype=bool))
-        else:
             with self._threads_general.timed():
                 obs, terms = self._advance_general(a, u, effort, active)
             reasons = np.where(active, self._reasons, 0)
@@ -432,13 +444,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         done = terminated | truncated
         if done.any():
             self._episode_infos(infos, done, terminated)
-        if held.any():  # their observation as it was (the post-step kernels recompute it at the same state)
+        if any_held:  # their observation as it was (the post-step kernels recompute it at the same state)
             obs[held] = build_observation(self.states[held], self.references[held], self.last_actions[held])
             self._observe(np.flatnonzero(held), obs)
         # Resets: NEXT_STEP rows that ended last step, or SAME_STEP rows that end now.
-        for i in np.flatnonzero(resetting):
-            self._reset_one(i, None, None)
-        if resetting.any():
+        if any_resetting:
+            for i in np.flatnonzero(resetting):
+                self._reset_one(i, None, None)
             self._start_metrics(resetting)
             obs[resetting] = build_observation(
                 self.states[resetting], self.references[resetting], self.last_actions[resetting]
@@ -537,22 +549,24 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         fused.prepare(rows, n_steps)
         return (self._fused, *fused.arrays())
 
-    def _common_case(self, resetting: np.ndarray) -> bool:
+    def _common_case(self, resetting: np.ndarray, any_resetting: bool) -> bool:
         """Whether this step can run as one `vector_step_batch` call (with no environment held):
         every one tracks the shared reference grid, and the preview of those that do not reset
-        in this step stays inside the grid."""
+        in this step (`resetting`; any_resetting: whether there is one) stays inside the grid."""
         if not self._rows()["shared"]:
             return False
-        steps = self._ctrl_step[~resetting] if resetting.any() else self._ctrl_step
+        steps = self._ctrl_step[~resetting] if any_resetting else self._ctrl_step
         return steps.size == 0 or int(steps.max()) + 1 + self._max_preview < self._shared_grid.shape[0]
 
-    def _advance_common(self, actions: np.ndarray, resetting: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
-        """The step of all environments but the `resetting` ones in one compiled call
-        (`kernels.vector_step`, which also clips and maps the actions, samples the fused winds
-        and fills the info arrays); returns the observations, the reward terms and those arrays
-        (the rewards and flags among them)."""
+    def _advance_common(
+        self, actions: np.ndarray, resetting: np.ndarray, any_resetting: bool
+    ) -> tuple[np.ndarray, np.ndarray, dict]:
+        """The step of all environments but the `resetting` ones (any_resetting: whether there
+        is one) in one compiled call (`kernels.vector_step`, which also clips and maps the
+        actions, samples the fused winds and fills the info arrays); returns the observations,
+        the reward terms and those arrays (the rewards and flags among them)."""
         n = self.num_envs
-        if resetting.any():
+        if any_resetting:
             self._sample_time_varying(~resetting & ~self._fused)
         else:
             self._sample_time_varying(None)
@@ -640,11 +654,23 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     def _infos_from(self, infos: dict, terms: np.ndarray | None, mask: np.ndarray) -> dict:
         """infos (the `_infos_arrays` keys and termination_code) completed in place: the reasons,
-        the reward terms and the masks."""
-        infos["termination_reason"] = _REASON_ARRAY[infos["termination_code"]]
+        the reward terms and the masks (each its own array: rows of one block; mask None: all True)."""
+        codes = infos["termination_code"]
+        if codes.any():
+            infos["termination_reason"] = _REASON_ARRAY[codes]
+        else:  # the common step: a copy of the all-NONE array (indexing objects cost ~10 us)
+            if self._no_reasons is None or self._no_reasons.shape[0] != self.num_envs:
+                self._no_reasons = _REASON_ARRAY[np.zeros(self.num_envs, dtype=np.int64)]
+            infos["termination_reason"] = self._no_reasons.copy()
         infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms
-        for key in list(infos):
-            infos[f"_{key}"] = mask.copy()
+        keys = list(infos)
+        if mask is None:
+            masks = np.ones((len(keys), self.num_envs), dtype=bool)
+        else:
+            masks = np.empty((len(keys), self.num_envs), dtype=bool)
+            masks[:] = mask
+        for key, row in zip(keys, masks, strict=True):
+            infos[f"_{key}"] = row
         return infos
 
     def _episode_infos(self, infos: dict, done: np.ndarray, terminated: np.ndarray) -> None:
