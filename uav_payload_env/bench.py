@@ -116,7 +116,9 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
             envs.reset(seed=0)
             envs.step(hover)
 
-        def round_seconds(envs=envs, hover=hover, plant=plant, plant_out=plant_out, status=status, venv=venv):
+        def round_seconds(
+            envs=envs, hover=hover, plant=plant, plant_out=plant_out, status=status, venv=venv, calls=calls
+        ):
             """One round: `calls` env steps and `calls` kernel calls, one of each in turn."""
             env_s = kernel_s = 0.0
             caller_threads = numba.get_num_threads()

@@ -75,15 +75,6 @@ from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
 from .wind.fused import empty_wind_arrays
 
-
-@numba.njit(cache=True, nogil=True)
-def _all_finite(a):
-    """np.all(np.isfinite(a)) for a float64 array."""
-    for v in a.flat:
-        if not np.isfinite(v):
-            return False
-    return True
-
 __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
 # Old name of metrics.EPISODE_METRIC_KEYS, kept while agents/vec_env.py imports it from here.
@@ -98,6 +89,15 @@ _REASON_TEXT_LENGTH = np.array([len(str(reason)) for reason in _REASON_ARRAY])
 # "auto" runs one thread below this many environments and all of numba's threads from it on
 # (measurements in select_num_threads).
 AUTO_THREADS_MIN_ENVS = 65_536
+
+
+@numba.njit(cache=True, nogil=True)
+def _all_finite(a):
+    """np.all(np.isfinite(a)) for a float64 array (a loop: numba compiles no generator in all())."""
+    for v in a.flat:  # noqa: SIM110
+        if not np.isfinite(v):
+            return False
+    return True
 
 
 def select_num_threads(num_envs: int, num_threads: int | str = "auto") -> int:
