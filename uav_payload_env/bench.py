@@ -37,7 +37,8 @@ import numpy as np
 from .bench_rk5 import median_seconds
 
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
-QUICK_VECTOR_SIZES = (1, 16, 1024)  # 1024: the size of the speed targets (tests/test_speed_bench.py)
+QUICK_VECTOR_SIZES = (1, 16, 1024)
+_TURN = 8  # bench_vector: calls per turn of the env and of the plant kernel  # 1024: the size of the speed targets (tests/test_speed_bench.py)
 
 
 def bench_env(steps: int, repeats: int) -> dict:
@@ -78,16 +79,21 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
     """Native vector env steps per second at each N, and the plant kernel alone in its conditions.
 
     The plant kernel alone is `step_batch` on the same N, substeps and numba threads as the
-    vector env (a copy of its arrays), timed in turns with it call by call (one env step, one
-    kernel call, repeated), so that the host's drift hits both alike, after 1.5 s of warm-up
-    steps; `fraction_of_plant_kernel` is the median over the rounds of the ratio of their summed
-    times. Timed a round of ~100 calls at a time (one round of env steps, then one of kernel
-    calls) the host's speed moved 1.6x between rounds and the rounds' ratios spread over
+    vector env (a copy of its arrays), timed in turns with it 8 calls at a time (8 env steps, 8
+    kernel calls, repeated; each block after one call not timed, so that each runs on its own
+    data in the caches, as alone) after 1.5 s of warm-up steps, so that the host's drift hits
+    both alike; `fraction_of_plant_kernel` is the median over the rounds of the ratio of their
+    summed times. Timed a round of ~100 calls at a time (one round of env steps, then one of
+    kernel calls) the host's speed moved 1.6x between rounds and the rounds' ratios spread over
     0.67-0.95 (median 0.87) at N = 1024; the ratio of the median rates of whole rounds moved over
-    0.73-0.89 between runs of the same code. There are 3 x `repeats` rounds, each starting from a
-    reset that is not timed: the hover actions end every episode of `UAVPayload-v0` in the same
-    step (990, the position-error bound), and the 1,024 resets of that one step in a timed round
-    made it an outlier (resets are timed apart: tools/reset_speed.py).
+    0.73-0.89 between runs of the same code. Call by call (one env step, one kernel call, none
+    untimed), each running on the other's data in the caches, gave 0.86-0.87 where this gave
+    0.87 (N = 1024, twelve rounds of each in turns, twice).
+
+    There are 3 x `repeats` rounds, each starting from a reset that is not timed: the hover
+    actions end every episode of `UAVPayload-v0` in the same step (990, the position-error
+    bound), and the 1,024 resets of that one step in a timed round made it an outlier (resets
+    are timed apart: tools/reset_speed.py).
     """
     import gymnasium as gym
     import numba
@@ -119,21 +125,25 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         def round_seconds(
             envs=envs, hover=hover, plant=plant, plant_out=plant_out, status=status, venv=venv, calls=calls
         ):
-            """One round: `calls` env steps and `calls` kernel calls, one of each in turn."""
+            """One round: `calls` env steps and `calls` kernel calls, in turns a block of 8 of
+            each, each block after one call not timed (its data back in the caches)."""
             env_s = kernel_s = 0.0
             caller_threads = numba.get_num_threads()
             try:
-                for _ in range(calls):
-                    start = time.perf_counter()
+                for first in range(0, calls, _TURN):
+                    block = min(_TURN, calls - first)
                     envs.step(hover)
-                    middle = time.perf_counter()
-                    numba.set_num_threads(venv.num_threads)  # the count the step just ran on
-                    middle_kernel = time.perf_counter()
+                    start = time.perf_counter()
+                    for _ in range(block):
+                        envs.step(hover)
+                    env_s += time.perf_counter() - start
+                    numba.set_num_threads(venv.num_threads)  # the count the steps just ran on
                     step_batch(*plant, venv.sim_dt, venv.n_substeps, plant_out, status)
-                    end = time.perf_counter()
+                    start = time.perf_counter()
+                    for _ in range(block):
+                        step_batch(*plant, venv.sim_dt, venv.n_substeps, plant_out, status)
+                    kernel_s += time.perf_counter() - start
                     numba.set_num_threads(caller_threads)
-                    env_s += middle - start
-                    kernel_s += end - middle_kernel
             finally:
                 numba.set_num_threads(caller_threads)
             return env_s, kernel_s
