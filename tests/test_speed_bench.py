@@ -6,8 +6,10 @@ divides two figures timed seconds apart, and a change of load in between moves i
 of the same code here (load average 2-7) the ratio of `gym.make` stepping to NumPy ranged over
 8.5-11.9x before issue 15 and 15-20x after, about +-30 % around its middle, so those ratios are
 asserted at 0.65 of their target. The fraction of the plant kernel alone is timed in turns with
-the vector env (`bench.bench_vector`), so load hits both alike, and still it ranged over
-0.73-0.89 between runs of the same code: it is asserted 0.20 below its target. The vector env's
+the vector env (`bench.bench_vector`), so load hits both alike: timed a round at a time it ranged
+over 0.73-0.89 between runs of the same code, in turns of 8 calls over 0.865-0.88 in full runs
+on the idle host (--quick has fewer calls, and CI runs it beside other load): it is asserted
+0.20 below its target. The vector env's
 default thread count is measured (`num_threads="adaptive"`): on a host with a free core its
 ratio to NumPy is about twice the one-thread figure, on a busy one about the one-thread figure
 (640x at N = 1024 on this host), above the asserted 0.65 x 850 = 552x either way when the NumPy
@@ -92,8 +94,9 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.46-0.73 in the three runs of 2026-12-18 (docs/bench*.json) (each agent step simulates 5 control steps "
-    "of 16 envs with the controller and its observer in one compiled call, which bounds it), README 'Speed'",
+    reason="not reached: 0.66-0.68 in the seventh session's three runs (docs/bench.json, docs/bench_2026-12-18_s7_*.json): "
+    "the compiled call of an agent step alone (5 control steps of 16 envs with the wind, the observer and the control law) "
+    "is over the budget of a ratio of 0.8 (tools/ppo_budget.py), README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO

@@ -83,10 +83,10 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
     kernel calls, repeated; each block after one call not timed, so that each runs on its own
     data in the caches, as alone) after 1.5 s of warm-up steps, so that the host's drift hits
     both alike; `fraction_of_plant_kernel` is the median over the rounds of the ratio of their
-    summed times. Timed a round of ~100 calls at a time (one round of env steps, then one of
-    kernel calls) the host's speed moved 1.6x between rounds and the rounds' ratios spread over
-    0.67-0.95 (median 0.87) at N = 1024; the ratio of the median rates of whole rounds moved over
-    0.73-0.89 between runs of the same code. Call by call (one env step, one kernel call, none
+    summed times. Timed a round at a time (33 env steps, then 33 kernel calls) the host's speed
+    moved 1.6x between rounds and the rounds' ratios spread over 0.67-0.95 (median 0.87) at
+    N = 1024; the ratio of the median rates of whole rounds moved over 0.73-0.89 between runs of
+    the same code. Call by call (one env step, one kernel call, none
     untimed), each running on the other's data in the caches, gave 0.86-0.87 where this gave
     0.87 (N = 1024, twelve rounds of each in turns, twice).
 
