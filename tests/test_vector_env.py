@@ -83,6 +83,29 @@ def test_same_step_autoreset_returns_final_observation():
     assert not np.array_equal(obs, infos["final_obs"])
 
 
+def test_same_step_final_info_has_the_keys_of_gymnasiums_sync_env():
+    """final_info holds the ended episodes' infos: the keys gymnasium's sync vector env gives
+    (with the TrackingMetrics wrapper), without final_obs or its mask (the filter had let
+    `_final_obs` through)."""
+    from uav_payload_env.wrappers import TrackingMetrics
+
+    finals = []
+    for mode in ("sync", "vector_entry_point"):
+        kwargs = {"vector_kwargs": {"autoreset_mode": AutoresetMode.SAME_STEP}, "wrappers": [TrackingMetrics]}
+        if mode == "vector_entry_point":
+            kwargs = {"autoreset_mode": "same_step"}
+        envs = gym.make_vec("UAVPayload-v0", num_envs=2, vectorization_mode=mode, max_episode_steps=5, **kwargs)
+        envs.reset(seed=0)
+        hover = np.tile(envs.unwrapped.hover_action if mode != "sync" else envs.envs[0].unwrapped.hover_action, (2, 1))
+        for _ in range(5):
+            _, _, _, trunc, infos = envs.step(hover.astype(np.float32))
+        assert trunc.all()
+        finals.append(infos["final_info"])
+        envs.close()
+    assert set(finals[1]) == set(finals[0])
+    assert not any(key.lstrip("_").startswith("final") for key in finals[1])
+
+
 def test_episode_metrics_equal_offline_metrics():
     from uav_payload_env.metrics import tracking_metrics
 

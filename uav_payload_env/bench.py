@@ -37,8 +37,8 @@ import numpy as np
 from .bench_rk5 import median_seconds
 
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
-QUICK_VECTOR_SIZES = (1, 16, 1024)
-_TURN = 8  # bench_vector: calls per turn of the env and of the plant kernel  # 1024: the size of the speed targets (tests/test_speed_bench.py)
+QUICK_VECTOR_SIZES = (1, 16, 1024)  # 1024: the size of the speed targets (tests/test_speed_bench.py)
+_TURN = 8  # bench_vector: calls per turn of the env and of the plant kernel
 
 
 def bench_env(steps: int, repeats: int) -> dict:
@@ -93,7 +93,9 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
     There are 3 x `repeats` rounds, each starting from a reset that is not timed: the hover
     actions end every episode of `UAVPayload-v0` in the same step (990, the position-error
     bound), and the 1,024 resets of that one step in a timed round made it an outlier (resets
-    are timed apart: tools/reset_speed.py).
+    are timed apart: tools/reset_speed.py). That holds from N = 256 on; at N = 1 and 16 a round
+    is longer than an episode (33,333 and 2,083 timed steps), so their figures include the
+    resets of the episode ends in it, as before.
     """
     import gymnasium as gym
     import numba

@@ -463,7 +463,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             if done.any():
                 infos["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
                 infos["_final_obs"] = done.copy()
-                infos["final_info"] = {k: v.copy() for k, v in infos.items() if not k.startswith("final")}
+                # The ended episodes' infos, without final_obs and its mask (as gymnasium's sync env).
+                infos["final_info"] = {k: v.copy() for k, v in infos.items() if k not in ("final_obs", "_final_obs")}
                 infos["_final_info"] = done.copy()
                 for i in np.flatnonzero(done):
                     self._reset_one(i, None, None)
@@ -652,7 +653,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         infos["termination_code"] = reasons.astype(np.int64)
         return self._infos_from(infos, terms, mask)
 
-    def _infos_from(self, infos: dict, terms: np.ndarray | None, mask: np.ndarray) -> dict:
+    def _infos_from(self, infos: dict, terms: np.ndarray | None, mask: np.ndarray | None) -> dict:
         """infos (the `_infos_arrays` keys and termination_code) completed in place: the reasons,
         the reward terms and the masks (each its own array: rows of one block; mask None: all True)."""
         codes = infos["termination_code"]
