@@ -35,4 +35,4 @@ train: setup
 # (e.g. wind/fused.py and wind/models.py inside kernels/vector_step.py and agents/held_step.py):
 # clear it after editing a compiled function (README "Documentation").
 clean-numba-cache:
-	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -delete
+	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -exec rm -f {} +

@@ -26,6 +26,8 @@ observation extras.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -79,7 +81,7 @@ def command_rows(rows, kind, res_scale, res, R_pol, X_pol, D, P_pol, gains, pol_
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def held_step_batch(
-    k_repeat, kind, res_scale, res, penalty, max_steps,
+    k_repeat, kind, res_scale, actions, res, penalty, max_steps,
     X, U, A, W, block, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid,
     preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds, obs_scale, OBS, DIST, TERMS, reasons,
     errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum, env_lim,
@@ -87,14 +89,15 @@ def held_step_batch(
     u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c, pol_scale, pol_lim, X_pol, R_pol, D, applied, advance,
     P_pol, gains, yaw, U_cmd, att,
     fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
-    total, returns, lengths, end_step, terminated, truncated, D_prev, D_prev2, bad,
+    total, returns, lengths, end_step, terminated, truncated, ended, D_prev, D_prev2, bad, summary,
 ):  # fmt: skip
     """One agent step (k_repeat control steps) of N environments, in place.
 
     Args:
         k_repeat: control steps per agent step; kind: `RESIDUAL_CODES` value; res_scale (d,)
-            the interface's scale; res (N, d) the residuals, clipped to [-1, 1]; penalty (N,) the
-            agent's per-control-step penalty; max_steps: the time limit in control steps (0: none).
+            the interface's scale; actions (N, d) the agent's actions; res (N, d) receives them
+            clipped to [-1, 1] (np.clip), the residuals; penalty (N,) the agent's per-control-step
+            penalty; max_steps: the time limit in control steps (0: none).
         The vector env's arrays, as `kernels.vector_step.vector_step_batch` takes them, except
         W (N, n_substeps, 2, 3) scratch for the substep winds and block (N, k_repeat n_substeps, 3)
         the hold's wind of the time-varying rows that are not fused (steps sim_step + 1 ...);
@@ -103,11 +106,23 @@ def held_step_batch(
         take them (X_pol, R_pol, D: its last observation's state, references and disturbance).
         Outputs: total (N,) the agent's reward, returns (N,) and lengths (N,) advanced,
         end_step (N,) the control step in which the row's episode ended (-1: it did not),
-        terminated, truncated (N,) bool, D_prev and D_prev2 (N, 6): D one and two control steps
-        before the row's last (for the d_hat-rate extra), bad (N,) True where a command was not
-        finite (the row stopped there).
+        terminated, truncated, ended (N,) bool (ended: either), D_prev and D_prev2 (N, 6): D one
+        and two control steps before the row's last (for the d_hat-rate extra), bad (N,) True
+        where a command was not finite (the row stopped there); summary (3,) int64: the number of
+        bad rows, the number of ended rows and the largest end_step among those.
+
+    Returns:
+        -1 when an action is not finite (nothing else is read or written: the caller raises), else
+        0.
     """
     n = X.shape[0]
+    for i in range(n):  # np.all(np.isfinite(actions)) first, so a bad action changes nothing
+        for c in range(actions.shape[1]):
+            if not math.isfinite(actions[i, c]):
+                return -1
+    for i in range(n):
+        for c in range(actions.shape[1]):
+            res[i, c] = min(max(actions[i, c], -1.0), 1.0)  # np.clip of a finite value
     n_chunks = min(n, _BATCH_CHUNKS)
     for chunk in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
@@ -115,7 +130,7 @@ def held_step_batch(
         u_sum = np.empty(N_INPUT)
         act = np.empty((1, N_INPUT), dtype=np.float32)
         act64 = np.empty(N_INPUT)
-        raw, stages, zs, forcing, forcing_rate = observer_scratch()
+        raw, forcing, forcing_rate, slope = observer_scratch()
         M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
         part, new, wind_sum = np.empty((1, n_substeps, 3)), np.empty(5), np.empty((n_substeps, 3))
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
@@ -181,5 +196,14 @@ def held_step_batch(
                 policy_observe_row(
                     i, OBS[i], False, mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
                     hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c,
-                    pol_scale, pol_lim, X_pol, R_pol, D, applied, advance, raw, stages, zs, forcing, forcing_rate,
+                    pol_scale, pol_lim, X_pol, R_pol, D, applied, advance, raw, forcing, forcing_rate, slope,
                 )  # fmt: skip
+    n_bad, n_ended, last_end = 0, 0, -1
+    for i in range(n):
+        ended[i] = terminated[i] or truncated[i]
+        n_bad += bad[i]
+        if ended[i]:
+            n_ended += 1
+            last_end = max(last_end, end_step[i])
+    summary[0], summary[1], summary[2] = n_bad, n_ended, last_end
+    return 0

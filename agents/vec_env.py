@@ -29,6 +29,7 @@ from uav_payload_env.env import OBS_SCALE_ARRAY
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
 from uav_payload_env.vector_env import UAVPayloadVectorEnv
 
+from .held_step import RESIDUAL_CODES, command_rows, held_step_batch
 from .residual import (
     ObservationExtras,
     ResidualInterface,
@@ -109,6 +110,7 @@ class SB3VectorEnv(VecEnv):
             action_space = gym.spaces.Box(-1.0, 1.0, (self.interface.action_dim,), np.float32)
         super().__init__(venv.num_envs, obs_space, action_space)
         self._actions = np.zeros((self.num_envs, action_space.shape[0]), dtype=np.float32)
+        self._no_penalty = np.zeros(self.num_envs)  # never written (a read-only array would compile anew)
         self._u_base = np.zeros((self.num_envs, 4))
         self._returns = np.zeros(self.num_envs)
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)
@@ -159,21 +161,23 @@ class SB3VectorEnv(VecEnv):
         env_actions, self._u_base = self.interface.command(self.base, actions, self.venv.limits)
         return env_actions
 
-    def _penalties(self) -> tuple[np.ndarray, np.ndarray]:
-        """The agent's penalty per control step (n,) and its once-per-agent-step rate penalty (n,)."""
+    def _penalties(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The agent's penalty per control step (n,) and its once-per-agent-step rate penalty (n,),
+        or None for the latter when there is none (and then the former is one array of zeros
+        that no caller writes)."""
         n = self.num_envs
-        penalty = np.zeros(n)
+        if self.residual_penalty == 0 and self.residual_rate_penalty == 0:
+            return self._no_penalty, None
+        # In the agent's reward only: returns and metrics stay the environment's.
+        a = np.clip(np.asarray(self._actions, dtype=np.float64), -1.0, 1.0).reshape(n, -1)
+        penalty = self.residual_penalty * np.sum(a * a, axis=1)
         step_penalty = np.zeros(n)
-        if self.residual_penalty > 0 or self.residual_rate_penalty > 0:
-            # In the agent's reward only: returns and metrics stay the environment's.
-            a = np.clip(np.asarray(self._actions, dtype=np.float64), -1.0, 1.0).reshape(n, -1)
-            penalty = self.residual_penalty * np.sum(a * a, axis=1)
-            if self.residual_rate_penalty > 0:
-                if self._previous_actions is not None:
-                    change = a - self._previous_actions
-                    step_penalty = self.residual_rate_penalty * np.sum(change * change, axis=1)
-                    step_penalty[self._fresh_rows] = 0.0
-                self._previous_actions = a
+        if self.residual_rate_penalty > 0:
+            if self._previous_actions is not None:
+                change = a - self._previous_actions
+                step_penalty = self.residual_rate_penalty * np.sum(change * change, axis=1)
+                step_penalty[self._fresh_rows] = 0.0
+            self._previous_actions = a
         return penalty, step_penalty
 
     def step_wait(self):
@@ -185,27 +189,25 @@ class SB3VectorEnv(VecEnv):
 
     def _step_fused(self):
         """step_wait as one compiled call (`agents.held_step`), the same bits as `_step_general`."""
-        from .held_step import RESIDUAL_CODES, command_rows, held_step_batch
-
         venv, n, k = self.venv, self.num_envs, self.action_repeat
         actions = np.asarray(self._actions, dtype=np.float64).reshape(n, self.action_space.shape[0])
-        if not np.all(np.isfinite(actions)):
-            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
-            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
         penalty, step_penalty = self._penalties()
-        if self._fused_buffers is None or self._fused_buffers["block"].shape[1] != k * venv.n_substeps:
-            self._fused_buffers = {
+        buf = self._fused_buffers
+        if buf is None or buf["block"].shape[1] != k * venv.n_substeps:
+            buf = self._fused_buffers = {
                 "block": np.zeros((n, k * venv.n_substeps, 3)),
+                "clipped": np.zeros((n, actions.shape[1])),
                 "effort": np.zeros(n),
                 "terms": np.zeros((n, 4)),
                 "end_step": np.zeros(n, dtype=np.int64),
                 "terminated": np.zeros(n, dtype=bool),
                 "truncated": np.zeros(n, dtype=bool),
+                "ended": np.zeros(n, dtype=bool),
                 "bad": np.zeros(n, dtype=bool),
                 "D_prev": np.zeros((n, 6)),
                 "D_prev2": np.zeros((n, 6)),
+                "summary": np.zeros(3, dtype=np.int64),
             }
-        buf = self._fused_buffers
         venv.sample_wind_block(k * venv.n_substeps, buf["block"])
         winds = venv.fused_wind_arrays(k * venv.n_substeps)
         obs = np.empty((n, 36), dtype=np.float32)
@@ -215,11 +217,11 @@ class SB3VectorEnv(VecEnv):
         if self._held_threads is None or self._held_threads_mode != venv.thread_mode:
             self._held_threads = venv.thread_choice()  # its own timings: a held step is k env steps and more
             self._held_threads_mode = venv.thread_mode
-        clipped = np.clip(actions, -1.0, 1.0)
+        clipped = buf["clipped"]
         arrays = self.base.kernel_arrays()
         with self._held_threads.timed():
-            held_step_batch(
-                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, penalty,
+            code = held_step_batch(
+                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, actions, clipped, penalty,
                 max_steps, venv.states, venv.last_inputs, venv.last_actions, venv._W, buf["block"], venv.winds,
                 venv._invariant, venv._P, venv.sim_dt, venv.n_substeps, venv.max_tilt, venv.max_swing,
                 venv._ctrl_step, venv._sim_step, venv._shared_grid, venv._preview_steps, venv.ctrl_dt,
@@ -228,15 +230,19 @@ class SB3VectorEnv(VecEnv):
                 venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
                 rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, *arrays, *winds,
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
-                buf["D_prev"], buf["D_prev2"], buf["bad"],
+                buf["ended"], buf["D_prev"], buf["D_prev2"], buf["bad"], buf["summary"],
             )  # fmt: skip
-        if buf["bad"].any():
+        if code != 0:  # nothing was stepped
+            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
+            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
+        n_bad, n_ended, last_end = (int(v) for v in buf["summary"])
+        if n_bad:
             self._failed = f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}"
             raise ValueError(f"{self._failed}; the agent step stopped part-way (call reset() before stepping again)")
-        terminated, truncated = buf["terminated"], buf["truncated"]
-        ended = terminated | truncated
+        terminated, truncated, ended = buf["terminated"], buf["truncated"], buf["ended"].copy()
         info_list = [{} for _ in range(n)]
-        if ended.any():
+        U_cmd = arrays[-2]
+        if n_ended:
             rows = np.flatnonzero(ended)
             final = venv.episode_metrics(terminated)
             for i in rows:
@@ -260,26 +266,27 @@ class SB3VectorEnv(VecEnv):
             self._lengths[ended] = 0
             venv.restart_rows(ended, obs)
             self.base.restart_rows(obs, rows)
-        # The baseline's last command of each row, as the general path leaves it: for a row whose
-        # episode ended before the last control step the general path runs (the hold's last, or
-        # the last row's end when every row ended), computed and ignored on its new first observation.
-        U_cmd = arrays[-2]
-        last = int(buf["end_step"].max()) if ended.all() else k - 1
-        early = np.flatnonzero(ended & (buf["end_step"] < last))
-        if early.size:
-            ctrl_u, lim, X_pol, R_pol, D = arrays[6], arrays[22], arrays[23], arrays[24], arrays[25]
-            P, gains, yaw, att = arrays[28], arrays[29], arrays[30], arrays[32]
-            command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, R_pol, X_pol, D, P,
-                         gains, lim, yaw, U_cmd, att, ctrl_u)  # fmt: skip
-            self.base.restart_rows(obs, early)  # the general path restarts them last
-            venv.held_rows_observed(early)
+            # The baseline's last command of each row, as the general path leaves it: for a row
+            # whose episode ended before the last control step the general path runs (the hold's
+            # last, or the last row's end when every row ended), computed and ignored on its new
+            # first observation.
+            last = last_end if n_ended == n else k - 1
+            early = np.flatnonzero(ended & (buf["end_step"] < last))
+            if early.size:
+                ctrl_u, lim, X_pol, R_pol, D = arrays[6], arrays[22], arrays[23], arrays[24], arrays[25]
+                P, gains, yaw, att = arrays[28], arrays[29], arrays[30], arrays[32]
+                command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, R_pol, X_pol,
+                             D, P, gains, lim, yaw, U_cmd, att, ctrl_u)  # fmt: skip
+                self.base.restart_rows(obs, early)  # the general path restarts them last
+                venv.held_rows_observed(early)
         self._u_base = U_cmd.copy()
         if self.extras.include_d_hat_rate:
             self.extras._previous = buf["D_prev"].copy()
         new_obs = self.extras(obs, ended)
         self._last_obs = new_obs
         self._fresh_rows = ended.copy()
-        total -= step_penalty
+        if step_penalty is not None:
+            total -= step_penalty
         return new_obs, total.astype(np.float32), ended, info_list
 
     def _terminal_extras(self, obs_row: np.ndarray, d_hat: np.ndarray, d_hat_before: np.ndarray) -> np.ndarray:
@@ -321,7 +328,8 @@ class SB3VectorEnv(VecEnv):
             previous = new_obs
         self._last_obs = new_obs
         self._fresh_rows = ended.copy()  # their next action is their new episode's first
-        total -= step_penalty
+        if step_penalty is not None:
+            total -= step_penalty
         return new_obs, total.astype(np.float32), ended, info_list
 
     def _finish(self, dones, terminated, truncated, infos, previous, info_list) -> None:

@@ -12,7 +12,7 @@ NumPy version of the equations in tests/reference_controllers.py.
 Two implementation notes. The 5 x 5 solve of the thrust channel is Gaussian elimination with
 partial pivoting, as LAPACK's dgesv that numpy calls, with an exactly zero pivot treated as
 numpy's LinAlgError. The parallel loops run over one chunk of rows per thread, so each thread
-allocates its scratch arrays (M, h, the 5 x 5 system, the RK5 stages) once per call and not once
+allocates its scratch arrays (M, h, the 5 x 5 system, the observer forcing) once per call and not once
 per row; a call that one block would do runs in the calling thread.
 """
 
@@ -231,9 +231,8 @@ def control_law_scratch():
 
 @numba.njit(cache=True, nogil=True)
 def observer_scratch():
-    """The scratch arrays of `policy_observe_row`: (raw (36,), stages (6, 6), zs, forcing,
-    forcing_rate (6,))."""
-    return np.empty(36), np.empty((6, N_DIST)), np.empty(N_DIST), np.empty(N_DIST), np.empty(N_DIST)
+    """The scratch arrays of `policy_observe_row`: (raw (36,), forcing, forcing_rate (6,), slope (16,))."""
+    return np.empty(36), np.empty(N_DIST), np.empty(N_DIST), np.empty(N_STATE)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -260,51 +259,93 @@ def _control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
         _control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, c * n // n_chunks, (c + 1) * n // n_chunks)
 
 
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _axpy6(y, a, x):
+    """y + a x for 6-tuples y and x and a scalar a, entry by entry: one product and one sum per
+    entry, as a loop's `acc += a * x[r]`."""
+    return (y[0] + a * x[0], y[1] + a * x[1], y[2] + a * x[2], y[3] + a * x[3], y[4] + a * x[4], y[5] + a * x[5])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _column6(y, F, j, x):
+    """y + F[:, j] x for a 6-tuple y, column j of the 6 x 6 array F and a scalar x."""
+    return (
+        y[0] + F[0, j] * x, y[1] + F[1, j] * x, y[2] + F[2, j] * x,
+        y[3] + F[3, j] * x, y[4] + F[4, j] * x, y[5] + F[5, j] * x,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _observer_rate(zs, F, forcing, forcing_rate, t):
+    """dz/dt = F zs + forcing + forcing_rate t (6-tuples), each entry summed as
+    `acc = forcing[r] + forcing_rate[r] t; acc += F[r, j] zs[j]` for j = 0..5."""
+    acc = _axpy6(forcing, t, forcing_rate)
+    acc = _column6(acc, F, 0, zs[0])
+    acc = _column6(acc, F, 1, zs[1])
+    acc = _column6(acc, F, 2, zs[2])
+    acc = _column6(acc, F, 3, zs[3])
+    acc = _column6(acc, F, 4, zs[4])
+    return _column6(acc, F, 5, zs[5])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _observer_rk5(z, F, forcing, forcing_rate, a, b, c, t0, h):
+    """One Dormand-Prince RK5 step of h [s] from z at t0 (`integrators.rk5_step`'s sums in its
+    order, every sum started from 0.0), on 6-tuples: the stages stay in registers (the loops over
+    (6, 6) scratch arrays they replace ran 2x slower, for loads and stores LLVM could not prove
+    independent), with the same bits."""
+    k0 = _observer_rate(_axpy6(z, h, _ZERO6), F, forcing, forcing_rate, t0 + c[0] * h)
+    acc = _axpy6(_ZERO6, a[1, 0], k0)
+    k1 = _observer_rate(_axpy6(z, h, acc), F, forcing, forcing_rate, t0 + c[1] * h)
+    acc = _axpy6(_axpy6(_ZERO6, a[2, 0], k0), a[2, 1], k1)
+    k2 = _observer_rate(_axpy6(z, h, acc), F, forcing, forcing_rate, t0 + c[2] * h)
+    acc = _axpy6(_axpy6(_axpy6(_ZERO6, a[3, 0], k0), a[3, 1], k1), a[3, 2], k2)
+    k3 = _observer_rate(_axpy6(z, h, acc), F, forcing, forcing_rate, t0 + c[3] * h)
+    acc = _axpy6(_axpy6(_axpy6(_axpy6(_ZERO6, a[4, 0], k0), a[4, 1], k1), a[4, 2], k2), a[4, 3], k3)
+    k4 = _observer_rate(_axpy6(z, h, acc), F, forcing, forcing_rate, t0 + c[4] * h)
+    acc = _axpy6(_axpy6(_axpy6(_axpy6(_axpy6(_ZERO6, a[5, 0], k0), a[5, 1], k1), a[5, 2], k2), a[5, 3], k3), a[5, 4], k4)
+    k5 = _observer_rate(_axpy6(z, h, acc), F, forcing, forcing_rate, t0 + c[5] * h)
+    acc = _axpy6(_axpy6(_axpy6(_axpy6(_axpy6(_axpy6(_ZERO6, b[0], k0), b[1], k1), b[2], k2), b[3], k3), b[4], k4), b[5], k5)
+    return _axpy6(z, h, acc)
+
+
 @numba.njit(cache=True, nogil=True)
 def _observer_update_row(
-    i, dt_i, active_i, z, x_last, X_new, U, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, stages, zs,
-    forcing, forcing_rate,
+    i, dt_i, active_i, z, x_last, X_new, U, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D, forcing,
+    forcing_rate, slope,
 ):  # fmt: skip
     """The observer update of row i (Eqs. 17-18 over one sample period dt_i [s]) if active_i; D[i]
     gets the row's estimate either way.
 
     z (N, 6) and x_last (N, 16) are updated in place when active_i. Between the samples the
     state is x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
-    (a, b, c) is the DP5 tableau; stages (6, 6), zs, forcing (G_x x_old + G_u (u - u*)) and
-    forcing_rate (G_x slope), each (6,), are scratch.
+    (a, b, c) is the DP5 tableau; forcing (G_x x_old + G_u (u - u*)) and forcing_rate (G_x slope),
+    each (6,), and slope (16,) are scratch.
     """
     if active_i:
         n_sub = max(1, round(dt_i / sim_dt))
         step = dt_i / n_sub
+        for j in range(N_STATE):  # the slope, once per entry (the same quotient for every r)
+            slope[j] = (X_new[i, j] - x_last[i, j]) / dt_i
         for r in range(N_DIST):
             acc = 0.0
             rate = 0.0
             for j in range(N_STATE):
                 acc += G_x[r, j] * x_last[i, j]
-                rate += G_x[r, j] * ((X_new[i, j] - x_last[i, j]) / dt_i)
+                rate += G_x[r, j] * slope[j]
             for j in range(N_INPUT):
                 acc += G_u[r, j] * (U[i, j] - u_hover[j])
             forcing[r] = acc
             forcing_rate[r] = rate
+        f = (forcing[0], forcing[1], forcing[2], forcing[3], forcing[4], forcing[5])
+        f_rate = (forcing_rate[0], forcing_rate[1], forcing_rate[2], forcing_rate[3], forcing_rate[4], forcing_rate[5])
+        zt = (z[i, 0], z[i, 1], z[i, 2], z[i, 3], z[i, 4], z[i, 5])
         for s in range(n_sub):
-            t0 = s * step
-            for stage in range(6):  # one Dormand-Prince RK5 step (integrators.rk5_step)
-                for r in range(N_DIST):
-                    acc = 0.0
-                    for j in range(stage):
-                        acc += a[stage, j] * stages[j, r]
-                    zs[r] = z[i, r] + step * acc
-                t = t0 + c[stage] * step
-                for r in range(N_DIST):
-                    acc = forcing[r] + forcing_rate[r] * t
-                    for j in range(N_DIST):
-                        acc += F[r, j] * zs[j]
-                    stages[stage, r] = acc
-            for r in range(N_DIST):
-                acc = 0.0
-                for j in range(6):
-                    acc += b[j] * stages[j, r]
-                z[i, r] += step * acc
+            zt = _observer_rk5(zt, F, f, f_rate, a, b, c, s * step, step)
+        z[i, 0], z[i, 1], z[i, 2], z[i, 3], z[i, 4], z[i, 5] = zt
         for j in range(N_STATE):
             x_last[i, j] = X_new[i, j]
     finite = True
@@ -331,14 +372,13 @@ def _observer_update_rows(
 ):
     """`_observer_update_row` for rows first..stop-1 (dt (N,) [s], active (N,) bool), with the
     scratch arrays allocated once for the block."""
-    stages = np.empty((6, N_DIST))
-    zs = np.empty(N_DIST)
     forcing = np.empty(N_DIST)
     forcing_rate = np.empty(N_DIST)
+    slope = np.empty(N_STATE)
     for i in range(first, stop):
         _observer_update_row(
             i, dt[i], active[i], z, x_last, X_new, U, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D,
-            stages, zs, forcing, forcing_rate,
+            forcing, forcing_rate, slope,
         )  # fmt: skip
 
 
@@ -405,10 +445,10 @@ def _observer_estimates(z, x_last, L, D):
 def policy_observe_row(
     i, obs, start, mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust,
     z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D, applied, advance,
-    raw, stages, zs, forcing, forcing_rate,
+    raw, forcing, forcing_rate, slope,
 ):  # fmt: skip
     """`policy_observe_rows` for row i alone, from its observation obs (>= 36,) and its episode
-    start flag; raw (36,), stages (6, 6), zs, forcing, forcing_rate (6,) are scratch.
+    start flag; raw (36,), forcing, forcing_rate (6,) and slope (16,) are scratch.
 
     The rows are independent, so calling this for every row gives the bits of one
     `policy_observe_rows` pass (the fused step of `agents.held_step` calls it row by row).
@@ -455,7 +495,7 @@ def policy_observe_row(
         dt_i = times[i] - ctrl_t[i] if advance[i] else 1.0
         _observer_update_row(
             i, dt_i, advance[i], z, x_last, X, applied, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, D,
-            stages, zs, forcing, forcing_rate,
+            forcing, forcing_rate, slope,
         )  # fmt: skip
     elif mode == MODE_REFERENCE:
         for r in range(N_DIST):
@@ -506,12 +546,12 @@ def policy_observe_selected(
 ):  # fmt: skip
     """`policy_observe_rows` for the row indices `rows` only (obs and starts have all N rows);
     the other rows are left as they are."""
-    raw, stages, zs, forcing, forcing_rate = observer_scratch()
+    raw, forcing, forcing_rate, slope = observer_scratch()
     for i in rows:
         policy_observe_row(
             i, obs[i], starts[i], mode, ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
             hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, sim_dt, max_estimate, a, b, c, scale, lim, X, R, D,
-            applied, advance, raw, stages, zs, forcing, forcing_rate,
+            applied, advance, raw, forcing, forcing_rate, slope,
         )  # fmt: skip
 
 
