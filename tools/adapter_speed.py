@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-import agents.held_step as held_step
+import agents.vec_env as held_step  # the adapter's own binding of held_step_batch, the one it calls
 from agents.vec_env import make_sb3_vec_env
 
 DEFAULT = {"residual": "setpoint", "action_repeat": 5, "include_d_hat": True, "include_d_hat_rate": True}

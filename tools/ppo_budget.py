@@ -28,7 +28,7 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-import agents.held_step as held_step
+import agents.vec_env as held_step  # the adapter's own binding of held_step_batch, the one it calls
 from agents.bench_training import _TrivialEnv
 from agents.ppo import PPOConfig, make_ppo
 from agents.train import build_parser, check_args
