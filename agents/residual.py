@@ -186,6 +186,20 @@ class ObservationExtras:
         self.size = extra_size(include_d_hat, include_base_action, include_d_hat_rate)
         self._previous = None
 
+    def append_fused(self, obs: np.ndarray, d_hat: np.ndarray, previous: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """`__call__`'s compiled case for a caller that holds the baseline's arrays (the adapter's
+        fused agent step, no base-action extra): obs (n, m) float32 C-contiguous, d_hat the
+        baseline's estimates (n, 6) (copied), previous (n, 6) those one control step before (the
+        rate's), starts (n,) bool; the same values as `__call__` with `_previous` = previous."""
+        if self.size == 0:
+            return obs
+        d_hat = d_hat.copy()  # kept as the next step's previous
+        out = np.empty((obs.shape[0], obs.shape[1] + self.size), dtype=np.float32)
+        _extras_into(obs, d_hat, previous, starts, self.ctrl_dt, self.include_d_hat, self.include_d_hat_rate, out)
+        if self.include_d_hat_rate:
+            self._previous = d_hat
+        return out
+
     def __call__(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """obs (n, d) with the extras appended, after `base.observe(obs)`."""
         if self.size == 0:

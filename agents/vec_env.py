@@ -280,9 +280,7 @@ class SB3VectorEnv(VecEnv):
                 self.base.restart_rows(obs, early)  # the general path restarts them last
                 venv.held_rows_observed(early)
         self._u_base = U_cmd.copy()
-        if self.extras.include_d_hat_rate:
-            self.extras._previous = buf["D_prev"].copy()
-        new_obs = self.extras(obs, ended)
+        new_obs = self.extras.append_fused(obs, arrays[25], buf["D_prev"], ended)  # arrays[25]: the baseline's D
         self._last_obs = new_obs
         self._fresh_rows = ended.copy()
         if step_penalty is not None:

@@ -71,6 +71,7 @@ class ThreadChooser:
         self._countdown = self.first_interval
         self._recent: list[float] = []  # seconds per call of `current`
         self._probe: list[float] = []  # seconds per call of the probe in progress
+        self._timed: _TimedCall | None = None
 
     @property
     def other(self) -> int:
@@ -112,8 +113,11 @@ class ThreadChooser:
         self._countdown = self._interval
 
     def timed(self) -> _TimedCall:
-        """Context manager: set the chosen count, time the block, record it, restore the caller's."""
-        return _TimedCall(self)
+        """Context manager: set the chosen count, time the block, record it, restore the caller's
+        (one object per chooser, reused: the blocks of one chooser do not nest)."""
+        if self._timed is None:
+            self._timed = _TimedCall(self)
+        return self._timed
 
 
 class _TimedCall:
@@ -142,6 +146,7 @@ class FixedThreads:
     def __init__(self, threads: int) -> None:
         self.threads = self.current = int(threads)
         self.switches = self.probes = 0
+        self._timed: _TimedCall | None = None
 
     def next(self) -> int:
         return self.current
@@ -149,5 +154,4 @@ class FixedThreads:
     def record(self, threads: int, seconds: float) -> None:
         pass
 
-    def timed(self) -> _TimedCall:
-        return _TimedCall(self)
+    timed = ThreadChooser.timed

@@ -92,6 +92,15 @@ AUTO_THREADS_MIN_ENVS = 65_536
 
 
 @numba.njit(cache=True, nogil=True)
+def _none_pending_within(autoreset, ctrl_step, n_steps, limit):
+    """not autoreset.any() and ctrl_step.max() + n_steps < limit, in one compiled pass."""
+    for i in range(ctrl_step.shape[0]):
+        if autoreset[i] or ctrl_step[i] + n_steps >= limit:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _all_finite(a):
     """np.all(np.isfinite(a)) for a float64 array (a loop: numba compiles no generator in all())."""
     for v in a.flat:  # noqa: SIM110
@@ -513,8 +522,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         return (
             rows["shared"]
             and rows["batched"]
-            and not self._autoreset.any()
-            and int(self._ctrl_step.max()) + n_steps + self._max_preview < self._shared_grid.shape[0]
+            and _none_pending_within(
+                self._autoreset, self._ctrl_step, n_steps + self._max_preview, self._shared_grid.shape[0]
+            )
         )
 
     def sample_wind_block(self, n_steps: int, out: np.ndarray) -> None:

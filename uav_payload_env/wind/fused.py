@@ -73,7 +73,7 @@ class FusedWind:
         batch's own `sample` draws them)."""
         dryden = self._parts.get(PART_DRYDEN)
         if dryden is not None and rows.size:
-            for i in rows[dryden.cursor[rows] + n_steps > dryden.noise.shape[1]]:
+            for i in _rows_short_of(rows, dryden.cursor, n_steps, dryden.noise.shape[1]):
                 dryden._refill(int(i), n_steps)
 
     def arrays(self) -> tuple:
@@ -104,6 +104,22 @@ class FusedWind:
             return tuple(out)
         self._arrays = tuple(out)
         return self._arrays
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows_short_of(rows, cursor, n_steps, block):
+    """The entries i of rows with cursor[i] + n_steps > block (rows[cursor[rows] + n_steps > block]
+    in one compiled pass: NumPy's four operations cost more than the check at N = 16)."""
+    count = 0
+    for i in rows:
+        count += cursor[i] + n_steps > block
+    out = np.empty(count, dtype=np.int64)
+    k = 0
+    for i in rows:
+        if cursor[i] + n_steps > block:
+            out[k] = i
+            k += 1
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
