@@ -93,8 +93,9 @@ AUTO_THREADS_MIN_ENVS = 65_536
 
 @numba.njit(cache=True, nogil=True)
 def _none_pending_within(autoreset, ctrl_step, n_steps, limit):
-    """not autoreset.any() and ctrl_step.max() + n_steps < limit, in one compiled pass."""
-    for i in range(ctrl_step.shape[0]):
+    """not autoreset.any() and ctrl_step.max() + n_steps < limit, in one compiled pass (a loop:
+    numba compiles no generator in all())."""
+    for i in range(ctrl_step.shape[0]):  # noqa: SIM110
         if autoreset[i] or ctrl_step[i] + n_steps >= limit:
             return False
     return True
