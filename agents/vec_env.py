@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from baselines.policy import BaselinePolicy
 from uav_payload_env.env import OBS_SCALE_ARRAY
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
-from uav_payload_env.vector_env import UAVPayloadVectorEnv
+from uav_payload_env.vector_env import UAVPayloadVectorEnv, _all_finite
 
 from .held_step import RESIDUAL_CODES, command_rows, held_step_batch
 from .residual import (
@@ -191,6 +191,9 @@ class SB3VectorEnv(VecEnv):
         """step_wait as one compiled call (`agents.held_step`), the same bits as `_step_general`."""
         venv, n, k = self.venv, self.num_envs, self.action_repeat
         actions = np.asarray(self._actions, dtype=np.float64).reshape(n, self.action_space.shape[0])
+        if not _all_finite(actions):  # before any wind is sampled or noise drawn (compiled: 1 us)
+            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
+            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
         penalty, step_penalty = self._penalties()
         buf = self._fused_buffers
         if buf is None or buf["block"].shape[1] != k * venv.n_substeps:
@@ -232,9 +235,8 @@ class SB3VectorEnv(VecEnv):
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
                 buf["ended"], buf["D_prev"], buf["D_prev2"], buf["bad"], buf["summary"],
             )  # fmt: skip
-        if code != 0:  # nothing was stepped
-            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
-            raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
+        if code != 0:  # the kernel's own check (the one above passed): nothing was stepped
+            raise RuntimeError(f"held_step_batch refused the actions (code {code})")
         n_bad, n_ended, last_end = (int(v) for v in buf["summary"])
         if n_bad:
             self._failed = f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}"

@@ -139,15 +139,33 @@ def test_general_path_where_the_fused_step_does_not_apply(monkeypatch):
     assert len(calls) == 4
 
 
-def test_non_finite_actions_are_refused_before_any_step():
-    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc-tuned", seed=0, residual="setpoint", action_repeat=5)
-    venv.reset()
-    states = venv.venv.states.copy()
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_actions_are_refused_before_any_step(bad):
+    """Refused before anything moves: the states, the winds and the Dryden noise (its cursors and
+    every row's generator) are as before, and the next finite step is the one a fresh copy takes."""
+    made = [
+        make_sb3_vec_env("UAVPayloadRandomized-v0", 2, base="dobc-tuned", seed=0, residual="setpoint", action_repeat=5)
+        for _ in range(2)
+    ]
+    for venv in made:
+        venv.reset()
+    venv, twin = made
+    dryden = venv.venv._wind_sampler.fused._parts[2]  # the Dryden part of the fused winds
+    before = (venv.venv.states.copy(), venv.venv.winds.copy(), dryden.cursor.copy(),
+              [rng.bit_generator.state for rng in dryden.noise_rngs])  # fmt: skip
     actions = np.zeros((2, 6), dtype=np.float32)
-    actions[1, 2] = np.nan
+    actions[1, 2] = bad
     with pytest.raises(ValueError, match=r"rows \[1\]"):
         venv.step(actions)
-    np.testing.assert_array_equal(venv.venv.states, states)
+    np.testing.assert_array_equal(venv.venv.states, before[0])
+    np.testing.assert_array_equal(venv.venv.winds, before[1])
+    np.testing.assert_array_equal(dryden.cursor, before[2])
+    assert [rng.bit_generator.state for rng in dryden.noise_rngs] == before[3]
+    actions[1, 2] = 0.5
+    for _ in range(60):  # past a noise refill (a block of 1,000 steps, 25 a step)
+        got, want = venv.step(actions), twin.step(actions)
+        for a, b in zip(got[:3], want[:3], strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_a_non_finite_baseline_command_stops_the_step_with_its_rows():

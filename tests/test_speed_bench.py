@@ -94,9 +94,10 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="not reached: 0.66-0.68 in the seventh session's three runs (docs/bench.json, docs/bench_2026-12-18_s7_*.json): "
-    "the compiled call of an agent step alone (5 control steps of 16 envs with the wind, the observer and the control law) "
-    "is over the budget of a ratio of 0.8 (tools/ppo_budget.py), README 'Speed'",
+    reason="not reached: 0.67-0.75 in the eighth session's three runs (docs/bench.json, docs/bench_2026-12-18_s8_*.json), "
+    "0.66-0.68 in the seventh's: the compiled call of an agent step alone (5 control steps of 16 envs with the wind, "
+    "the observer and the control law) is over the budget of a ratio of 0.8 inside PPO (tools/ppo_budget.py), "
+    "README 'Speed'",
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO

@@ -52,8 +52,10 @@ def _compiled_share(threads: int, steps: int = 3000) -> tuple[float, float]:
 
     def timed(*args):
         start = time.perf_counter()
-        kernel(*args)
-        spent[0] += time.perf_counter() - start
+        try:
+            return kernel(*args)  # its return code: the adapter checks it
+        finally:
+            spent[0] += time.perf_counter() - start
 
     held_step.held_step_batch = timed
     try:
