@@ -282,7 +282,10 @@ def _column6(y, F, j, x):
 def _observer_rate(zs, F, forcing, forcing_rate, t):
     """dz/dt = F zs + forcing + forcing_rate t (6-tuples), each entry summed as
     `acc = forcing[r] + forcing_rate[r] t; acc += F[r, j] zs[j]` for j = 0..5."""
-    acc = _axpy6(forcing, t, forcing_rate)
+    acc = (
+        forcing[0] + forcing_rate[0] * t, forcing[1] + forcing_rate[1] * t, forcing[2] + forcing_rate[2] * t,
+        forcing[3] + forcing_rate[3] * t, forcing[4] + forcing_rate[4] * t, forcing[5] + forcing_rate[5] * t,
+    )  # fmt: skip
     acc = _column6(acc, F, 0, zs[0])
     acc = _column6(acc, F, 1, zs[1])
     acc = _column6(acc, F, 2, zs[2])
@@ -295,8 +298,8 @@ def _observer_rate(zs, F, forcing, forcing_rate, t):
 def _observer_rk5(z, F, forcing, forcing_rate, a, b, c, t0, h):
     """One Dormand-Prince RK5 step of h [s] from z at t0 (`integrators.rk5_step`'s sums in its
     order, every sum started from 0.0), on 6-tuples: the stages stay in registers (the loops over
-    (6, 6) scratch arrays they replace ran 2x slower, for loads and stores LLVM could not prove
-    independent), with the same bits."""
+    (6, 6) scratch arrays they replace were slower, for loads and stores LLVM could not prove
+    independent), with the same bits (tests/test_observer_bits.py)."""
     k0 = _observer_rate(_axpy6(z, h, _ZERO6), F, forcing, forcing_rate, t0 + c[0] * h)
     s1 = _axpy6(_ZERO6, a[1, 0], k0)
     k1 = _observer_rate(_axpy6(z, h, s1), F, forcing, forcing_rate, t0 + c[1] * h)

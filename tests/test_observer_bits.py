@@ -4,8 +4,15 @@
 loop form below is the straightforward code: the stages in a (6, 6) array, each stage sum and
 each product with F summed in index order from 0.0, the slope of the first-order hold divided
 inside the sum. The tuple code promises the same operations in the same order, so the same bits:
-equality here, with the sign of zero and NaN included, not a tolerance. (The readable NumPy
-observer of tests/reference_controllers.py checks the equations themselves, to 1e-12.)
+equality of the outputs (z, the last state, the estimates) here, their signs of zero and NaN
+included, not a tolerance. (The readable NumPy observer of tests/reference_controllers.py checks
+the equations themselves, to 1e-12.)
+
+What equality of the outputs cannot see: the sign of zero of a stage state. Each stage derivative
+starts from forcing + forcing_rate t, and the forcing is a sum started from 0.0, never -0.0, so a
+stage state's -0.0 or 0.0 gives the same derivative; dropping the 0.0 start of a stage sum, or
+the z + h 0.0 of the first stage, changes no output, while swapping two terms of a sum, two
+columns of F, or the slope's division for a product with 1 / dt fails here.
 """
 
 import math
