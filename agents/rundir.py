@@ -10,21 +10,89 @@
   whatever a kill left: at every instant either the old unit or the new one is complete on disk.
 - `clean_temporary_files`: removes the `.NAME.*.tmp` files that an atomic write killed half-way
   leaves (`uav_payload_env.io.atomic_write_bytes`).
+- `StopControl`: what SIGINT and SIGTERM do to a run (train.py): a clean stop at the next step while
+  SB3 learns, a KeyboardInterrupt elsewhere, and nothing until the end of a `deferred()` block
+  (imports of native libraries, which an exception raised half-way can leave able to abort the
+  process).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import fcntl
 import os
 import shutil
-from collections.abc import Callable
+import signal
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["RunLock", "RunLockedError", "clean_temporary_files", "recover_units", "thread_count", "write_unit"]
+__all__ = [
+    "RunLock",
+    "RunLockedError",
+    "StopControl",
+    "clean_temporary_files",
+    "recover_units",
+    "thread_count",
+    "write_unit",
+]
 
 _COMPLETE = "COMPLETE"
+
+
+class StopControl:
+    """Shared by the signal handler and the trainer: a stop request, and whether SB3 is learning.
+
+    `handle_signal` is the SIGINT and SIGTERM handler (`installed()` sets it). While SB3 learns
+    (`in_learn`), the first signal only sets `stop_requested`; the step callback then ends learn()
+    and the trainer stops at its last checkpoint. Inside a `deferred()` block every signal only sets
+    `stop_requested`, and the block's end raises KeyboardInterrupt. Anywhere else, and at a second
+    signal during learn(), the handler raises KeyboardInterrupt at once.
+
+    Why `deferred()`: a KeyboardInterrupt raised while a native library imports can escape through
+    C++ that cannot pass it on. `import torch` then dies with "terminate called after throwing an
+    instance of 'pybind11::error_already_set' what(): KeyboardInterrupt" and SIGABRT (exit -6): CI
+    hit it on 2026-12-18, and 1 of 150 SIGINTs at random times during a bare `import torch` did it
+    on this machine (tools/sigint_import.py; docs/robustness.md). An import the signal cuts short can
+    also leave a half-initialized module behind. Imports take seconds, so holding a signal until
+    they end costs little; train.py wraps its imports of numba, torch and stable-baselines3 in it.
+    """
+
+    def __init__(self) -> None:
+        self.stop_requested = False
+        self.in_learn = False
+        self._deferring = 0
+        # Called with (eval row, baseline IAE) after each evaluation (agents.tune: pruning).
+        self.on_evaluation = None
+
+    def handle_signal(self, signum: int, frame: object) -> None:
+        if self._deferring or (self.in_learn and not self.stop_requested):
+            self.stop_requested = True
+            return
+        raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Hold SIGINT and SIGTERM until the block ends; then raise KeyboardInterrupt if one came
+        (outside learn(), where the trainer itself acts on `stop_requested`)."""
+        self._deferring += 1
+        try:
+            yield
+        finally:
+            self._deferring -= 1
+        if self.stop_requested and not self._deferring and not self.in_learn:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[StopControl]:
+        """`handle_signal` as the SIGINT and SIGTERM handler for the block (main thread only)."""
+        previous = {s: signal.signal(s, self.handle_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
 
 
 class RunLockedError(RuntimeError):

@@ -29,11 +29,10 @@ import math
 import os
 import platform
 import shlex
-import signal
 import sys
 from pathlib import Path
 
-from agents.rundir import thread_count
+from agents.rundir import RunLock, RunLockedError, StopControl, thread_count
 
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 400_000}  # agent steps (decisions): x --action-repeat control steps
 MAX_TRAIN_SEED = 100_000
@@ -308,38 +307,28 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    explicit = explicit_options(parser, argv)
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        parser.error(f"--out {out} exists and is not a directory")
-    if not args.resume:  # refuse bad options before anything is created
-        check_args(parser, _fresh_args(copy.copy(args)))
-    from agents.rundir import RunLock, RunLockedError
-    from agents.training import StopControl
-
+    # The handler first: a signal during the imports below ends in the "interrupted" message too.
     control = StopControl()
-
-    def request_stop(signum, _frame) -> None:
-        if control.stop_requested or not control.in_learn:
-            raise KeyboardInterrupt
-        control.stop_requested = True
-
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with control.installed():
         try:
-            lock = RunLock(out, "run directory")
-        except (RunLockedError, OSError) as exc:
-            parser.error(str(exc))
-        try:
-            return run(parser, args, argv, explicit, out, control)
-        finally:
-            lock.release()
-    except KeyboardInterrupt:
-        print(interrupted_message(out), flush=True)
-        return 130
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+            with control.deferred():
+                explicit = explicit_options(parser, argv)
+                if out.exists() and not out.is_dir():
+                    parser.error(f"--out {out} exists and is not a directory")
+                if not args.resume:  # refuse bad options before anything is created
+                    check_args(parser, _fresh_args(copy.copy(args)))
+            try:
+                lock = RunLock(out, "run directory")
+            except (RunLockedError, OSError) as exc:
+                parser.error(str(exc))
+            try:
+                return run(parser, args, argv, explicit, out, control)
+            finally:
+                lock.release()
+        except KeyboardInterrupt:
+            print(interrupted_message(out), flush=True)
+            return 130
 
 
 def _fresh_args(args):
@@ -401,7 +390,12 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
         if record is not None:
             print(f"{out} has no checkpoint yet: starting the run from the beginning", flush=True)
         remove_run(out)
-    import torch
+    with control.deferred():  # see StopControl: a signal here waits for the imports to end
+        import numba  # noqa: F401
+        import stable_baselines3  # noqa: F401
+        import torch
+
+        import agents.vec_env  # noqa: F401  (the compiled kernels' modules)
 
     torch.set_num_threads(args.threads)
     config = config_from_record(parser, record, record_path) if args.resume else algo_config(args)

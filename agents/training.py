@@ -38,6 +38,7 @@ from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import EVAL_SEED_BASE, TRAIN_SEED_BASE
 
 from .evaluation import evaluate_episodes
+from .rundir import StopControl
 from .warmstart import frozen_actor
 
 __all__ = [
@@ -61,17 +62,6 @@ MAX_ENVS = 4096
 
 class TrainingInterrupted(Exception):
     """SIGINT or SIGTERM arrived; the run stopped at its last checkpoint."""
-
-
-class StopControl:
-    """Shared by the signal handler and the trainer: a stop request, and whether SB3 is learning
-    (then the step callback ends learn() cleanly; elsewhere the handler raises KeyboardInterrupt)."""
-
-    def __init__(self) -> None:
-        self.stop_requested = False
-        self.in_learn = False
-        # Called with (eval row, baseline IAE) after each evaluation (agents.tune: pruning).
-        self.on_evaluation = None
 
 
 def chunk_seed(seed: int, chunk: int) -> int:

@@ -1,0 +1,112 @@
+"""What SIGINT and SIGTERM do to train.py (agents.rundir.StopControl), in every phase of a run.
+
+CI on 2026-12-18 saw train.py die with SIGABRT (exit -6) instead of its clean exit 130 when a
+Ctrl-C landed while `import torch` ran: the handler raised KeyboardInterrupt inside torch's import.
+The subprocess tests here send the signal at the moment a chosen module starts to import
+(tests/signal_at_import.py), so they hit the same phase on every run, on any machine speed.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.rundir import StopControl
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "MPLBACKEND": "Agg"}
+TINY = ["--smoke", "--timesteps", "768", "--eval-freq", "512", "--no-progress", "--base", "dobc", "--warm-start", "pd"]
+
+
+def _raise_signal(signum=signal.SIGINT):
+    os.kill(os.getpid(), signum)
+
+
+def test_outside_any_block_the_handler_raises_at_once():
+    control = StopControl()
+    with control.installed(), pytest.raises(KeyboardInterrupt):
+        _raise_signal()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_deferred_block_runs_to_its_end_then_raises(signum):
+    control = StopControl()
+    reached = []
+    with control.installed(), pytest.raises(KeyboardInterrupt), control.deferred():
+        _raise_signal(signum)
+        _raise_signal(signum)  # a second one is held too: an import must not be cut off
+        reached.append("end of block")
+    assert reached == ["end of block"] and control.stop_requested
+
+
+def test_a_deferred_block_without_a_signal_raises_nothing():
+    control = StopControl()
+    with control.installed(), control.deferred(), control.deferred():
+        pass
+    assert not control.stop_requested
+
+
+def test_nested_blocks_raise_at_the_outer_end_only():
+    control = StopControl()
+    reached = []
+    with control.installed(), pytest.raises(KeyboardInterrupt), control.deferred():
+        with control.deferred():
+            _raise_signal()
+        reached.append("after the inner block")
+    assert reached == ["after the inner block"]
+
+
+def test_during_learn_the_first_signal_requests_a_stop_and_the_second_raises():
+    control = StopControl()
+    control.in_learn = True
+    with control.installed():
+        _raise_signal()
+        assert control.stop_requested
+        with pytest.raises(KeyboardInterrupt):
+            _raise_signal()
+
+
+def test_an_exception_in_the_block_passes_through_unchanged():
+    control = StopControl()
+    with control.installed(), pytest.raises(ValueError, match="bad value"), control.deferred():
+        _raise_signal()
+        raise ValueError("bad value")
+
+
+def test_the_previous_handlers_come_back():
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    control = StopControl()
+    with control.installed():
+        assert signal.getsignal(signal.SIGINT) == control.handle_signal
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
+NATIVE = ("numba", "torch", "stable_baselines3")
+
+
+@pytest.mark.parametrize(
+    "module, loaded",
+    [
+        # the argument checks (main's block), before run() loads anything compiled
+        ("gymnasium", False),
+        # run()'s block: the signal waits for all three imports to end
+        ("numba", True),
+        ("torch.nn.modules.module", True),  # half-way through torch: where CI saw the abort
+        ("stable_baselines3.common.policies", True),
+    ],
+)
+def test_sigint_during_an_import_of_a_native_library_ends_cleanly(tmp_path, module, loaded):
+    out = tmp_path / "run"
+    result = subprocess.run([sys.executable, str(ROOT / "tests" / "signal_at_import.py"), module, *TINY, "--out", str(out)],
+                            capture_output=True, text=True, cwd=ROOT, env=ENV, timeout=300)  # fmt: skip
+    output = result.stdout + result.stderr
+    assert f"sending SIGINT while importing {module}" in output, output[-3000:]
+    assert result.returncode == 130 and "Traceback" not in output, output[-3000:]
+    lines = output.strip().splitlines()
+    assert "interrupted before the first checkpoint; rerun the same command to start again" in lines, output[-3000:]
+    # The imports the signal landed in ran to their end: nothing was left half-initialized.
+    assert [line for line in lines if line.startswith("imported ")] == [f"imported {n}: {loaded}" for n in NATIVE]
+    assert not (out / "config.json").exists()  # stopped before the run record
