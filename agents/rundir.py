@@ -53,10 +53,11 @@ class StopControl:
     Why `deferred()`: a KeyboardInterrupt raised while a native library imports can escape through
     C++ that cannot pass it on. `import torch` then dies with "terminate called after throwing an
     instance of 'pybind11::error_already_set' what(): KeyboardInterrupt" and SIGABRT (exit -6): CI
-    hit it on 2026-12-18, and 1 of 150 SIGINTs at random times during a bare `import torch` did it
-    on this machine (tools/sigint_import.py; docs/robustness.md). An import the signal cuts short can
-    also leave a half-initialized module behind. Imports take seconds, so holding a signal until
-    they end costs little; train.py wraps its imports of numba, torch and stable-baselines3 in it.
+    hit it on 2026-12-18. Of 300 SIGINTs at random times during a bare `import torch` on this
+    machine (`python tools/sigint_import.py --tries 300`), 2 aborted the process and 2 left numpy
+    half-imported ("ImportError: cannot load module more than once per process"). Imports take
+    seconds, so holding a signal until they end costs little; train.py wraps its imports of numba,
+    torch and stable-baselines3 in it.
     """
 
     def __init__(self) -> None:
