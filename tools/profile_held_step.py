@@ -76,14 +76,32 @@ while time.time() < end:
 # (group, substrings of a function's name): the first group that matches takes the sample.
 GROUPS = [
     ("plant: RK5 of the 8-DOF model (dynamics._integrate; libm sincos)", ("dynamics10_integrate", "__sincos")),
-    ("observer: its RK5 between samples (_observer_update_row, policy_observe_row)",
-     ("_observer_update_row", "policy_observe_row")),  # fmt: skip
-    ("controller: the control law (Eqs. 25-28; libm tanh, expm1, asin, sin, cos)",
-     ("_control_law_row", "_solve_third_unknown", "policy_command_row", "bias_vector", "mass_matrix",
-      "generalized_forces", "input_to_action_row", "__tanh", "__expm1", "asin", "__sin_", "__cos_")),  # fmt: skip
+    (
+        "observer: its RK5 between samples (_observer_update_row, policy_observe_row)",
+        ("_observer_update_row", "policy_observe_row"),
+    ),
+    (
+        "controller: the control law (Eqs. 25-28; libm tanh, expm1, asin, sin, cos)",
+        (
+            "_control_law_row",
+            "_solve_third_unknown",
+            "policy_command_row",
+            "bias_vector",
+            "mass_matrix",
+            "generalized_forces",
+            "input_to_action_row",
+            "__tanh",
+            "__expm1",
+            "asin",
+            "__sin_",
+            "__cos_",
+        ),
+    ),
     ("wind: fused Dryden and gusts (wind_substeps_row, dryden_step)", ("wind_substeps_row", "dryden_step", "_gust")),
-    ("environment: reward, metrics, observation (step_rows, action_to_input_into)",
-     ("step_rows", "action_to_input_into")),  # fmt: skip
+    (
+        "environment: reward, metrics, observation (step_rows, action_to_input_into)",
+        ("step_rows", "action_to_input_into"),
+    ),
     ("the held step's loop body (held_step_batch and its parallel loop)", ("__numba_parfor_gufunc", "held_step_batch")),
     ("numba runtime: reference counts, allocations (NRT_*)", ("NRT_", "nrt_")),
 ]
