@@ -46,9 +46,12 @@ class StopControl:
 
     `handle_signal` is the SIGINT and SIGTERM handler (`installed()` sets it). While SB3 learns
     (`in_learn`), the first signal only sets `stop_requested`; the step callback then ends learn()
-    and the trainer stops at its last checkpoint. Inside a `deferred()` block every signal only sets
-    `stop_requested`, and the block's end raises KeyboardInterrupt. Anywhere else, and at a second
-    signal during learn(), the handler raises KeyboardInterrupt at once.
+    and the trainer stops at its last checkpoint. Inside a `deferred()` block the first signal only
+    sets `stop_requested`, and the end of the outermost block raises KeyboardInterrupt (outside
+    learn(), and unless the block ends with an exception of its own, which then wins); a second
+    signal there ends the process at once with exit status 130 (`os._exit`: nothing unwinds through
+    the import, so an import that hangs can still be stopped with Ctrl-C twice). Anywhere else, and
+    at a second signal during learn(), the handler raises KeyboardInterrupt at once.
 
     Why `deferred()`: a KeyboardInterrupt raised while a native library imports can escape through
     C++ that cannot pass it on. `import torch` then dies with "terminate called after throwing an
@@ -57,26 +60,35 @@ class StopControl:
     machine (`python tools/sigint_import.py --tries 300`), 2 aborted the process and 2 left numpy
     half-imported ("ImportError: cannot load module more than once per process"). Imports take
     seconds, so holding a signal until they end costs little; train.py wraps its imports of numba,
-    torch and stable-baselines3 in it.
+    torch (with `torch._dynamo`, which torch's optimizers import), stable-baselines3 and its own
+    compiled kernels' modules in it.
     """
 
     def __init__(self) -> None:
         self.stop_requested = False
         self.in_learn = False
         self._deferring = 0
+        self._held = False  # a signal came inside a deferred block
         # Called with (eval row, baseline IAE) after each evaluation (agents.tune: pruning).
         self.on_evaluation = None
 
     def handle_signal(self, signum: int, frame: object) -> None:
-        if self._deferring or (self.in_learn and not self.stop_requested):
+        if self._deferring:
+            if self._held:
+                os.write(2, b"\na second signal while importing: exiting at once\n")
+                os._exit(130)
+            self._held = self.stop_requested = True
+            return
+        if self.in_learn and not self.stop_requested:
             self.stop_requested = True
             return
         raise KeyboardInterrupt
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:
-        """Hold SIGINT and SIGTERM until the block ends; then raise KeyboardInterrupt if one came
-        (outside learn(), where the trainer itself acts on `stop_requested`)."""
+        """Hold SIGINT and SIGTERM until the block ends; at the end of the outermost block raise
+        KeyboardInterrupt if one came (outside learn(), where the trainer itself acts on
+        `stop_requested`). A second signal inside the block exits at once (status 130)."""
         self._deferring += 1
         try:
             yield

@@ -394,6 +394,7 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
         import numba  # noqa: F401
         import stable_baselines3  # noqa: F401
         import torch
+        import torch._dynamo  # noqa: F401  (torch's optimizers import it when SB3 builds the model: 1-2 s)
 
         import agents.vec_env  # noqa: F401  (the compiled kernels' modules)
 

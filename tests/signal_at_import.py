@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-WATCHED = ("numba", "torch", "stable_baselines3")
+WATCHED = ("numba", "torch", "stable_baselines3", "torch._dynamo")
 
 
 class SignalAtImport(importlib.abc.MetaPathFinder):
@@ -34,8 +34,8 @@ class SignalAtImport(importlib.abc.MetaPathFinder):
 
 def report() -> None:
     for name in WATCHED:
-        module = sys.modules.get(name)
-        complete = module is not None and getattr(module, "__spec__", None) is not None
+        module = sys.modules.get(name)  # an import that raised leaves no entry behind
+        complete = module is not None
         if name == "torch" and complete:
             complete = hasattr(module, "nn") and hasattr(module.nn, "Linear")
         print(f"imported {name}: {complete}", flush=True)

@@ -1,9 +1,14 @@
 """What SIGINT and SIGTERM do to train.py (agents.rundir.StopControl), in every phase of a run.
 
 CI on 2026-12-18 saw train.py die with SIGABRT (exit -6) instead of its clean exit 130 when a
-Ctrl-C landed while `import torch` ran: the handler raised KeyboardInterrupt inside torch's import.
-The subprocess tests here send the signal at the moment a chosen module starts to import
-(tests/signal_at_import.py), so they hit the same phase on every run, on any machine speed.
+Ctrl-C landed inside `import torch`: the handler raised KeyboardInterrupt inside torch's import,
+and a KeyboardInterrupt that crosses torch's C++ aborts the process (tools/sigint_import.py: 2 of
+300 random SIGINTs during a bare `import torch`). That abort depends on where the signal lands
+to the instruction and is not reproduced here; these tests check the defence instead: a signal
+that arrives while train.py imports its native libraries waits for the imports to end. The
+subprocess tests send it at the moment a chosen module starts to import
+(tests/signal_at_import.py), so they hit the same phase on every run, on any machine speed; with
+the handler raising at once, the import is cut off and they fail.
 """
 
 import os
@@ -37,9 +42,28 @@ def test_a_deferred_block_runs_to_its_end_then_raises(signum):
     reached = []
     with control.installed(), pytest.raises(KeyboardInterrupt), control.deferred():
         _raise_signal(signum)
-        _raise_signal(signum)  # a second one is held too: an import must not be cut off
         reached.append("end of block")
     assert reached == ["end of block"] and control.stop_requested
+
+
+_TWICE = """
+import os, signal, sys
+from agents.rundir import StopControl
+control = StopControl()
+with control.installed(), control.deferred():
+    os.kill(os.getpid(), signal.SIGINT)
+    print("held", flush=True)
+    os.kill(os.getpid(), signal.SIGINT)
+    print("not reached", flush=True)
+"""
+
+
+def test_a_second_signal_in_a_deferred_block_exits_at_once():
+    result = subprocess.run([sys.executable, "-c", _TWICE], capture_output=True, text=True, cwd=ROOT, env=ENV,
+                            timeout=60)  # fmt: skip
+    assert result.returncode == 130, result.stderr
+    assert result.stdout.split() == ["held"]
+    assert "a second signal while importing: exiting at once" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_a_deferred_block_without_a_signal_raises_nothing():
@@ -84,7 +108,7 @@ def test_the_previous_handlers_come_back():
     assert {s: signal.getsignal(s) for s in before} == before
 
 
-NATIVE = ("numba", "torch", "stable_baselines3")
+NATIVE = ("numba", "torch", "stable_baselines3", "torch._dynamo")  # as tests/signal_at_import.py prints them
 
 
 @pytest.mark.parametrize(
@@ -94,8 +118,9 @@ NATIVE = ("numba", "torch", "stable_baselines3")
         ("gymnasium", False),
         # run()'s block: the signal waits for all three imports to end
         ("numba", True),
-        ("torch.nn.modules.module", True),  # half-way through torch: where CI saw the abort
+        ("torch.nn.modules.module", True),  # half-way through torch's import
         ("stable_baselines3.common.policies", True),
+        ("torch._dynamo", True),  # torch's optimizers import it; run() does so in its block
     ],
 )
 def test_sigint_during_an_import_of_a_native_library_ends_cleanly(tmp_path, module, loaded):
