@@ -231,9 +231,13 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
+    from agents.rundir import RunLock, RunLockedError, clean_temporary_files, import_held
+
+    # Every block needs them (the policies, the versions in its components): a Ctrl-C while they
+    # load waits for them, instead of cutting `import torch` short (which can abort the process).
+    import_held("numba", "torch", "torch._dynamo", "stable_baselines3")
     from agents.model_io import ModelLoadError
     from agents.normalization import NormalizationError
-    from agents.rundir import RunLock, RunLockedError, clean_temporary_files
 
     try:
         specs = policies_from_args(args)

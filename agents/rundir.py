@@ -13,7 +13,8 @@
 - `StopControl`: what SIGINT and SIGTERM do to a run (train.py): a clean stop at the next step while
   SB3 learns, a KeyboardInterrupt elsewhere, and nothing until the end of a `deferred()` block
   (imports of native libraries, which an exception raised half-way can leave able to abort the
-  process).
+  process). `import_held` does the same for the imports of the tools without a StopControl of
+  their own (benchmark.py, agents.tune).
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ import argparse
 import contextlib
 import errno
 import fcntl
+import importlib
 import os
 import shutil
 import signal
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -33,6 +36,7 @@ __all__ = [
     "RunLockedError",
     "StopControl",
     "clean_temporary_files",
+    "import_held",
     "recover_units",
     "thread_count",
     "write_unit",
@@ -99,13 +103,32 @@ class StopControl:
 
     @contextlib.contextmanager
     def installed(self) -> Iterator[StopControl]:
-        """`handle_signal` as the SIGINT and SIGTERM handler for the block (main thread only)."""
-        previous = {s: signal.signal(s, self.handle_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        """`handle_signal` as the SIGINT and SIGTERM handler for the block (main thread only). A
+        signal the process ignores (SIG_IGN: `nohup`, a shell's background job) stays ignored."""
+        signums = [s for s in (signal.SIGINT, signal.SIGTERM) if signal.getsignal(s) != signal.SIG_IGN]
+        previous = {s: signal.signal(s, self.handle_signal) for s in signums}
         try:
             yield self
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
+
+
+def import_held(*modules: str) -> None:
+    """Import `modules` with SIGINT and SIGTERM held until the last is imported, then raise
+    KeyboardInterrupt if one came (`StopControl.deferred`; a second signal exits at once with 130).
+    For the command-line tools that take Python's default Ctrl-C otherwise (benchmark.py,
+    agents.tune): their Ctrl-C stays a KeyboardInterrupt, but never one inside `import torch`,
+    which can abort the process. Off the main thread, where no handler can be set, it imports them
+    plainly."""
+    if threading.current_thread() is not threading.main_thread():
+        for name in modules:
+            importlib.import_module(name)
+        return
+    control = StopControl()
+    with control.installed(), control.deferred():
+        for name in modules:
+            importlib.import_module(name)
 
 
 class RunLockedError(RuntimeError):

@@ -184,6 +184,9 @@ def _objective(config: Config):
 
 
 def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> list[int]:
+    from agents.rundir import import_held
+
+    import_held("numba", "torch", "torch._dynamo", "stable_baselines3", "optuna")  # not cut short by a Ctrl-C
     import optuna
     import torch
 

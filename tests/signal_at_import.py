@@ -1,6 +1,7 @@
-"""Run train.py and send this process SIGINT at the moment a given module starts to import.
+"""Run a script of the checkout and send this process SIGINT at the moment a given module starts to
+import.
 
-    python tests/signal_at_import.py MODULE TRAIN_ARGS...
+    python tests/signal_at_import.py MODULE SCRIPT ARGS...    # SCRIPT: train.py, benchmark.py
 
 Used by tests/test_signals.py: a Ctrl-C that lands inside an import of a native library, every time,
 instead of at whatever a sleep happens to hit. At exit it prints one line per watched library:
@@ -42,9 +43,9 @@ def report() -> None:
 
 
 if __name__ == "__main__":
-    target, *train_args = sys.argv[1:]
+    target, script, *script_args = sys.argv[1:]
     sys.path.insert(0, str(ROOT))
     sys.meta_path.insert(0, SignalAtImport(target))
     atexit.register(report)
-    sys.argv = [str(ROOT / "train.py"), *train_args]
-    runpy.run_path(str(ROOT / "train.py"), run_name="__main__")
+    sys.argv = [str(ROOT / script), *script_args]
+    runpy.run_path(str(ROOT / script), run_name="__main__")

@@ -19,10 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from agents.rundir import StopControl
+from agents.rundir import StopControl, import_held
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
+HARNESS = ROOT / "tests" / "signal_at_import.py"
 TINY = ["--smoke", "--timesteps", "768", "--eval-freq", "512", "--no-progress", "--base", "dobc", "--warm-start", "pd"]
 
 
@@ -48,7 +49,7 @@ def test_a_deferred_block_runs_to_its_end_then_raises(signum):
 
 _TWICE = """
 import os, signal, sys
-from agents.rundir import StopControl
+from agents.rundir import StopControl, import_held
 control = StopControl()
 with control.installed(), control.deferred():
     os.kill(os.getpid(), signal.SIGINT)
@@ -125,7 +126,7 @@ NATIVE = ("numba", "torch", "stable_baselines3", "torch._dynamo")  # as tests/si
 )
 def test_sigint_during_an_import_of_a_native_library_ends_cleanly(tmp_path, module, loaded):
     out = tmp_path / "run"
-    result = subprocess.run([sys.executable, str(ROOT / "tests" / "signal_at_import.py"), module, *TINY, "--out", str(out)],
+    result = subprocess.run([sys.executable, str(HARNESS), module, "train.py", *TINY, "--out", str(out)],
                             capture_output=True, text=True, cwd=ROOT, env=ENV, timeout=300)  # fmt: skip
     output = result.stdout + result.stderr
     assert f"sending SIGINT while importing {module}" in output, output[-3000:]
@@ -135,3 +136,59 @@ def test_sigint_during_an_import_of_a_native_library_ends_cleanly(tmp_path, modu
     # The imports the signal landed in ran to their end: nothing was left half-initialized.
     assert [line for line in lines if line.startswith("imported ")] == [f"imported {n}: {loaded}" for n in NATIVE]
     assert not (out / "config.json").exists()  # stopped before the run record
+
+
+_IGNORED = """
+import os, signal
+from agents.rundir import StopControl, import_held
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup or in a shell's background job
+control = StopControl()
+with control.installed(), control.deferred():
+    os.kill(os.getpid(), signal.SIGINT)
+    os.kill(os.getpid(), signal.SIGINT)
+print("ignored", signal.getsignal(signal.SIGINT) == signal.SIG_IGN, flush=True)
+"""
+
+
+def test_a_signal_the_process_ignores_stays_ignored():
+    result = subprocess.run([sys.executable, "-c", _IGNORED], capture_output=True, text=True, cwd=ROOT, env=ENV,
+                            timeout=60)  # fmt: skip
+    assert result.returncode == 0 and result.stdout.split() == ["ignored", "True"], result.stderr
+
+
+def test_import_held_finishes_the_import_then_raises(tmp_path, monkeypatch):
+    (tmp_path / "signals_itself.py").write_text(
+        "import os, signal\nos.kill(os.getpid(), signal.SIGINT)\nFINISHED = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            import_held("signals_itself")
+        assert sys.modules["signals_itself"].FINISHED  # the module ran to its end
+    finally:
+        sys.modules.pop("signals_itself", None)
+    assert signal.getsignal(signal.SIGINT) == before
+
+
+def test_import_held_without_a_signal_only_imports(tmp_path, monkeypatch):
+    (tmp_path / "quiet_module.py").write_text("FINISHED = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        import_held("quiet_module")
+        assert sys.modules["quiet_module"].FINISHED
+    finally:
+        sys.modules.pop("quiet_module", None)
+
+
+def test_sigint_while_benchmark_py_imports_torch_waits_for_the_import(tmp_path):
+    """benchmark.py keeps Python's default Ctrl-C (a KeyboardInterrupt), but not inside torch's import."""
+    args = ["--episodes", "1", "--scenarios", "paper", "--out", str(tmp_path / "bench")]
+    result = subprocess.run([sys.executable, str(HARNESS), "torch.nn.modules.module", "benchmark.py", *args],
+                            capture_output=True, text=True, cwd=ROOT, env=ENV, timeout=300)  # fmt: skip
+    output = result.stdout + result.stderr
+    assert "sending SIGINT while importing torch.nn.modules.module" in output, output[-3000:]
+    assert result.returncode == -signal.SIGINT and "KeyboardInterrupt" in output, output[-3000:]
+    assert "import_held" in output  # raised where the held imports end, not inside torch
+    lines = output.strip().splitlines()
+    assert [line for line in lines if line.startswith("imported ")] == [f"imported {n}: True" for n in NATIVE]
