@@ -1,4 +1,5 @@
-# Convenience targets; each is one command of the README.
+# Convenience targets, each a command of the README; `reproduce` and `bench` write under results/
+# and replace what an earlier `make` left there (--overwrite); `train` refuses an existing run.
 PY := .venv/bin/python
 
 .PHONY: setup test test-all lint check-wheel reproduce bench benchmark train clean-numba-cache
@@ -29,7 +30,7 @@ benchmark: setup
 	$(PY) benchmark.py --out results/benchmark
 
 train: setup
-	$(PY) train.py --base dobc --seed 0 --out runs/residual_dobc
+	$(PY) train.py --seed 0 --out runs/my_residual
 
 # numba's on-disk cache does not see edits to the functions a kernel inlines from other modules
 # (e.g. wind/fused.py and wind/models.py inside kernels/vector_step.py and agents/held_step.py):

@@ -38,12 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import thread_count
+from agents.rundir import DefaultsHelpFormatter, output_directory, thread_count
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
                      ("DOBC-tuned", "dobc-tuned"), ("DOBC-oracle", "dobc-oracle"))  # fmt: skip
 NOT_REALIZABLE = {"DOBC-oracle"}
+# The base each learned policy's option takes (its run record's `base`; None: no base).
+SLOT_BASES = {"Residual-DOBC-tuned": "dobc-tuned", "Residual-Reference-tuned": "reference-tuned",
+              "Residual-DOBC": "dobc", "Residual-Reference": "reference", "PPO-scratch": None}  # fmt: skip
+# The files benchmark.py writes at the top of --out (and metrics_/trajectory_<scenario>.png).
+OUTPUT_FILES = ("episodes.csv", "summary.csv", "summary.md", "run.json")
 EPISODE_FIELDS = ("scenario", "policy", "episode", "seed", "iae", "iae_mission", "ise", "itae", "rmse",
                   "max_swing_deg", "control_effort", "failed", "return", "max_error", "episode_time",
                   "termination_code")  # fmt: skip
@@ -55,9 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python benchmark.py",
         description="Benchmark the baselines and learned residual policies on the same episodes.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=output_directory, required=True, help="output directory")
     p.add_argument("--episodes", type=int, default=20, help="episodes per scenario (same seeds for every policy)")
     p.add_argument(
         "--scenarios", default="all", help="comma-separated scenario names, or 'all': " + ", ".join(SCENARIOS)
@@ -79,7 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="run dir of a residual over the hand-chosen Reference (agents/pretrained/residual_reference)",
     )
-    p.add_argument("--max-episode-steps", type=int, default=None, help="shorten episodes (tests)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=None,
+        help="end episodes after this many control steps, or at the end of the mission if that comes first (tests; default: the mission's end)",
+    )
     p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--threads", type=thread_count, default="adaptive",
@@ -102,7 +112,12 @@ def policies_from_args(args) -> list:
                ("Residual-Reference", args.residual_reference), ("PPO-scratch", args.scratch))  # fmt: skip
     for name, path in learned:
         if path is not None and str(path) not in ("", "."):
-            specs.append(load_trained_policy(path, name=name))
+            spec = load_trained_policy(path, name=name)
+            if spec.base != SLOT_BASES[name]:  # the row's name says what the policy is
+                option = "--" + ("scratch" if name == "PPO-scratch" else name.lower())
+                raise ValueError(f"{option} {path}: that run's base is {spec.base or 'none'}, not "
+                                 f"{SLOT_BASES[name] or 'none'}; give it to the option of its base")  # fmt: skip
+            specs.append(spec)
     return specs
 
 
@@ -254,6 +269,13 @@ def main(argv: list[str] | None = None) -> int:
         if (out / "episodes.csv").exists() and not (out / "blocks").is_dir() and not args.overwrite:
             parser.error(f"{out} holds benchmark results in an older format (no blocks/); pass --overwrite "
                          "to replace them or choose another --out")  # fmt: skip
+        if not (out / "blocks").is_dir() and not args.overwrite:  # not a benchmark output: the files are the user's
+            plots = [f"{kind}_{name}.png" for name in SCENARIOS for kind in ("metrics", "trajectory")]
+            held = [n for n in (*OUTPUT_FILES, *plots) if (out / n).exists()]
+            if held:
+                parser.error(f"{out} is not a benchmark output directory (no blocks/) but holds {', '.join(held)}, "
+                             "which the benchmark would replace; pass --overwrite to replace them or choose "
+                             "another --out")  # fmt: skip
         try:
             (out / "blocks").mkdir(exist_ok=True)
         except OSError as exc:

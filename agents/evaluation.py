@@ -35,15 +35,15 @@ __all__ = [
 
 
 def as_action_function(policy, action_dim: int = 4):
-    """A function obs (n, d) -> actions (n, action_dim) from a callable, an SB3-style `predict`, or
-    None (zeros)."""
+    """A function obs (n, d) -> actions (n, action_dim) from a callable, an SB3-style `predict`
+    (`agents.policies.batch_invariant`), or None (zeros)."""
     if policy is None:
         return lambda obs: np.zeros((obs.shape[0], action_dim), dtype=np.float32)
-    if hasattr(policy, "predict"):
+    if hasattr(policy, "predict"):  # a network: its forward pass made independent of the batch size
+        from agents.policies import batch_invariant
 
         def act(obs):
-            action, _ = policy.predict(obs, deterministic=True)
-            return action
+            return batch_invariant(lambda batch: policy.predict(batch, deterministic=True)[0], obs)
 
         return act
     if callable(policy):

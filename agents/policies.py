@@ -51,8 +51,27 @@ def baseline_policy(name: str, kind: str) -> PolicySpec:
     return PolicySpec(name=name, base=kind, residual={}, act=None, source=f"baselines ({kind})")
 
 
+# A batch of observations is passed to a network's forward pass at least this many rows at a time
+# (zero rows added, their actions dropped): torch's CPU matrix products take other code paths for a
+# few rows, whose last bits differ (the shipped residual over DOBC-tuned: batches of 1-3, 5-7 and
+# 9-11 rows gave other actions than 12 or more, by up to 4e-8), and the closed loop can amplify
+# that (9 % of one episode's IAE). So an episode's result does not depend on how many run beside it.
+MIN_FORWARD_BATCH = 64
+
+
+def batch_invariant(forward, obs: np.ndarray) -> np.ndarray:
+    """forward(obs) for an (n, d) batch, computed on at least MIN_FORWARD_BATCH rows."""
+    obs = np.asarray(obs)
+    if obs.ndim != 2 or obs.shape[0] >= MIN_FORWARD_BATCH:
+        return forward(obs)
+    padded = np.zeros((MIN_FORWARD_BATCH, obs.shape[1]), dtype=obs.dtype)
+    padded[: obs.shape[0]] = obs
+    return forward(padded)[: obs.shape[0]]
+
+
 class TrainedPolicy:
-    """A PPO or SAC model plus its observation normalization, as a deterministic act(obs) function."""
+    """A PPO or SAC model plus its observation normalization, as a deterministic act(obs) function
+    (`batch_invariant`: a row's action does not depend on the batch it comes in)."""
 
     def __init__(self, model, stats: dict) -> None:
         self.model = model
@@ -62,8 +81,7 @@ class TrainedPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         normalized = np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
-        action, _ = self.model.predict(normalized, deterministic=True)
-        return action
+        return batch_invariant(lambda batch: self.model.predict(batch, deterministic=True)[0], normalized)
 
 
 _BASES = {"dobc": "dobc", "reference": "reference", "dobc-tuned": "dobc-tuned", "reference-tuned": "reference-tuned",

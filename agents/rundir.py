@@ -265,3 +265,21 @@ def thread_count(text: str):
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be 'adaptive', 'auto' or a positive integer, got {text!r}")
     return value
+
+
+def output_directory(text: str) -> Path:
+    """argparse type of an output-directory option: a path, not the empty string (which `Path`
+    reads as the current directory, so that a run would be written there by mistake)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must be a directory path, got an empty string")
+    return Path(text)
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """`ArgumentDefaultsHelpFormatter` without "(default: None)": an option whose default is None
+    says in its help what leaving it out means."""
+
+    def _get_help_string(self, action):
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)

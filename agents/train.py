@@ -32,7 +32,14 @@ import shlex
 import sys
 from pathlib import Path
 
-from agents.rundir import RunLock, RunLockedError, StopControl, thread_count
+from agents.rundir import (
+    DefaultsHelpFormatter,
+    RunLock,
+    RunLockedError,
+    StopControl,
+    output_directory,
+    thread_count,
+)
 
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 400_000}  # agent steps (decisions): x --action-repeat control steps
 MAX_TRAIN_SEED = 100_000
@@ -46,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python train.py",
         description="Train a residual policy (PPO or SAC) over a baseline, or a policy from scratch (--base none).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--base", choices=BASES, default="dobc-tuned", help="baseline under the residual")
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
@@ -55,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="total agent steps (decisions; each is --action-repeat control steps), rounded up to whole "
                         "rollouts (default: 400,000 for ppo, 300,000 for sac)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
-    p.add_argument("--out", type=Path, required=True, help="run directory")
+    p.add_argument("--out", type=output_directory, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
     p.add_argument("--residual-scale", type=float, default=0.1, help="residual authority, fraction per channel")
     p.add_argument("--residual", choices=("torque", "setpoint", "accel"), default=None,
@@ -82,21 +89,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bc-steps", type=int, default=128_000, help="environment steps of prior rollouts to clone")
     p.add_argument("--critic-warmup", type=int, default=100_000, help="steps with the actor frozen after cloning")
     p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default: config)")
-    p.add_argument("--log-std-init", type=float, default=None, help="initial log std of the policy")
+    p.add_argument("--log-std-init", type=float, default=None, help="initial log std of the policy (default: config)")
     p.add_argument("--gamma", type=float, default=None, help="discount factor (default: config)")
     p.add_argument("--gae-lambda", type=float, default=None, help="PPO: GAE lambda (default: config)")
     p.add_argument("--n-epochs", type=int, default=None, help="PPO: epochs per rollout (default: config)")
     p.add_argument("--target-kl", type=float, default=None, help="PPO: early-stopping KL (default: config)")
-    p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment")
-    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size")
-    p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64")
+    p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment (default: config)")
+    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size (default: config)")
+    p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64 (default: config)")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many steps (rounded to whole checkpoint chunks)")  # fmt: skip
     p.add_argument("--eval-episodes", type=int, default=64,
                    help="held-out evaluation episodes (seeds 1,000,000 + i, the same at every evaluation)")  # fmt: skip
     p.add_argument("--checkpoint-freq", type=int, default=50_000,
                    help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
-    p.add_argument("--max-episode-steps", type=int, default=None, help="override the registered time limit")
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=None,
+        help="end episodes after this many control steps, or at the end of the mission if that comes first (default: the mission's end)",
+    )
     p.add_argument("--termination-penalty", type=float, default=None,
                    help="reward weight of a termination (default: the environment's, 100); a policy from scratch "
                         "needs more, or ending an episode early is cheaper than flying it (docs/training.md)")  # fmt: skip
@@ -203,6 +215,13 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         parser.error(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out} exists and is not a directory")
+    if args.algo == "ppo":  # what SB3's PPO asserts (advantages are normalized over each minibatch)
+        config = algo_config(args)
+        if config.n_steps * config.n_envs < 2:
+            parser.error(f"--n-steps x --n-envs must be at least 2 (PPO's rollout), got {config.n_steps} x "
+                         f"{config.n_envs}")  # fmt: skip
+        if config.batch_size < 2:
+            parser.error(f"--batch-size must be at least 2 for PPO, got {config.batch_size}")
 
 
 def algo_config(args):
@@ -357,7 +376,14 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     from agents.model_io import ModelLoadError
     from agents.normalization import NormalizationError
     from agents.rundir import clean_temporary_files, recover_units
-    from agents.training import Trainer, TrainingInterrupted, read_checkpoint_state, remove_run, write_json
+    from agents.training import (
+        RUN_FILES,
+        Trainer,
+        TrainingInterrupted,
+        read_checkpoint_state,
+        remove_run,
+        write_json,
+    )
 
     for folder in (out, out / "checkpoints"):
         for line in recover_units(folder) + [f"removed {n}" for n in clean_temporary_files(folder)]:
@@ -374,6 +400,10 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     if state is None and finished and not args.overwrite:
         parser.error(f"{out} holds a finished run or model files ({', '.join(finished)}) but no checkpoint to "
                      "resume from; pass --overwrite to replace them or choose another --out")  # fmt: skip
+    foreign = [n for n in RUN_FILES if (out / n).exists()] if record is None and state is None else []
+    if foreign and not args.overwrite:  # not this train.py's run: files a run would replace are the user's
+        parser.error(f"{out} is not a train.py run directory but holds {', '.join(foreign)}, which a run would "
+                     "replace; pass --overwrite to replace them or choose another --out")  # fmt: skip
     command = shlex.join(["python", "train.py", *argv])
     if args.resume:
         if record is None:

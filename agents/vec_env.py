@@ -139,7 +139,17 @@ class SB3VectorEnv(VecEnv):
     def reset(self):
         seeds = self._seeds
         seed_arg = None if all(s is None for s in seeds) else [s for s in seeds]
-        obs, _ = self.venv.reset(seed=seed_arg)
+        options = list(self._options)  # set_options(): one dict per environment, for this reset only
+        plain = np.array([not o for o in options], dtype=bool)
+        if plain.all():
+            obs, _ = self.venv.reset(seed=seed_arg)
+        else:  # every row reset once, with its own seed and options (the rows' generators are their own)
+            if plain.any():
+                self.venv.reset(seed=seed_arg, options={"reset_mask": plain})
+            for i in np.flatnonzero(~plain):
+                obs, _ = self.venv.reset(
+                    seed=seed_arg, options={**options[i], "reset_mask": np.arange(self.num_envs) == i}
+                )
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0
@@ -150,7 +160,13 @@ class SB3VectorEnv(VecEnv):
         return self._last_obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        actions = np.asarray(actions)
+        shape = (self.num_envs, self.action_space.shape[0])
+        if actions.shape != shape and not (self.num_envs == 1 and actions.shape == shape[1:]):
+            raise ValueError(f"actions must have shape {shape}, got {actions.shape}")
+        if not np.issubdtype(actions.dtype, np.number) or np.issubdtype(actions.dtype, np.complexfloating):
+            raise ValueError(f"actions must be real numbers, got dtype {actions.dtype}")
+        self._actions = actions
 
     def env_actions(self, actions: np.ndarray) -> np.ndarray:
         """The vector env's actions for the agent's `actions` (the residual combined with the base)
@@ -355,14 +371,33 @@ class SB3VectorEnv(VecEnv):
     def close(self) -> None:
         self.venv.close()
 
+    # The environments are rows of one native vector env, not objects of their own: an attribute
+    # or method is the vector env's, for all rows at once (its arrays have a row per environment).
+    # So these take every environment (indices None or all of them) and refuse a subset, which
+    # SB3's semantics would read as "only these environments".
+
+    def _all_indices(self, what: str, indices) -> list[int]:
+        chosen = list(self._get_indices(indices))
+        if sorted(chosen) != list(range(self.num_envs)):
+            raise ValueError(
+                f"{what}: the {self.num_envs} environments are rows of one UAVPayloadVectorEnv, whose "
+                f"attributes and methods are shared; indices={indices!r} picks only some of them. Use "
+                "indices=None, and the rows of its per-environment arrays (e.g. states[i])"
+            )
+        return chosen
+
     def get_attr(self, attr_name, indices=None):
-        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+        value = getattr(self.venv, attr_name)
+        return [value for _ in self._all_indices(f"get_attr({attr_name!r})", indices)]
 
     def set_attr(self, attr_name, value, indices=None) -> None:
+        self._all_indices(f"set_attr({attr_name!r})", indices)
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        return [getattr(self.venv, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        chosen = self._all_indices(f"env_method({method_name!r})", indices)
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)  # once, for every row
+        return [result for _ in chosen]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False for _ in self._get_indices(indices)]

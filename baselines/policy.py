@@ -14,7 +14,10 @@ an upper bound, not a realizable controller; it needs `command(obs, disturbance=
 own controller (and observer). The controllers act from the observation alone
 (`uav_payload_env.observation.observation_to_state`): the state, the reference and the last
 applied action, which the DOBC observer needs as the input held over the last control period.
-Set `episode_start` (as `evaluate_policy` does) or call `reset()` at the start of every episode.
+A row's episode starts where `episode_start` says (as `evaluate_policy` passes it), or, without
+it, at an observation whose progress entry (t / mission duration) is 0: an episode's first, as
+`reset()` returns it (or gymnasium's autoreset in a vector env), so that a policy reused for the
+next episode starts it afresh.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numpy as np
 
 from uav_payload_env.actuators import ActuatorLimits
 from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
-from uav_payload_env.observation import OBS_DIM, OBS_SCALE
+from uav_payload_env.observation import OBS_DIM, OBS_FIELDS, OBS_SCALE
 from uav_payload_env.params import UAVParams
 
 from .batched import (
@@ -59,6 +62,8 @@ BASES = {
     "dobc-tuned": ("dobc", "tuned", "dobc"),
     "dobc-oracle": ("oracle", "tuned", "dobc"),
 }
+
+PROGRESS_INDEX = OBS_FIELDS["progress"][0]  # t / mission duration: 0 at an episode's first observation
 
 
 def resolve_base(kind: str, gains=None) -> tuple[str, ControllerGains, TunedGains | None]:
@@ -164,6 +169,7 @@ class BaselinePolicy:
             None if self.controller_kind == "dobc" else BatchedObserver(1, self.params, sim_dt=self.sim_dt)
         )
         self._no_starts = np.zeros(n, dtype=bool)
+        self._one_start = np.ones(1, dtype=bool)
         self._applied = np.empty((n, 4))
         self._advance = np.empty(n, dtype=bool)
         self._P = np.ascontiguousarray(ctrl._params_array.reshape(1, -1))
@@ -204,8 +210,11 @@ class BaselinePolicy:
         if batch.dtype != np.float32 and batch.dtype != np.float64:
             batch = batch.astype(np.float64)
         batch = np.ascontiguousarray(batch[:, :OBS_DIM])
-        if episode_start is None:
-            starts = self._no_starts
+        if episode_start is None:  # an episode's first observation: its progress entry t / duration is 0
+            if n == 1:
+                starts = self._one_start if batch[0, PROGRESS_INDEX] == 0.0 else self._no_starts
+            else:
+                starts = np.ascontiguousarray(batch[:, PROGRESS_INDEX] == 0.0)
         else:
             starts = np.ascontiguousarray(np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)))
         ctrl = self._controller

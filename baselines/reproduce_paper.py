@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from uav_payload_env import __version__
+from uav_payload_env.bounds import MAX_MISSION_STEPS
 from uav_payload_env.io import atomic_write_text, prepare_output_dir
 from uav_payload_env.metrics import iae, ise, itae
 from uav_payload_env.params import UAVParams
@@ -221,6 +222,10 @@ def main(argv: list[str] | None = None) -> int:
         or abs(round(args.ctrl_dt / args.sim_dt) * args.sim_dt - args.ctrl_dt) > 1e-12
     ):
         parser.error(f"--ctrl-dt {args.ctrl_dt} must be a whole multiple of --sim-dt {args.sim_dt}")
+    duration = paper_mission().duration if args.duration is None else args.duration
+    if duration / args.sim_dt > MAX_MISSION_STEPS:  # hours of NumPy integration, with no output until the end
+        parser.error(f"--duration / --sim-dt = {duration:g} / {args.sim_dt:g} s is {duration / args.sim_dt:.3g} RK5 "
+                     f"steps, beyond the limit of {MAX_MISSION_STEPS:,} (uav_payload_env.bounds)")  # fmt: skip
     try:
         out = prepare_output_dir(args.out, OUTPUT_FILES, overwrite=args.overwrite)
     except FileExistsError as exc:

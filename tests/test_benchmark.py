@@ -4,6 +4,7 @@ results, refusals, and rankings that never put a crash above a flown mission."""
 import csv
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -144,6 +145,41 @@ def test_unusable_out_is_refused_before_any_work(tmp_path, capsys):
     assert not (busy / "blocks").exists()
 
 
+def test_files_it_would_replace_in_a_directory_that_is_not_a_benchmark_output_are_kept(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    for name in ("run.json", "metrics_paper.png", "trajectory_paper.png"):
+        (out / name).write_text(f"the user's {name}")
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(["--out", str(out), "--scenarios", "paper", *BASE_ARGS])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "is not a benchmark output directory" in err and "metrics_paper.png" in err
+    for name in ("run.json", "metrics_paper.png", "trajectory_paper.png"):
+        assert (out / name).read_text() == f"the user's {name}"
+    assert not (out / "blocks").exists()
+
+
+@pytest.mark.parametrize(
+    "option, base",
+    [("--scratch", "dobc"), ("--residual-reference", "dobc"), ("--residual-dobc-tuned", "dobc")],
+)
+def test_a_run_given_to_the_option_of_another_base_is_refused(tmp_path, option, base, capsys):
+    argv = ["--out", str(tmp_path / "b"), *SKIP_LEARNED, "--residual-dobc", "", option, str(RESIDUAL)]
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and f"{option} {RESIDUAL}: that run's base is {base}" in err
+    assert not (tmp_path / "b").exists()
+
+
+def test_an_empty_out_is_an_argument_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(["--out", "", *SKIP_LEARNED])
+    assert exc.value.code == 2 and "--out: must be a directory path" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_blocks_that_cannot_be_written_are_refused_before_any_episode(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
@@ -255,7 +291,23 @@ def test_help_documents_every_option():
     result = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), "--help"], capture_output=True, text=True,
                             timeout=60)  # fmt: skip
     assert result.returncode == 0
+    text = " ".join(result.stdout.split())  # one default per option, none of them "None"
+    assert "(default: None)" not in text and not re.search(r"\(default: [^()]*\) \(default:", text)
     for action in benchmark.build_parser()._actions:
         for flag in action.option_strings:
             assert flag in result.stdout
         assert action.help, f"{action.dest} has no help text"
+
+
+def test_a_learned_policys_episode_does_not_depend_on_how_many_run_beside_it():
+    """The same seed gives the same episode, bit for bit, in a block of 1, 2 or 20 episodes (the
+    forward pass of a few rows took other code paths: 1.7748 against 1.9251 for one episode's IAE)."""
+    from agents.evaluation import run_block
+    from agents.policies import load_trained_policy
+    from uav_payload_env.scenarios import BENCH_SEED_BASE
+
+    spec = load_trained_policy(ROOT / "agents" / "pretrained" / "residual_dobc_tuned")
+    seeds = [BENCH_SEED_BASE + i for i in range(20)]
+    many = run_block("training_distribution", spec, seeds, max_steps=300)[0]
+    for k in (1, 2):
+        assert run_block("training_distribution", spec, seeds[:k], max_steps=300)[0] == many[:k]

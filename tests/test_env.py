@@ -112,6 +112,9 @@ def test_out_of_range_actions_are_clipped():
         (np.zeros((2, 4)), "shape"),
         ([0.0, np.nan, 0, 0], "finite"),
         ([np.inf, 0, 0, 0], "finite"),
+        (np.array(["1", "0", "0", "0"]), "real numbers"),  # numpy would parse the strings
+        (None, "real numbers, got None"),  # numpy would read None as NaN
+        ([None, 0.0, 0.0, 0.0], "real numbers"),
     ],
 )
 def test_bad_actions_raise(action, match):
@@ -145,6 +148,9 @@ def test_invalid_reset_options_raise(options, match):
         ({"ctrl_dt": 0.003}, "multiple"),
         ({"sim_dt": -1.0}, "sim_dt"),
         ({"render_mode": "ascii"}, "render_mode"),
+        ({"ctrl_dt": True}, "ctrl_dt must be a real number, got True"),
+        ({"initial_noise": "0.1"}, "initial_noise must be a real number"),
+        ({"max_swing": None}, "max_swing must be a real number"),
     ],
 )
 def test_invalid_constructor_arguments(kwargs, match):
@@ -164,6 +170,44 @@ def test_reset_options_apply_for_one_episode():
     assert env.params.m_p == 0.4
     np.testing.assert_allclose(info["wind"], 0.0)
     np.testing.assert_allclose(env.wind_velocity[0], [2.0, 1.0, 0.0])
+
+
+def _episode_length(env, **reset) -> tuple[int, float]:
+    """Steps of hover actions until the episode ends (it must be truncated), and the last
+    observation's progress entry (t / the episode's mission duration)."""
+    env.reset(seed=0, **reset)
+    hover = env.unwrapped.hover_action
+    for n in range(1, 10_000):
+        obs, _, terminated, truncated, _ = env.step(hover)
+        if terminated or truncated:
+            assert truncated and not terminated
+            return n, float(obs[35])
+    raise AssertionError("no time limit")
+
+
+def _hover(duration: float) -> dict:
+    return {"options": {"trajectory": {"type": "hover", "duration": duration}}}
+
+
+def test_a_trajectory_given_at_reset_sets_that_episodes_time_limit():
+    env = gym.make("UAVPayloadHover-v0", ctrl_dt=0.1, wind="none")  # a 10 s mission: 100 steps
+    assert _episode_length(env, **_hover(3.0)) == (30, pytest.approx(1.0))
+    assert _episode_length(env, **_hover(30.0)) == (300, pytest.approx(1.0))  # past the constructor's mission
+    assert _episode_length(env) == (100, pytest.approx(1.0))
+    capped = gym.make("UAVPayloadHover-v0", ctrl_dt=0.1, wind="none", max_episode_steps=50)
+    assert _episode_length(capped, **_hover(3.0))[0] == 30
+    assert _episode_length(capped, **_hover(30.0))[0] == 50
+
+
+@pytest.mark.parametrize("noise", [5.3, 10.0, 1e9])
+def test_initial_noise_that_can_start_beyond_the_tilt_or_swing_limits_is_refused(noise):
+    # Angles are drawn within +-0.2 initial_noise rad; max_tilt is 60 deg = 1.047 rad.
+    with pytest.raises(ValueError, match=rf"initial_noise={noise!r} .* must be below 5.24"):
+        gym.make("UAVPayload-v0", initial_noise=noise)
+    env = gym.make("UAVPayload-v0", initial_noise=5.2)  # just inside: every start within the limits
+    for seed in range(50):
+        state = env.reset(seed=seed)[1]["state"]
+        assert max(abs(state[3]), abs(state[4])) < env.unwrapped.max_tilt
 
 
 def test_domain_randomization_draws_per_episode():
@@ -370,3 +414,22 @@ def test_env_arguments_are_the_configuration_builders():
     assert (envs.ctrl_dt, envs.n_substeps, envs.max_swing) == (0.02, 10, 1.0)
     with pytest.raises(TypeError):
         UAVPayloadVectorEnv(num_envs=2, no_such_setting=1)
+
+
+def test_a_baseline_policy_reused_for_the_next_episode_starts_it_afresh():
+    """Without episode_start, an observation with progress 0 (an episode's first) restarts the
+    policy's row, so the same seed gives the same episode again (it did not: 0.891 against 0.958)."""
+    from baselines.policy import BaselinePolicy
+    from uav_payload_env.wrappers import TrackingMetrics
+
+    env = TrackingMetrics(gym.make("UAVPayloadHover-v0"))
+    policy = BaselinePolicy("dobc", env)
+    results = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=4)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+            done = terminated or truncated
+        results.append((info["iae"], info["ise"], info["control_effort"]))
+    assert results[0] == results[1]

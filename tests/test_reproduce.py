@@ -43,7 +43,17 @@ def test_refuses_to_overwrite(tmp_path, capsys):
     assert reproduce_paper.main(["--out", str(out), "--duration", "0.2", "--overwrite"]) == 0
 
 
-@pytest.mark.parametrize("args", [["--duration", "-1"], ["--sim-dt", "0"], ["--ctrl-dt", "0.003"], ["--bogus"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--duration", "-1"],
+        ["--sim-dt", "0"],
+        ["--ctrl-dt", "0.003"],
+        ["--bogus"],
+        ["--duration", "1e9"],
+        ["--sim-dt", "1e-9", "--ctrl-dt", "1e-9"],
+    ],
+)
 def test_bad_arguments_exit_with_usage(tmp_path, args, capsys):
     with pytest.raises(SystemExit) as exc:
         reproduce_paper.main(["--out", str(tmp_path / "x"), *args])

@@ -101,3 +101,16 @@ def test_single_env_with_the_dobc_in_the_loop_meets_its_speed_target(bench):
 )
 def test_ppo_in_the_default_configuration_meets_its_speed_target(bench):
     assert bench["ppo"]["ratio_shipped_configuration_to_trivial"] >= TARGET_PPO_RATIO
+
+
+@pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
+def test_an_out_that_cannot_be_the_json_file_is_refused_before_any_timing(tmp_path, overwrite, capsys):
+    from uav_payload_env import bench as speed_bench
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out, message in ((tmp_path, "is a directory"), (blocker / "bench.json", "is not a directory")):
+        with pytest.raises(SystemExit) as exc:
+            speed_bench.main(["--quick", "--out", str(out), *overwrite])
+        assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert blocker.read_text() == "x"

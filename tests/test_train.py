@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -241,6 +242,8 @@ def test_corrupt_checkpoint_records_give_one_line_errors(smoke_run, tmp_path, ca
         (["--prior-kp", "nan"], "--prior-kp"),
         (["--bc-steps", "0"], "--bc-steps"),
         (["--critic-warmup", "-1"], "--critic-warmup"),
+        (["--smoke", "--n-steps", "1", "--n-envs", "1"], "--n-steps x --n-envs must be at least 2"),
+        (["--batch-size", "1"], "--batch-size must be at least 2"),
         (["--warm-start", "pd", "--algo", "sac"], "--warm-start pd needs"),
         (["--warm-start", "pd", "--base", "none"], "--warm-start pd needs"),
         (["--resume"], "holds no run record"),
@@ -266,6 +269,8 @@ def test_help_documents_every_option():
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--help"], capture_output=True, text=True,
                             timeout=60, env=ENV)  # fmt: skip
     assert result.returncode == 0
+    text = " ".join(result.stdout.split())  # one default per option, none of them "None"
+    assert "(default: None)" not in text and not re.search(r"\(default: [^()]*\) \(default:", text)
     for action in train.build_parser()._actions:
         for flag in action.option_strings:
             assert flag in result.stdout
@@ -366,6 +371,31 @@ def test_a_symlinked_lock_file_is_refused_and_its_target_kept(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train.main([*TINY, "--out", str(out)])
     assert "symbolic link" in capsys.readouterr().err and victim.read_text() == "important data"
+
+
+@pytest.mark.parametrize(
+    "names", [("eval.csv", "learning_curve.png"), ("warm_start.json",), ("best/notes.txt",), ("checkpoints/a",)]
+)
+def test_files_a_run_would_replace_in_a_directory_that_is_not_a_run_are_kept(tmp_path, names, capsys):
+    out = tmp_path / "mine"
+    for name in names:
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(f"the user's {name}")
+    with pytest.raises(SystemExit) as exc:
+        train.main([*TINY, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "is not a train.py run directory" in err and names[0].split("/")[0] in err
+    for name in names:
+        assert (out / name).read_text() == f"the user's {name}"
+    assert not (out / "config.json").exists()
+
+
+def test_an_empty_out_is_an_argument_error_not_the_current_directory(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        train.main([*TINY, "--out", ""])
+    assert exc.value.code == 2 and "--out: must be a directory path" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_options_create_nothing(tmp_path):

@@ -269,3 +269,81 @@ def test_step_infos_are_the_callers_own_arrays():
     masks = [key for key in second if key.startswith("_")]
     second[masks[0]][:] = False
     assert all(second[key].all() for key in masks[1:])
+
+
+def _first_truncations(envs, steps: int) -> list[int]:
+    """The step at which each row's first episode is truncated, under hover actions."""
+    hover_action = gym.make("UAVPayloadHover-v0").unwrapped.hover_action  # the same in every mode
+    hover = np.tile(hover_action, (envs.num_envs, 1)).astype(np.float32)
+    first = [0] * envs.num_envs
+    for n in range(1, steps + 1):
+        _, _, terminated, truncated, _ = envs.step(hover)
+        assert not terminated.any()
+        for i in np.flatnonzero(truncated):
+            first[i] = first[i] or n
+        if all(first):
+            return first
+    return first
+
+
+@pytest.mark.parametrize("mode", ["sync", "vector_entry_point"])
+def test_time_limits_follow_each_episodes_mission_in_both_vector_modes(mode):
+    """One rule in both modes (as gym.make): the end of the episode's own mission, or an integer
+    max_episode_steps if that comes first; never past the mission."""
+    kwargs = {"ctrl_dt": 0.1, "wind": "none", "vectorization_mode": mode}
+    for cap, trajectory, expected in ((150, None, 100), (150, 30.0, 150), (None, 30.0, 300), (150, 3.0, 30)):
+        extra = {} if cap is None else {"max_episode_steps": cap}
+        envs = gym.make_vec("UAVPayloadHover-v0", num_envs=2, **kwargs, **extra)  # a 10 s mission: 100 steps
+        options = None if trajectory is None else {"trajectory": {"type": "hover", "duration": trajectory}}
+        envs.reset(seed=0, options=options)
+        assert _first_truncations(envs, 400) == [expected, expected], (cap, trajectory)
+        envs.close()
+
+
+def test_sb3_adapter_passes_set_options_to_the_next_reset_only():
+    from agents.vec_env import make_sb3_vec_env
+
+    x0 = np.zeros(16)
+    x0[:3] = [0.5, -0.5, 1.0]
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=3)
+    plain = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=3)
+    plain.reset()
+    venv.set_options([{"initial_state": x0}, {}])
+    venv.reset()
+    np.testing.assert_array_equal(venv.venv.states[0], x0)
+    np.testing.assert_array_equal(venv.venv.states[1], plain.venv.states[1])  # its seed, no options
+    venv.set_options({"initial_state": x0})
+    venv.reset()
+    np.testing.assert_array_equal(venv.venv.states, [x0, x0])
+    venv.reset()  # the options were for one reset
+    assert not np.array_equal(venv.venv.states[0], x0)
+
+
+def test_sb3_adapter_attributes_and_methods_are_the_whole_vector_envs():
+    from agents.vec_env import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("UAVPayload-v0", 3, base="dobc", seed=0)
+    venv.reset()
+    calls = []
+    venv.venv.count_call = lambda tag: calls.append(tag) or len(calls)
+    assert venv.env_method("count_call", "x") == [1, 1, 1] and calls == ["x"]  # once, not once per env
+    assert venv.get_attr("ctrl_dt") == [0.01] * 3
+    for call in (
+        lambda: venv.get_attr("states", indices=[1]),
+        lambda: venv.set_attr("ctrl_dt", 0.02, indices=0),
+        lambda: venv.env_method("count_call", "y", indices=[0, 2]),
+    ):
+        with pytest.raises(ValueError, match="rows of one UAVPayloadVectorEnv"):
+            call()
+    assert calls == ["x"] and venv.venv.ctrl_dt == 0.01
+
+
+def test_sb3_adapter_names_a_wrong_action_shape():
+    from agents.vec_env import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("UAVPayload-v0", 4, base="dobc", seed=0)
+    venv.reset()
+    for actions, match in ((np.zeros((4, 3)), r"shape \(4, 4\), got \(4, 3\)"), (np.zeros((3, 4)), r"got \(3, 4\)"),
+                           (np.full((4, 4), "0"), "real numbers")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            venv.step(actions)

@@ -192,6 +192,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (for tests)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = parser.parse_args(argv)
+    if args.out.is_dir() or not args.out.name:  # checked before minutes of timing, not at the write
+        parser.error(f"--out {args.out} is a directory; --out names the JSON file to write")
+    for parent in args.out.parents:
+        if parent.exists() and not parent.is_dir():
+            parser.error(f"--out {args.out}: {parent} is not a directory")
     if args.out.exists() and not args.overwrite:
         parser.error(f"{args.out} exists; pass --overwrite to replace it")
     import numba

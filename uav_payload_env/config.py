@@ -35,6 +35,9 @@ __all__ = [
     "resolve_params",
 ]
 
+# The initial-state noise's half-width for angles and velocities, per unit of initial_noise.
+NOISE_ANGLE_SCALE = 0.2
+
 
 class RewardWeights:
     """Weights of the reward terms (see `UAVPayloadEnv` docstring)."""
@@ -145,7 +148,10 @@ class EnvConfig:
         wind_model: the wind model built from the spec (a single env resets and samples this
             object; the vector env gives each environment a copy).
         randomization: DomainRandomization or None.
-        initial_noise: scale of the initial-state noise (0: none).
+        initial_noise: scale of the initial-state noise (0: none): positions uniform within
+            +-initial_noise [m], angles and velocities within +-NOISE_ANGLE_SCALE initial_noise
+            [rad, m/s, rad/s]; below min(max_tilt, max_swing) / NOISE_ANGLE_SCALE, so that no start
+            lies beyond the tilt or swing limits.
         limits: ActuatorLimits; reward_weights: RewardWeights.
         max_tilt, max_swing [rad], max_position_error [m]: termination bounds.
         hover_action: the action that holds the nominal hover thrust, (4,).
@@ -199,8 +205,13 @@ class EnvConfig:
         Raises:
             ValueError: naming the argument, for any invalid one.
         """
+        for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt), ("initial_noise", initial_noise),
+                            ("max_tilt", max_tilt), ("max_swing", max_swing),
+                            ("max_position_error", max_position_error)):  # fmt: skip
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a real number, got {value!r}")
         for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
         n_sub = round(ctrl_dt / sim_dt)
         if n_sub < 1 or abs(n_sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
@@ -210,7 +221,7 @@ class EnvConfig:
                 f"ctrl_dt / sim_dt = {ctrl_dt} / {sim_dt} = {n_sub} substeps, beyond the limit of "
                 f"{MAX_SUBSTEPS:,} (uav_payload_env.bounds)"
             )
-        if not (isinstance(initial_noise, (int, float)) and math.isfinite(initial_noise) and initial_noise >= 0):
+        if not (math.isfinite(initial_noise) and initial_noise >= 0):
             raise ValueError(f"initial_noise must be >= 0, got {initial_noise!r}")
         if not (0 < max_tilt < math.pi / 2):
             raise ValueError(f"max_tilt must be in (0, pi/2) rad, got {max_tilt!r}")
@@ -218,6 +229,12 @@ class EnvConfig:
             raise ValueError(f"max_swing must be in (0, pi/2) rad, got {max_swing!r}")
         if not (math.isfinite(max_position_error) and max_position_error > 0):
             raise ValueError(f"max_position_error must be positive, got {max_position_error!r}")
+        if NOISE_ANGLE_SCALE * initial_noise >= min(max_tilt, max_swing):  # as options["initial_state"]
+            raise ValueError(
+                f"initial_noise={initial_noise!r} draws start angles within +-{NOISE_ANGLE_SCALE * initial_noise:.3g} "
+                f"rad, which can start beyond the tilt or swing limits (max_tilt {max_tilt:.3g}, max_swing "
+                f"{max_swing:.3g} rad); it must be below {min(max_tilt, max_swing) / NOISE_ANGLE_SCALE:.3g}"
+            )
         ctrl_dt = float(ctrl_dt)
         nominal_params = resolve_params(params, UAVParams())
         trajectory = make_trajectory(trajectory)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .actuators import ActuatorLimits, action_to_input
 from .bounds import STATE_BOUND
-from .config import ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
+from .config import NOISE_ANGLE_SCALE, ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
 from .dynamics import payload_position
 from .kernels.dynamics import WORK_SHAPE, step_single
 from .kernels.env_step import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into, preview_into
@@ -65,6 +65,10 @@ def as_real_array(value, name: str) -> np.ndarray:
     array = np.asarray(value)
     if array.dtype.kind == "c" or (array.dtype == object and any(isinstance(v, complex) for v in array.flat)):
         raise ValueError(f"{name} must be real numbers, got complex values {value!r}")
+    if array.dtype.kind in "USVM" or (  # strings numpy would parse, None it would read as NaN
+        array.dtype == object and not all(isinstance(v, (int, float, np.number)) for v in array.flat)
+    ):
+        raise ValueError(f"{name} must be real numbers, got {value!r}")
     try:
         return np.asarray(array, dtype=np.float64)
     except (TypeError, ValueError) as error:
@@ -72,7 +76,7 @@ def as_real_array(value, name: str) -> np.ndarray:
 
 
 # The initial-state noise per unit of `initial_noise`: 1 m on the position, 0.2 elsewhere.
-_NOISE_SHAPE = np.concatenate([np.ones(3), 0.2 * np.ones(5), 0.2 * np.ones(8)])
+_NOISE_SHAPE = np.concatenate([np.ones(3), NOISE_ANGLE_SCALE * np.ones(5), NOISE_ANGLE_SCALE * np.ones(8)])
 _NOISE_SHAPE.setflags(write=False)
 
 
@@ -172,8 +176,9 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     them (so no state past 90 deg is ever integrated from, and every output stays finite). The
     position error is checked at the control instants. Truncated at the end of the mission:
     `gym.make` wraps the env in a `TimeLimit` of round(mission duration / ctrl_dt) steps for the
-    `ctrl_dt` it is given (`uav_payload_env.registration.make_mission_env`); a `max_episode_steps`
-    passed to `gym.make` shortens that further.
+    `ctrl_dt` it is given and the episode's trajectory (`uav_payload_env.registration.MissionTimeLimit`,
+    so a trajectory given to `reset(options=...)` sets its own limit); a `max_episode_steps` passed
+    to `gym.make` shortens that further.
 
     ## Arguments
     ```python

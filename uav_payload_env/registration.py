@@ -1,11 +1,12 @@
 """Registered environment ids; registration happens on `import uav_payload_env`.
 
 Time limits come from registration: the entry point `make_mission_env` wraps the env in a
-`TimeLimit` of round(mission duration / ctrl_dt) steps for the `ctrl_dt` passed to `gym.make`
-(2000 steps for a 20 s mission at the default 0.01 s; 1000 at ctrl_dt = 0.02), so the spec carries
-no fixed `max_episode_steps`; the vector entry point computes the same limit. A
-`max_episode_steps` passed to `gym.make` or `gym.make_vec` still sets the limit (for `gym.make`
-an outer `TimeLimit`, so at most the mission).
+`MissionTimeLimit`, a `TimeLimit` of round(mission duration / ctrl_dt) steps for the `ctrl_dt`
+passed to `gym.make` (2000 steps for a 20 s mission at the default 0.01 s; 1000 at ctrl_dt =
+0.02) and the episode's own trajectory (a `reset(options={"trajectory": ...})` of 3 s ends after
+300 steps), so the spec carries no fixed `max_episode_steps`; the vector entry point applies the
+same rule row by row. A `max_episode_steps` passed to `gym.make` or `gym.make_vec` shortens the
+limit (for `gym.make` an outer `TimeLimit`): an episode never runs past its mission.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import gymnasium as gym
 from gymnasium.wrappers import TimeLimit
 
-__all__ = ["ENV_IDS", "make_mission_env", "mission_steps", "register_envs"]
+__all__ = ["ENV_IDS", "MissionTimeLimit", "make_mission_env", "mission_steps", "register_envs"]
 
 _ENTRY = "uav_payload_env.registration:make_mission_env"
 
@@ -67,12 +68,26 @@ def mission_steps(duration: float, ctrl_dt: float) -> int:
     return max(1, round(duration / ctrl_dt))
 
 
+class MissionTimeLimit(TimeLimit):
+    """`TimeLimit` at the end of each episode's mission: `mission_steps` of the trajectory the
+    episode flies (`UAVPayloadEnv.mission_duration`, set at reset), not only the constructor's."""
+
+    def __init__(self, env: gym.Env) -> None:
+        base = env.unwrapped
+        super().__init__(env, max_episode_steps=mission_steps(base.trajectory.duration, base.ctrl_dt))
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        base = self.env.unwrapped
+        self._max_episode_steps = mission_steps(base.mission_duration, base.ctrl_dt)
+        return obs, info
+
+
 def make_mission_env(**kwargs) -> gym.Env:
-    """`UAVPayloadEnv(**kwargs)` truncated at the end of its mission (`mission_steps`)."""
+    """`UAVPayloadEnv(**kwargs)` truncated at the end of each episode's mission (`MissionTimeLimit`)."""
     from .env import UAVPayloadEnv
 
-    env = UAVPayloadEnv(**kwargs)
-    return TimeLimit(env, max_episode_steps=mission_steps(env.trajectory.duration, env.ctrl_dt))
+    return MissionTimeLimit(UAVPayloadEnv(**kwargs))
 
 
 def register_envs() -> None:

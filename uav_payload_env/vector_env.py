@@ -155,9 +155,11 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
 
     Args:
         num_envs: N.
-        max_episode_steps: truncation after this many steps; "mission" (default): round(mission
-            duration / ctrl_dt) for the default trajectory, the limit `gym.make` applies to the
-            single env; None: never truncate.
+        max_episode_steps: "mission" (default): truncation after round(mission duration /
+            ctrl_dt) steps of each episode's trajectory (the constructor's, or one given to
+            `reset(options=...)`), the limit `gym.make` applies to the single env; an integer:
+            after that many steps or at the end of the mission, whichever comes first (as
+            `gym.make(..., max_episode_steps=...)`); None: never truncate.
         autoreset_mode: "next_step" (default) or "same_step".
         num_threads: numba threads stepping the environments: "adaptive" (default: measured, see
             the module docstring), "auto" (`select_num_threads`) or an integer in
@@ -202,9 +204,11 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode, render_fps=1.0 / self.ctrl_dt)
         self.num_envs = int(num_envs)
         self.num_threads = num_threads  # validated; see the property
-        if max_episode_steps == "mission":
-            max_episode_steps = mission_steps(self.trajectory.duration, self.ctrl_dt)
-        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        # The cap on every episode (None: the mission's end alone), or no truncation at all.
+        self._never_truncate = max_episode_steps is None
+        self._step_cap = None if max_episode_steps in (None, "mission") else int(max_episode_steps)
+        # The limit of an episode of the constructor's trajectory (the rows on the shared grid).
+        self.max_episode_steps = None if self._never_truncate else self._episode_limit(self.trajectory)
         self._renderer = None
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()
@@ -237,6 +241,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._preview_steps = np.array(self.config.preview_steps, dtype=np.int64)
         self._max_preview = int(self._preview_steps.max())
         self._durations = np.full(n, self.trajectory.duration)
+        self._row_limits = np.full(n, self.max_episode_steps or 0, dtype=np.int64)  # 0: none
         self._on_shared_grid = np.ones(n, dtype=bool)
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once (step() refuses before)
@@ -293,6 +298,12 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         return FixedThreads(self._thread_mode)
 
     # ------------------------------------------------------------------ per-environment reset
+    def _episode_limit(self, trajectory) -> int:
+        """The time limit of an episode flying `trajectory` [control steps]: its mission's end,
+        or the integer `max_episode_steps` if that comes first."""
+        limit = mission_steps(trajectory.duration, self.ctrl_dt)
+        return limit if self._step_cap is None else min(limit, self._step_cap)
+
     def _reset_one(self, i: int, seed: int | None, options: dict | None) -> None:
         self._row_sets = None  # (again at the end: a reset that raises part-way leaves it cleared)
         if seed is not None or self._rngs[i] is None:
@@ -306,6 +317,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._grids[i] = grid
         self._on_shared_grid[i] = trajectory is self.trajectory
         self._durations[i] = trajectory.duration
+        self._row_limits[i] = 0 if self._never_truncate else self._episode_limit(trajectory)
         self._ctrl_step[i] = 0
         self._sim_step[i] = 0
         self.states[i] = x0
@@ -447,8 +459,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             rewards = terms.sum(axis=1)  # ((t0 + t1) + t2) + t3, as the compiled call adds them
             terminated = active & (reasons != 0)
             truncated = np.zeros(self.num_envs, dtype=bool)
-            if self.max_episode_steps is not None:
-                truncated = active & ~terminated & (self._ctrl_step >= self.max_episode_steps)
+            if not self._never_truncate:  # each row's own limit (rows off the shared grid fly other missions)
+                truncated = active & ~terminated & (self._ctrl_step >= self._row_limits)
             # The kernels' ||r_d - r|| (the bits of np.linalg.norm: the same sum in the same order).
             infos = self._infos(reasons, terms, np.ones(self.num_envs, dtype=bool), self._errors)
         done = terminated | truncated
