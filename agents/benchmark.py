@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter, output_directory, thread_count
+from agents.rundir import DefaultsHelpFormatter, output_directory, read_json_file, thread_count
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
@@ -197,15 +197,35 @@ def block_path(out: Path, scenario: str, policy: str) -> Path:
     return out / "blocks" / scenario / f"{policy}.json"
 
 
+# The fields every episode record of a block holds (EPISODE_FIELDS less those the table adds).
+_RECORD_FIELDS = tuple(f for f in EPISODE_FIELDS if f not in ("scenario", "policy", "episode"))
+_CORRUPT = {"fingerprint": "corrupt", "components": {}, "episodes": []}
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def read_block(path: Path) -> dict | None:
-    if not path.exists():
+    """A stored block, None if there is none, or a block that matches nothing (recomputed with
+    --overwrite) if the file is not one: unreadable, not a block's JSON, or an episode record
+    without every metric as a number."""
+    if not os.path.lexists(path):
         return None
+    if path.is_symlink() or not path.is_file():
+        raise ValueError(f"{path} is not a regular file; remove it (a block is recomputed in its place)")
     try:
-        block = json.loads(path.read_text())
-        block["fingerprint"], block["episodes"]  # noqa: B018 (presence check)
-        return block
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
-        return {"fingerprint": "corrupt", "components": {}, "episodes": []}
+        block = read_json_file(path, 64 * 2**20, "benchmark block")
+    except ValueError:
+        return dict(_CORRUPT)
+    valid = (
+        isinstance(block, dict)
+        and isinstance(block.get("fingerprint"), str)
+        and isinstance(block.get("components"), dict)
+        and isinstance(block.get("episodes"), list)
+        and all(isinstance(r, dict) and all(_is_number(r.get(f)) for f in _RECORD_FIELDS) for r in block["episodes"])
+    )
+    return block if valid else dict(_CORRUPT)
 
 
 def changed_inputs(old: dict, new: dict) -> list[str]:
@@ -301,7 +321,10 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
         for spec in specs:
             components = block_components(scenario, spec, seeds, args.max_episode_steps, code)
             key = stable_hash(components)
-            stored = read_block(block_path(out, scenario, spec.name))
+            try:
+                stored = read_block(block_path(out, scenario, spec.name))
+            except ValueError as exc:
+                parser.error(str(exc))
             matching = stored if stored is not None and stored["fingerprint"] == key else None
             if scenario in scenarios:
                 if stored is not None and matching is None and not args.overwrite:

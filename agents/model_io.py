@@ -32,6 +32,9 @@ from pathlib import Path
 __all__ = ["MAX_DATA_BYTES", "MAX_TENSOR_BYTES", "ModelLoadError", "config_from_values", "load_model"]
 
 MAX_FILE_BYTES = 2**30
+# Hidden layers of a policy (the shipped ones: 2). A long list is refused before a network is built:
+# building 50,000 small layers took 24 s and 1 GB for a 185 kB file.
+MAX_LAYERS = 64
 MAX_DATA_BYTES = 8 * 2**20  # the `data` entry, inflated (the shipped ones: 22 kB)
 MAX_TENSOR_BYTES = 256 * 2**20  # each torch file, inflated (the shipped policies: 59 kB)
 MAX_ENTRIES = 64  # SB3 writes 6 (PPO) or 8 (SAC)
@@ -56,7 +59,9 @@ _RULES = {
     "a finite number": _is_real,
     "a positive finite number or null": lambda v: v is None or (_is_real(v) and v > 0),
     "a boolean": lambda v: isinstance(v, bool),
-    "a list of positive integers": lambda v: isinstance(v, list) and all(_is_int(n) and n >= 1 for n in v),
+    "a list of positive integers": lambda v: (
+        isinstance(v, list) and len(v) <= MAX_LAYERS and all(_is_int(n) and n >= 1 for n in v)
+    ),
 }
 _FIELD_RULES = {
     "n_envs": "a positive integer",
@@ -77,7 +82,7 @@ _FIELD_RULES = {
     "tau": "a number in [0, 1]",
     "target_kl": "a positive finite number or null",
     "log_std_init": "a finite number",
-    "net_arch": "a list of positive integers",
+    "net_arch": "a list of positive integers",  # at most MAX_LAYERS of them
     "norm_reward": "a boolean",
 }
 # policy_kwargs keys whose effect the rebuilt policy reproduces: shapes (checked against the
@@ -132,7 +137,9 @@ def config_from_values(algo: str, values: dict, source: str, strict: bool = True
         else:
             valid = _RULES[rule](value)
         if not valid:
-            raise ModelLoadError(f"{source}: {name} must be {rule}, got {value!r}")
+            shown = repr(value) if len(repr(value)) <= 200 else repr(value)[:200] + " ..."
+            limit = f" (at most {MAX_LAYERS})" if name == "net_arch" else ""
+            raise ModelLoadError(f"{source}: {name} must be {rule}{limit}, got {shown}")
         chosen[name] = float(value) if "float" in str(fields[name].type) and value is not None else value
     return cls(**chosen)
 
@@ -185,7 +192,16 @@ class _Archive:
         try:
             with self.zip.open(info) as f:
                 content = f.read(limit + 1)
-        except (zipfile.BadZipFile, OSError, EOFError, zlib.error, ValueError, NotImplementedError) as exc:
+        except (
+            zipfile.BadZipFile,
+            OSError,
+            EOFError,
+            zlib.error,
+            ValueError,
+            NotImplementedError,
+            RuntimeError,
+        ) as exc:
+            # RuntimeError: an entry flagged as encrypted ("password required")
             raise ModelLoadError(f"{self.path} is truncated or corrupt: entry {name!r} ({_first_line(exc)})") from None
         if len(content) > limit:
             raise ModelLoadError(f"{self.path}: entry {name!r} inflates beyond the {limit} byte limit")
@@ -236,7 +252,8 @@ def _policy_net_arch(data: dict, path: Path) -> list[int] | None:
             raise ModelLoadError(f"{path}: net_arch {net_arch!r} has different actor and critic layers")
         net_arch = layers[0]
     if net_arch is not None and not _RULES["a list of positive integers"](net_arch):
-        raise ModelLoadError(f"{path}: net_arch must be a list of positive integers, got {net_arch!r}")
+        shown = repr(net_arch) if len(repr(net_arch)) <= 200 else repr(net_arch)[:200] + " ..."
+        raise ModelLoadError(f"{path}: net_arch must be a list of at most {MAX_LAYERS} positive integers, got {shown}")
     return net_arch
 
 

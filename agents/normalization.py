@@ -40,9 +40,10 @@ def _is_real(value) -> bool:
 _META = {
     "obs_count": ("a non-negative finite number", lambda v: _is_real(v) and v >= 0),
     "ret_count": ("a non-negative finite number", lambda v: _is_real(v) and v >= 0),
-    "clip_obs": ("a positive finite number", lambda v: _is_real(v) and v > 0),
+    # At most 1e6 (SB3's default: 10): the clipped observations must fit the policy's float32.
+    "clip_obs": ("a number in (0, 1e6]", lambda v: _is_real(v) and 0 < v <= 1e6),
     "clip_reward": ("a positive finite number", lambda v: _is_real(v) and v > 0),
-    "epsilon": ("a positive finite number", lambda v: _is_real(v) and v > 0),
+    "epsilon": ("a number in (0, 1]", lambda v: _is_real(v) and 0 < v <= 1),
     "gamma": ("a number in [0, 1]", lambda v: _is_real(v) and 0 <= v <= 1),
     "norm_obs": ("a boolean", lambda v: isinstance(v, bool)),
     "norm_reward": ("a boolean", lambda v: isinstance(v, bool)),
@@ -105,7 +106,7 @@ def _read_members(path: Path) -> dict[str, bytes]:
                     raise _fail(path, f"member {info.filename} inflates beyond the {MAX_MEMBER_BYTES} byte limit")
     except NormalizationError:
         raise
-    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error, NotImplementedError, RuntimeError) as exc:
         reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
         raise NormalizationError(f"{path} is not a readable normalization file ({reason})") from None
     return members

@@ -9,7 +9,6 @@ statistics `vecnormalize.npz`, and the best evaluated pair, either in `best/` (`
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 from dataclasses import dataclass, field
@@ -17,9 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .limits import MAX_ACCEL_SCALE, MAX_ACTION_REPEAT, MAX_SETPOINT_SCALE
+from .model_io import MAX_FILE_BYTES as MODEL_FILE_BYTES
 from .model_io import ModelLoadError, config_from_values, load_model
-from .normalization import load_stats
-from .residual import MAX_ACTION_REPEAT, RESIDUALS
+from .normalization import MAX_FILE_BYTES as STATS_FILE_BYTES
+from .normalization import NormalizationError, load_stats
+from .residual import RESIDUALS
+from .rundir import MAX_RECORD_BYTES, read_json_file
 
 __all__ = ["PolicySpec", "TrainedPolicy", "baseline_policy", "load_trained_policy"]
 
@@ -88,22 +91,15 @@ _BASES = {"dobc": "dobc", "reference": "reference", "dobc-tuned": "dobc-tuned", 
           "none": None}  # fmt: skip
 SNAPSHOT_ATTEMPTS = 20
 _RESIDUAL_FLAGS = ("include_d_hat", "include_base_action", "include_d_hat_rate")
-MAX_RECORD_BYTES = 2**20  # config.json (the shipped ones: 3 kB)
 
 
 def _read_record(config_path: Path) -> dict:
     if not config_path.is_file():
         raise ModelLoadError(f"{config_path.parent} has no config.json (not a train.py run directory)")
-    with open(config_path, "rb") as f:
-        raw = f.read(MAX_RECORD_BYTES + 1)
-    if len(raw) > MAX_RECORD_BYTES:
-        raise ModelLoadError(f"{config_path} is larger than the {MAX_RECORD_BYTES} byte limit for a run record")
     try:
-        record = json.loads(raw.decode("utf-8"))
-    except RecursionError:
-        raise ModelLoadError(f"{config_path} is nested too deeply to be a run record") from None
-    except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError
-        raise ModelLoadError(f"{config_path} is not a valid run record ({type(exc).__name__}: {exc})") from None
+        record = read_json_file(config_path, MAX_RECORD_BYTES, "run record")
+    except ValueError as exc:
+        raise ModelLoadError(str(exc)) from None
     if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
         raise ModelLoadError(f"{config_path} is not a valid run record (no args object)")
     return record
@@ -136,10 +132,14 @@ def _check_residual(residual, base, config_path: Path) -> dict:
             ):
                 raise ModelLoadError(f"{config_path}: residual.{key} must be a number >= 0, got {value!r}")
         elif key in ("setpoint_scale", "accel_scale"):
+            upper = MAX_SETPOINT_SCALE if key == "setpoint_scale" else MAX_ACCEL_SCALE  # ResidualInterface's
             if not (
-                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and 0 < value <= upper
             ):
-                raise ModelLoadError(f"{config_path}: residual.{key} must be a positive number, got {value!r}")
+                raise ModelLoadError(f"{config_path}: residual.{key} must be a number in (0, {upper:g}], got {value!r}")
         elif key == "action_repeat":
             if not (isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ACTION_REPEAT):
                 raise ModelLoadError(
@@ -194,13 +194,20 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         config = config_from_values(algo, record["hyperparameters"], f"{config_path}: hyperparameters")
     with tempfile.TemporaryDirectory(prefix="uav-policy-") as tmp:
         model_path, stats_path, digest = _snapshot(run_dir, best, config_path, Path(tmp))
-        stats = load_stats(Path(tmp) / stats_path.name)
-        dim = stats["obs_mean"].shape[0]
-        obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        act_dim = RESIDUALS[residual.get("residual", "torque")] if base else 4
-        act_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
-        model = load_model(Path(tmp) / model_path.name, algo, observation_space=obs_space, action_space=act_space,
-                           config=config)  # fmt: skip
+        copies = {str(Path(tmp) / p.name): str(p) for p in (model_path, stats_path)}
+        try:
+            stats = load_stats(Path(tmp) / stats_path.name)
+            dim = stats["obs_mean"].shape[0]
+            obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+            act_dim = RESIDUALS[residual.get("residual", "torque")] if base else 4
+            act_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+            model = load_model(Path(tmp) / model_path.name, algo, observation_space=obs_space,
+                               action_space=act_space, config=config)  # fmt: skip
+        except (ModelLoadError, NormalizationError) as exc:  # name the user's file, not the snapshot's copy
+            message = str(exc)
+            for copy, original in copies.items():
+                message = message.replace(copy, original)
+            raise type(exc)(message) from None
     label = name or (f"residual-{args['base']}" if base else "ppo-scratch")
     return PolicySpec(
         name=label,
@@ -219,6 +226,23 @@ def _identity(path: Path):
     except FileNotFoundError:
         return None
     return own.st_ino, own.st_size, own.st_mtime_ns, parent.st_ino
+
+
+def _read_regular(path: Path, limit: int) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes (a FIFO or a device, which could block
+    or never end, and a file over the limit are refused before they are read)."""
+    import stat
+
+    info = path.stat()
+    if not stat.S_ISREG(info.st_mode):
+        raise ModelLoadError(f"{path} is not a regular file")
+    if info.st_size > limit:
+        raise ModelLoadError(f"{path} is larger than the {limit} byte limit for its kind of file")
+    with open(path, "rb") as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise ModelLoadError(f"{path} is larger than the {limit} byte limit for its kind of file")
+    return data
 
 
 def _snapshot(run_dir: Path, best: bool, config_path: Path, folder: Path) -> tuple[Path, Path, str]:
@@ -245,8 +269,8 @@ def _snapshot(run_dir: Path, best: bool, config_path: Path, folder: Path) -> tup
             continue
         h = hashlib.sha256()
         try:
-            for path in paths:
-                data = path.read_bytes()
+            for path, limit in zip(paths, (MAX_RECORD_BYTES, MODEL_FILE_BYTES, STATS_FILE_BYTES), strict=True):
+                data = _read_regular(path, limit)
                 (folder / path.name).write_bytes(data)
                 h.update(path.name.encode())
                 h.update(data)

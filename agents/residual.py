@@ -35,6 +35,7 @@ import gymnasium as gym
 import numba
 import numpy as np
 
+from agents.limits import MAX_ACCEL_SCALE, MAX_ACTION_REPEAT, MAX_SETPOINT_SCALE
 from baselines.policy import BaselinePolicy
 from uav_payload_env.actuators import input_to_action
 
@@ -53,7 +54,6 @@ __all__ = [
 D_HAT_SCALE = 1.0  # N per observation unit for the d_hat block
 D_HAT_RATE_SCALE = 10.0  # N/s per observation unit for the d_hat rate block (its change over 0.1 s)
 RESIDUALS = {"torque": 4, "setpoint": 6, "accel": 3}  # interface -> action entries
-MAX_ACTION_REPEAT = 100  # train.py --action-repeat bound
 
 
 def residual_authority(limits) -> np.ndarray:
@@ -99,9 +99,9 @@ class ResidualInterface:
                 raise ValueError("the torque residual needs the actuator limits")
             scale = _positive("residual_scale", residual_scale, 4, 1.0) * residual_authority(limits)
         elif kind == "setpoint":
-            scale = np.repeat(_positive("setpoint_scale", setpoint_scale, 2, 10.0), 3)
+            scale = np.repeat(_positive("setpoint_scale", setpoint_scale, 2, MAX_SETPOINT_SCALE), 3)
         else:
-            scale = _positive("accel_scale", accel_scale, 3, 20.0)
+            scale = _positive("accel_scale", accel_scale, 3, MAX_ACCEL_SCALE)
         return cls(kind, scale)
 
     @property

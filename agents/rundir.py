@@ -283,3 +283,27 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if action.default is None:
             return action.help
         return super()._get_help_string(action)
+
+
+MAX_RECORD_BYTES = 2**20  # a run record, config.json (the shipped ones: 3 kB)
+
+
+def read_json_file(path: str | os.PathLike, limit: int, what: str):
+    """The JSON value in `path`, a regular file of at most `limit` bytes; ValueError naming the file
+    and what is wrong (not a regular file, too large, not UTF-8 or not JSON, nested too deeply)."""
+    import json
+    import stat
+
+    path = Path(path)
+    if not stat.S_ISREG(path.stat().st_mode):  # a FIFO or a device could block or never end
+        raise ValueError(f"{path} is not a regular file (a {what} is)")
+    with open(path, "rb") as f:
+        raw = f.read(limit + 1)
+    if len(raw) > limit:
+        raise ValueError(f"{path} is larger than the {limit} byte limit for a {what}")
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise ValueError(f"{path} is nested too deeply to be a {what}") from None
+    except ValueError as exc:  # UnicodeDecodeError, JSONDecodeError, an integer of too many digits
+        raise ValueError(f"{path} is not a valid {what} ({type(exc).__name__}: {str(exc)[:200]})") from None

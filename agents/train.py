@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import math
 import os
 import platform
@@ -33,11 +32,13 @@ import sys
 from pathlib import Path
 
 from agents.rundir import (
+    MAX_RECORD_BYTES,
     DefaultsHelpFormatter,
     RunLock,
     RunLockedError,
     StopControl,
     output_directory,
+    read_json_file,
     thread_count,
 )
 
@@ -215,8 +216,24 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         parser.error(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out} exists and is not a directory")
+    from agents.limits import MAX_ACCEL_SCALE, MAX_SETPOINT_SCALE
+    from agents.model_io import MAX_LAYERS, ModelLoadError, _check_network_size
+
+    for name, upper in (("setpoint_scale", MAX_SETPOINT_SCALE), ("accel_scale", MAX_ACCEL_SCALE)):
+        value = getattr(args, name)
+        if value is not None and not 0 < value <= upper:
+            parser.error(f"--{name.replace('_', '-')} must be in (0, {upper:g}], got {value}")
+    config = algo_config(args)
+    if len(config.net_arch) > MAX_LAYERS:
+        parser.error(f"--net-arch has {len(config.net_arch)} layers, more than {MAX_LAYERS}")
+    try:  # a network the loaders would refuse (and memory a run could not get) is refused first
+        _check_network_size(args.algo, list(config.net_arch), 64, 6)
+    except ModelLoadError as exc:
+        parser.error(f"--net-arch: {exc}")
+    if args.algo == "ppo" and config.n_steps * config.n_envs > MAX_ROLLOUT:
+        parser.error(f"--n-steps x --n-envs = {config.n_steps * config.n_envs:,} samples per rollout, more than "
+                     f"{MAX_ROLLOUT:,}")  # fmt: skip
     if args.algo == "ppo":  # what SB3's PPO asserts (advantages are normalized over each minibatch)
-        config = algo_config(args)
         if config.n_steps * config.n_envs < 2:
             parser.error(f"--n-steps x --n-envs must be at least 2 (PPO's rollout), got {config.n_steps} x "
                          f"{config.n_envs}")  # fmt: skip
@@ -319,6 +336,7 @@ def run_record(args, config, trainer, command: str) -> dict:
     }
 
 
+MAX_ROLLOUT = 2**22  # samples per PPO rollout (the default: 16 x 512); its buffer takes about 1 GB at that
 FINISHED_RUN_FILES = ("model.zip", "vecnormalize.npz", "result.json", "best_model.zip", "best_vecnormalize.npz")
 
 
@@ -335,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
                 explicit = explicit_options(parser, argv)
                 if out.exists() and not out.is_dir():
                     parser.error(f"--out {out} exists and is not a directory")
+                if args.resume and args.overwrite:  # before --overwrite makes run() skip the record
+                    parser.error("--resume and --overwrite exclude each other")
                 if not args.resume:  # refuse bad options before anything is created
                     check_args(parser, _fresh_args(copy.copy(args)))
             try:
@@ -391,8 +411,12 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     record_path = out / "config.json"
     try:
         state = None if args.overwrite else read_checkpoint_state(out)
-        record = json.loads(record_path.read_text()) if record_path.exists() and not args.overwrite else None
-    except (ValueError, UnicodeDecodeError) as exc:
+        record = (
+            read_json_file(record_path, MAX_RECORD_BYTES, "run record")
+            if record_path.exists() and not args.overwrite
+            else None
+        )
+    except ValueError as exc:
         parser.error(f"{out}: {exc}")
     if record is not None and not (isinstance(record, dict) and isinstance(record.get("args"), dict)):
         parser.error(f"{record_path} is not a train.py run record; rerun with --overwrite")

@@ -38,7 +38,7 @@ from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import EVAL_SEED_BASE, TRAIN_SEED_BASE
 
 from .evaluation import evaluate_episodes
-from .rundir import StopControl
+from .rundir import StopControl, read_json_file
 from .warmstart import frozen_actor
 
 __all__ = [
@@ -108,9 +108,10 @@ def read_checkpoint_state(run_dir: Path) -> dict | None:
     if not path.exists():
         return None
     try:
-        state = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is corrupt ({type(exc).__name__}: {exc}); rerun with --overwrite") from None
+        state = read_json_file(path, 16 * 2**20, "checkpoint record")
+    except ValueError as exc:
+        reason = str(exc).removeprefix(f"{path} ")
+        raise ValueError(f"{path} is corrupt ({reason}); rerun with --overwrite") from None
     checks = {
         "timesteps": _is_count, "chunk": _is_count, "model": _is_name, "vecnormalize": _is_name,
         "rows": lambda v: isinstance(v, list) and all(isinstance(r, dict) and _is_count(r.get("timesteps")) and

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rundir import DefaultsHelpFormatter
+
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
 
 SEARCH_SPACE = {
@@ -218,7 +220,10 @@ def write_outputs(config: Config, study) -> Path:
     path = out / "best.json"
     if complete:
         best = min(complete, key=lambda t: t.value)
-        options = [*_fixed_options(config)[:6], *train_options(best.params)]
+        task = _fixed_options(config)[:8]  # --base, --residual, --obs-extras, --env: the task, not the budget
+        if config.max_episode_steps is not None:
+            task += ["--max-episode-steps", str(config.max_episode_steps)]
+        options = [*task, *train_options(best.params)]
         record = {
             "trial": best.number,
             "value_iae_over_baseline": best.value,
@@ -233,23 +238,64 @@ def write_outputs(config: Config, study) -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m agents.tune", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
-    p.add_argument("--base", default="dobc-tuned", choices=("dobc", "reference", "dobc-tuned", "reference-tuned"))
-    p.add_argument("--residual", default="setpoint", choices=("torque", "setpoint", "accel"))
-    p.add_argument("--obs-extras", default="dhat-rate")
-    p.add_argument("--env", default="UAVPayloadRandomized-v0")
+                                formatter_class=DefaultsHelpFormatter)  # fmt: skip
+    p.add_argument(
+        "--base",
+        default="dobc-tuned",
+        choices=("dobc", "reference", "dobc-tuned", "reference-tuned"),
+        help="the baseline the residual is trained over (train.py --base)",
+    )
+    p.add_argument(
+        "--residual",
+        default="setpoint",
+        choices=("torque", "setpoint", "accel"),
+        help="where the residual enters the baseline (train.py --residual)",
+    )
+    p.add_argument("--obs-extras", default="dhat-rate", help="observation extras (train.py --obs-extras)")
+    p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered env id of the trials")
     p.add_argument("--timesteps", type=int, default=300_000, help="steps per trial (agent decisions)")
     p.add_argument("--eval-freq", type=int, default=100_000, help="evaluate (and report to the pruner) this often")
     p.add_argument("--eval-episodes", type=int, default=32, help="held-out seeds per evaluation")
-    p.add_argument("--max-episode-steps", type=int, default=None)
+    p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes (default: the mission)")
     p.add_argument("--n-trials", type=int, default=20, help="trials this command adds")
     p.add_argument("--seed", type=int, default=0, help="training seed of every trial and the sampler's seed")
-    p.add_argument("--out", type=Path, default=Path("runs/tune_ppo"))
-    p.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db")
-    p.add_argument("--study-name", default=None, help="default ppo-<base>-<residual>")
+    p.add_argument("--out", type=Path, default=Path("runs/tune_ppo"), help="study directory")
+    p.add_argument(
+        "--storage",
+        default=None,
+        help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db (default: a journal file in --out)",
+    )
+    p.add_argument("--study-name", default=None, help="default: ppo-<base>-<residual>")
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
     p.add_argument("--smoke", action="store_true", help="a few tiny trials (tests)")
     return p
+
+
+class _OptionError(Exception):
+    pass
+
+
+class _CheckingParser(argparse.ArgumentParser):
+    """train.py's parser, raising its errors instead of exiting with its usage."""
+
+    def error(self, message):
+        raise _OptionError(message)
+
+
+def _check_trial_options(config: Config) -> None:
+    """The settings every trial passes to train.py, checked by train.py's own checks with its defaults
+    for the tuned hyperparameters; SystemExit naming the bad option."""
+    from agents import train
+
+    smoke = SMOKE_OPTIONS if config.smoke else []
+    argv = [*_fixed_options(config), *train_options(DEFAULTS), *smoke, "--out", str(Path(config.out) / "trials" / "x")]
+    parser = train.build_parser()
+    parser.__class__ = _CheckingParser
+    try:
+        args = parser.parse_args(argv)
+        train.check_args(parser, train._fresh_args(args))
+    except _OptionError as exc:
+        raise SystemExit(f"python -m agents.tune: error: {exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -259,7 +305,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.smoke:
         args.timesteps, args.eval_freq = min(args.timesteps, 256), min(args.eval_freq, 128)
         args.eval_episodes, args.max_episode_steps = min(args.eval_episodes, 2), args.max_episode_steps or 60
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.out.exists() and not args.out.is_dir():
+        raise SystemExit(f"--out {args.out} exists and is not a directory")
+    if args.storage is None and not (args.out / "study.journal").exists():  # not a study directory (yet)
+        held = [name for name in ("trials.csv", "best.json", "trials") if (args.out / name).exists()]
+        if held:
+            raise SystemExit(f"{args.out} holds no study (study.journal) but holds {', '.join(held)}, which the "
+                             "tuner would replace; choose another --out")  # fmt: skip
     config = Config(
         base=args.base, residual=args.residual, obs_extras=args.obs_extras, env=args.env, timesteps=args.timesteps,
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, max_episode_steps=args.max_episode_steps,
@@ -267,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
         study_name=args.study_name or f"ppo-{args.base}-{args.residual}", seed=args.seed, out=str(args.out),
         smoke=args.smoke,
     )  # fmt: skip
+    _check_trial_options(config)  # before the study records these settings
+    args.out.mkdir(parents=True, exist_ok=True)
     started = time.time()
     study = open_study(config)
     n_existing = len(study.trials)

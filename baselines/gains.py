@@ -134,6 +134,14 @@ _GAIN_LENGTHS = {
 _DESIGNS = ("paper", "bandwidth")
 
 
+# Bounds of a gains file's values (the shipped: gains up to 65, decay rates up to 34 rad/s). A gain
+# of 1e308 made the control law's commands NaN; a decay rate beyond the observer's RK5 stability at
+# the 2 ms step (about 3.3 / 0.002 s) makes it diverge, and the clip restarting it silences it.
+MAX_GAIN = 1e4
+MAX_BANDWIDTH = 1e3  # [rad/s]
+MAX_GAINS_FILE_BYTES = 2**20
+
+
 class GainsFileError(ValueError):
     """A gains file that is missing, unreadable or has an invalid field."""
 
@@ -271,6 +279,9 @@ def _parse(data, source: str) -> TunedGains:
         values["max_tilt"] = _number("gains.max_tilt", raw["max_tilt"])
     except GainsFileError as e:
         fail(str(e))
+    for name, entries in values.items():
+        if name != "max_tilt" and max(entries) > MAX_GAIN:
+            fail(f"gains.{name} must be at most {MAX_GAIN:g}, got {max(entries)!r}")
     if not values["max_tilt"] < math.pi / 2:
         fail(f"gains.max_tilt must be below pi/2 rad, got {raw['max_tilt']!r}")
     gains = ControllerGains(**values)
@@ -302,6 +313,8 @@ def _parse_observer(raw, base: str, fail) -> ObserverDesign | None:
         rates = _numbers("observer.bandwidth", raw["bandwidth"], 6)
     except GainsFileError as e:
         fail(str(e))
+    if max(rates) > MAX_BANDWIDTH:
+        fail(f"observer.bandwidth must be at most {MAX_BANDWIDTH:g} rad/s, got {max(rates)!r}")
     return ObserverDesign("bandwidth", rates)
 
 
@@ -315,14 +328,23 @@ def load_tuned_gains(source: str | Path) -> TunedGains:
         GainsFileError: the file is missing, is not JSON, or a field is missing or invalid
             (missing key, wrong type, negative or non-finite gain); the message names the field.
     """
+    import stat
+
     path = tuned_gains_path(source) if source in ("dobc", "reference") else Path(source)
     try:
-        text = path.read_text()
+        if not stat.S_ISREG(path.stat().st_mode):  # a FIFO or a device could block or never end
+            raise GainsFileError(f"gains file {path} is not a regular file")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_GAINS_FILE_BYTES + 1)
     except OSError as e:
         raise GainsFileError(f"cannot read gains file {path}: {e.strerror or e}") from None
+    if len(raw) > MAX_GAINS_FILE_BYTES:
+        raise GainsFileError(f"{path}: larger than the {MAX_GAINS_FILE_BYTES} byte limit for a gains file")
     try:
         # NaN and Infinity are not JSON; Python's reader accepts them, so they are caught below.
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise GainsFileError(f"{path}: not valid JSON ({e})") from None
+        data = json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise GainsFileError(f"{path}: nested too deeply to be a gains file") from None
+    except ValueError as e:  # UnicodeDecodeError, JSONDecodeError, an integer of too many digits
+        raise GainsFileError(f"{path}: not valid JSON ({type(e).__name__}: {str(e)[:200]})") from None
     return _parse(data, str(path))

@@ -750,24 +750,40 @@ def _smoke_value(parsed, flag: str, value):
     return value
 
 
+class _DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Without "(default: None)": an option whose default is None says in its help what that means."""
+
+    def _get_help_string(self, action):
+        return action.help if action.default is None else super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m baselines.tune",
         description="Tune the gains of the Reference or DOBC controller with Optuna on the training task.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelpFormatter,
     )
-    p.add_argument("--base", choices=("dobc", "reference"), default="dobc")
-    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
-    p.add_argument("--pruner", choices=("median", "none"), default="median")
+    p.add_argument("--base", choices=("dobc", "reference"), default="dobc", help="the controller whose gains are tuned")
+    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe", help="Optuna sampler")
+    p.add_argument("--pruner", choices=("median", "none"), default="median", help="Optuna pruner of unpromising trials")
     p.add_argument("--n-trials", type=int, default=None, help="trials this command adds (default 400; smoke 4)")
-    p.add_argument("--timeout", type=float, default=780.0, help="stop starting trials after this many seconds")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=780.0,
+        help="stop starting trials after this many seconds (0 or less: no limit)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sampler seed (each worker and resumed run derives its own)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per trial (default 32; smoke 4)")
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes (default: the mission)")
     p.add_argument("--validation-episodes", type=int, default=None, help="held-out episodes (default 64; smoke 2)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/tune/<base>)")
-    p.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db")
-    p.add_argument("--study-name", default=None, help="default <base>-gains")
+    p.add_argument(
+        "--storage",
+        default=None,
+        help="Optuna RDB URL, e.g. postgresql://user:pw@host:5432/db (default: a journal file in --out)",
+    )
+    p.add_argument("--study-name", default=None, help="default: <base>-gains")
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
     p.add_argument("--smoke", action="store_true", help="a few short trials (tests)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -784,13 +800,28 @@ def main(argv: list[str] | None = None) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     n_trials = _smoke_value(args, "--n-trials", args.n_trials)
     n_trials = 400 if n_trials is None else n_trials
-    episodes = _smoke_value(args, "--episodes", args.episodes) or 32
+    episodes = _smoke_value(args, "--episodes", args.episodes)
+    episodes = 32 if episodes is None else episodes  # an explicit 0 is refused below, not replaced
     max_steps = _smoke_value(args, "--max-episode-steps", args.max_episode_steps)
     validation = _smoke_value(args, "--validation-episodes", args.validation_episodes)
     validation = 64 if validation is None else validation
     if n_trials < 0 or episodes < 1 or args.n_workers < 1 or validation < 0:
         raise SystemExit("--n-trials and --validation-episodes must be >= 0, --episodes and --n-workers >= 1")
+    if args.timeout is not None and not math.isfinite(args.timeout):
+        raise SystemExit(f"--timeout must be a number of seconds (0 or less: no limit), got {args.timeout}")
+    if max_steps is not None and max_steps < 2:
+        raise SystemExit(f"--max-episode-steps must be >= 2, got {max_steps}")
     out = args.out or Path("runs") / "tune" / args.base
+    if out.exists() and not out.is_dir():
+        raise SystemExit(f"--out {out} exists and is not a directory")
+    outputs = ("trials.csv", f"{args.base}.json", f"{args.base}_study.png")
+    if args.storage is None and not (out / "study.journal").exists():  # not a study directory (yet)
+        held = [name for name in outputs if (out / name).exists()]
+        if held:
+            raise SystemExit(f"{out} holds no study (study.journal) but holds {', '.join(held)}, which the tuner "
+                             "would replace; choose another --out")  # fmt: skip
+        if args.plot_only:
+            raise SystemExit(f"--plot-only: {out} holds no study (study.journal) to plot")
     out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or f"journal:{out / 'study.journal'}"
     config = Config(

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -32,6 +33,7 @@ def test_tuning_smoke_run_resumes_its_study(tmp_path):
     assert again[:2] == first  # the same study, continued: earlier trials untouched
     best = json.loads((out / "best.json").read_text())
     assert best["trial"] in (0, 1, 2) and "python train.py" in best["retrain"]
+    assert "--env UAVPayloadRandomized-v0" in best["retrain"]  # the task of the study, not the default's
     assert np.isfinite(best["value_iae_over_baseline"])
     # Another fixed setting is refused, naming it, instead of mixing two studies.
     with pytest.raises(SystemExit, match="residual"):
@@ -117,7 +119,7 @@ def test_bad_interface_options_are_refused_by_name(tmp_path, args, message, caps
     "residual, message",
     [
         ({"residual": "gains"}, "residual.residual must be one of"),
-        ({"residual": "setpoint", "setpoint_scale": -1}, "residual.setpoint_scale must be a positive number"),
+        ({"residual": "setpoint", "setpoint_scale": -1}, "residual.setpoint_scale must be a number in (0, 10]"),
         ({"action_repeat": 0}, "residual.action_repeat must be an integer in [1, 100]"),
         ({"action_repeat": 2.5}, "residual.action_repeat must be an integer"),
         ({"include_d_hat_rate": "yes"}, "residual.include_d_hat_rate must be a boolean"),
@@ -133,7 +135,7 @@ def test_bad_residual_records_are_named(setpoint_run, tmp_path, residual, messag
     record = json.loads((run / "config.json").read_text())
     record["residual"] = {**record["residual"], **residual}
     (run / "config.json").write_text(json.dumps(record))
-    with pytest.raises(ModelLoadError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ModelLoadError, match=re.escape(message)):
         load_trained_policy(run)
 
 
@@ -172,3 +174,18 @@ def test_two_workers_share_one_study(tmp_path):
     rows = _trials(out)
     assert sorted(int(r["number"]) for r in rows) == [0, 1, 2]  # 3 trials between the 2 processes
     assert all(r["state"] in ("COMPLETE", "PRUNED") for r in rows)
+
+
+@pytest.mark.parametrize(
+    "option, message",
+    [
+        (["--obs-extras", "bogus"], "--obs-extras"),
+        (["--env", "CartPole-v1"], "CartPole-v1"),
+        (["--max-episode-steps", "-1"], "--max-episode-steps"),
+    ],  # fmt: skip
+)
+def test_a_bad_trial_option_is_refused_before_the_study_records_it(tmp_path, option, message):
+    out = tmp_path / "tune"
+    with pytest.raises(SystemExit, match=message):
+        tune.main(["--smoke", "--n-trials", "1", "--out", str(out), *option])
+    assert not out.exists()  # so the corrected command starts a fresh study

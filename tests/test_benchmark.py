@@ -311,3 +311,51 @@ def test_a_learned_policys_episode_does_not_depend_on_how_many_run_beside_it():
     many = run_block("training_distribution", spec, seeds, max_steps=300)[0]
     for k in (1, 2):
         assert run_block("training_distribution", spec, seeds[:k], max_steps=300)[0] == many[:k]
+
+
+BAD_BLOCKS = {
+    "deep": b"[" * 100_000 + b"]" * 100_000,
+    "digits": b"1" * 5000,
+    "binary": b"\xff\xfe\x00",
+    "episodes not a list": json.dumps({"fingerprint": "x", "components": {}, "episodes": 3}).encode(),
+    "a metric missing": None,  # the stored block with one record's iae removed
+    "a metric a string": None,  # ... with one record's iae a string
+    "components a list": json.dumps({"fingerprint": "x", "components": [], "episodes": []}).encode(),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_BLOCKS))
+def test_a_block_file_that_is_not_a_block_is_recomputed_with_overwrite(bench, tmp_path, case, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(bench, out)
+    block = out / "blocks" / "paper" / "DOBC.json"
+    content = BAD_BLOCKS[case]
+    if content is None:
+        data = json.loads(block.read_text())
+        if case == "a metric missing":
+            del data["episodes"][1]["iae"]
+        else:
+            data["episodes"][1]["iae"] = "lots"
+        content = json.dumps(data).encode()
+    block.write_bytes(content)
+    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS]
+    with pytest.raises(SystemExit) as exc:
+        benchmark.main(argv)
+    assert exc.value.code == 2 and "paper/DOBC" in capsys.readouterr().err
+    assert benchmark.main([*argv, "--overwrite"]) == 0
+    assert (
+        json.loads(block.read_text())["episodes"]
+        == json.loads((bench / "blocks" / "paper" / "DOBC.json").read_text())["episodes"]
+    )
+
+
+def test_a_block_path_that_is_not_a_regular_file_is_named(bench, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(bench, out)
+    block = out / "blocks" / "paper" / "DOBC.json"
+    block.unlink()
+    block.mkdir()
+    for extra in ([], ["--overwrite"]):
+        with pytest.raises(SystemExit) as exc:
+            benchmark.main(["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS, *extra])
+        assert exc.value.code == 2 and f"{block} is not a regular file" in capsys.readouterr().err

@@ -135,3 +135,108 @@ def test_poisoned_run_directory_never_runs_its_payload(run_copy, tmp_path):
         spec = load_trained_policy(run_copy, best=best)
         np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS["residual_dobc", best], rtol=0, atol=1e-6)
     assert not marker.exists()
+
+
+def _final_only(run: Path) -> Path:
+    """The run with its final model and statistics only (no best pair to fall back on)."""
+    for name in ("best_model.zip", "best_vecnormalize.npz"):
+        (run / name).unlink()
+    return run
+
+
+def _load_with_alarm(run: Path):
+    """load_trained_policy, failing the test instead of hanging if a read blocks."""
+    import signal
+
+    def _timeout(signum, frame):
+        raise AssertionError("the loader blocked")
+
+    previous = signal.signal(signal.SIGALRM, _timeout)
+    signal.alarm(30)
+    try:
+        return load_trained_policy(run)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory"])
+def test_a_model_or_statistics_file_that_is_not_a_regular_file_is_refused_unread(run_copy, kind):
+    import os
+
+    run = _final_only(run_copy)
+    target = run / ("model.zip" if kind != "device" else "vecnormalize.npz")
+    target.unlink()
+    if kind == "fifo":
+        os.mkfifo(target)  # opening it would block until a writer comes
+    elif kind == "device":
+        target.symlink_to("/dev/zero")  # reading it would never end
+    else:
+        target.mkdir()
+    with pytest.raises(ModelLoadError, match=f"{target} is not a regular file"):
+        _load_with_alarm(run)
+
+
+def test_size_limits_are_checked_before_reading_and_errors_name_the_users_file(run_copy):
+    from agents.model_io import MAX_FILE_BYTES
+
+    run = _final_only(run_copy)
+    model = run / "model.zip"
+    with model.open("r+b") as f:  # sparse: no 1 GiB is written or read
+        f.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ModelLoadError, match=f"{model} is larger than the {MAX_FILE_BYTES} byte limit"):
+        _load_with_alarm(run)
+    data = (PRETRAINED / "residual_dobc" / "model.zip").read_bytes()
+    model.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelLoadError) as error:
+        _load_with_alarm(run)
+    assert str(model) in str(error.value) and "uav-policy-" not in str(error.value)  # not the snapshot's copy
+
+
+def _flag_encrypted(path: Path, entry: str) -> None:
+    """Set the 'encrypted' bit of a zip entry in its local header and the central directory."""
+    import struct
+
+    raw = bytearray(path.read_bytes())
+    name = entry.encode()
+    for signature, flag_at, name_at in ((b"PK\x03\x04", 6, 30), (b"PK\x01\x02", 8, 46)):
+        start = 0
+        while (start := raw.find(signature, start)) != -1:
+            length = struct.unpack_from("<H", raw, start + name_at - (2 if signature == b"PK\x03\x04" else 18))[0]
+            if raw[start + name_at : start + name_at + length] == name:
+                raw[start + flag_at] |= 0x01
+            start += 4
+    path.write_bytes(bytes(raw))
+
+
+def test_an_entry_flagged_as_encrypted_is_a_model_load_error(run_copy):
+    run = _final_only(run_copy)
+    _flag_encrypted(run / "model.zip", "data")
+    with pytest.raises(ModelLoadError, match="model.zip is truncated or corrupt: entry 'data'"):
+        _load_with_alarm(run)
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (
+            lambda r: r["residual"].update(residual="setpoint", setpoint_scale=1e300),
+            r"setpoint_scale must be a number in \(0, 10\]",
+        ),
+        (
+            lambda r: r["residual"].update(residual="accel", accel_scale=21.0),
+            r"accel_scale must be a number in \(0, 20\]",
+        ),
+        (
+            lambda r: r.setdefault("hyperparameters", {}).update(net_arch=[8] * 50_000),
+            r"net_arch must be .* \(at most 64\)",
+        ),
+    ],
+)
+def test_record_values_the_policy_would_refuse_later_are_refused_at_load(run_copy, edit, match):
+    record = json.loads((run_copy / "config.json").read_text())
+    edit(record)
+    (run_copy / "config.json").write_text(json.dumps(record))
+    with pytest.raises(ModelLoadError, match=match) as error:
+        load_trained_policy(run_copy)
+    assert len(str(error.value)) < 1000

@@ -244,6 +244,12 @@ def test_corrupt_checkpoint_records_give_one_line_errors(smoke_run, tmp_path, ca
         (["--critic-warmup", "-1"], "--critic-warmup"),
         (["--smoke", "--n-steps", "1", "--n-envs", "1"], "--n-steps x --n-envs must be at least 2"),
         (["--batch-size", "1"], "--batch-size must be at least 2"),
+        (["--setpoint-scale", "100"], "--setpoint-scale must be in (0, 10]"),
+        (["--residual", "accel", "--accel-scale", "50"], "--accel-scale must be in (0, 20]"),
+        (["--net-arch", "30000,30000"], "--net-arch: net_arch [30000, 30000]"),
+        (["--net-arch", ",".join(["8"] * 65)], "--net-arch has 65 layers, more than 64"),
+        (["--n-steps", "100000000"], "samples per rollout, more than"),
+        (["--resume", "--overwrite"], "--resume and --overwrite exclude each other"),
         (["--warm-start", "pd", "--algo", "sac"], "--warm-start pd needs"),
         (["--warm-start", "pd", "--base", "none"], "--warm-start pd needs"),
         (["--resume"], "holds no run record"),
@@ -415,3 +421,23 @@ def test_train_bases_are_the_realizable_baselines():
     from baselines.policy import BASES
 
     assert set(train.BASES) == (set(BASES) - {"dobc-oracle"}) | {"none"}
+
+
+@pytest.mark.parametrize("target", ["config.json", "checkpoints/state.json"])
+@pytest.mark.parametrize("kind", ["deep", "device"])
+def test_run_records_that_cannot_be_read_are_one_line_errors(smoke_run, tmp_path, capsys, target, kind):
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(smoke_run, out)
+    path = out / target
+    path.unlink()
+    if kind == "deep":
+        path.write_bytes(b"[" * 100_000 + b"]" * 100_000)
+    else:
+        path.symlink_to("/dev/zero")  # a read that never ends
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--resume", "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    message = "nested too deeply" if kind == "deep" else "is not a regular file"
+    assert exc.value.code == 2 and str(path) in err and message in err and "Traceback" not in err

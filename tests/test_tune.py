@@ -92,6 +92,21 @@ def test_study_refuses_other_settings(tmp_path):
         tune.main(["--smoke", "--out", str(out), "--no-progress", "--n-trials", "1", "--episodes", "3"])
 
 
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--episodes", "0"], "--episodes and --n-workers >= 1"),  # was silently 32
+        (["--timeout", "nan"], "--timeout must be a number"),  # ran no trial and exited 0
+        (["--max-episode-steps", "-5"], "--max-episode-steps must be >= 2"),
+    ],
+)
+def test_bad_tuner_arguments_are_refused_before_a_study_is_made(tmp_path, args, message):
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit, match=message):
+        tune.main(["--smoke", "--out", str(out), "--no-progress", *args])
+    assert not out.exists() or not any(out.iterdir())
+
+
 def test_choose_best_keeps_the_constraints():
     """Best return among trials with no failure and a swing at most 2 deg above trial 0's."""
     study = optuna.create_study(direction="maximize")
@@ -183,6 +198,11 @@ BAD_FILES = {
         r"observer.bandwidth\[3\] must be positive",
     ),
     "missing bandwidth": (lambda d: _without(d, "observer", "bandwidth"), "observer.bandwidth"),
+    "huge gain": (lambda d: _with(d, 1e308, "gains", "kp2_active", 1), "gains.kp2_active must be at most 10000"),
+    "huge bandwidth": (
+        lambda d: _with(d, 1e300, "observer", "bandwidth", 0),
+        "observer.bandwidth must be at most 1000 rad/s",
+    ),
     "unknown design": (lambda d: _with(d, "lqr", "observer", "design"), "observer.design"),
     "wrong base": (lambda d: _with(d, "pid", "base"), "base must be"),
     "wrong format": (lambda d: _with(d, "something else", "format"), "format must be"),
@@ -209,6 +229,18 @@ def test_unreadable_gains_files_are_refused(tmp_path):
     (tmp_path / "list.json").write_text("[1, 2]")
     with pytest.raises(GainsFileError, match="JSON object"):
         load_tuned_gains(tmp_path / "list.json")
+    for name, content, message in (
+        ("binary.json", b"\xff\xfe\x00garbage", "not valid JSON"),
+        ("deep.json", b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+        ("digits.json", b"1" * 5000, "not valid JSON"),
+        ("big.json", b" " * (2**20 + 1), "larger than"),
+    ):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(GainsFileError, match=message):
+            load_tuned_gains(tmp_path / name)
+    (tmp_path / "zero.json").symlink_to("/dev/zero")  # a read that never ends
+    with pytest.raises(GainsFileError, match="is not a regular file"):
+        load_tuned_gains(tmp_path / "zero.json")
 
 
 def test_gains_file_round_trips(tmp_path):
@@ -336,3 +368,38 @@ def test_two_workers_share_one_postgresql_study(postgres_url, tmp_path):
     assert [w["best_trial"] for w in workers] == [best, best]  # the best trial is seen by both
     assert load_tuned_gains(out / "dobc.json").record["best"]["trial"] == best
     assert "postgresql://postgres@127.0.0.1" in load_tuned_gains(out / "dobc.json").record["study"]["storage"]
+
+
+@pytest.mark.parametrize("module", ["baselines.tune", "agents.tune"])
+def test_tuner_help_documents_every_option(module):
+    import importlib
+    import re
+
+    parser = importlib.import_module(module).build_parser()
+    for action in parser._actions:
+        assert action.help, f"{module}: {action.option_strings} has no help text"
+    text = " ".join(parser.format_help().split())
+    assert "(default: None)" not in text and not re.search(r"\(default: [^()]*\) \(default:", text)
+
+
+def test_tuners_keep_a_users_files_in_a_directory_that_is_not_a_study(tmp_path):
+    from agents import tune as ppo_tune
+
+    for module, names in ((tune, ("trials.csv", "dobc.json")), (ppo_tune, ("trials.csv", "best.json"))):
+        out = tmp_path / module.__name__
+        out.mkdir()
+        for name in names:
+            (out / name).write_text(f"the user's {name}")
+        with pytest.raises(SystemExit, match=f"holds no study .* but holds {names[0]}"):
+            module.main(["--smoke", "--n-trials", "1", "--out", str(out)])
+        assert all((out / n).read_text() == f"the user's {n}" for n in names)
+        assert not (out / "study.journal").exists()
+        (tmp_path / "file").write_text("x")
+        with pytest.raises(SystemExit, match="is not a directory"):
+            module.main(["--smoke", "--n-trials", "1", "--out", str(tmp_path / "file")])
+
+
+def test_plot_only_without_a_study_is_refused(tmp_path):
+    with pytest.raises(SystemExit, match="--plot-only: .* holds no study"):
+        tune.main(["--plot-only", "--out", str(tmp_path / "typo")])
+    assert not (tmp_path / "typo").exists()

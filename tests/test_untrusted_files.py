@@ -343,6 +343,8 @@ def _write_stats(path, arrays: dict) -> None:
         ("clip_obs", float("nan")),
         ("clip_obs", "ten"),
         ("clip_obs", -1.0),
+        ("clip_obs", 1e300),  # normalized observations beyond float32: NaN actions
+        ("epsilon", 2.0),
         ("clip_reward", None),
         ("gamma", 1.5),
         ("obs_count", -3.0),
