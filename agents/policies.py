@@ -10,6 +10,7 @@ statistics `vecnormalize.npz`, and the best evaluated pair, either in `best/` (`
 from __future__ import annotations
 
 import math
+import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,9 +156,11 @@ def _check_residual(residual, base, config_path: Path) -> dict:
 
 def _model_files(run_dir: Path, best: bool) -> tuple[Path, Path]:
     """The model and its statistics: best/ (one directory), the best_ pair, or the final pair."""
-    if best and (run_dir / "best" / "model.zip").is_file():
+    # lexists, not is_file: a best model that is not a regular file is refused (`_read_regular`),
+    # not silently passed over for the final one, which is another policy.
+    if best and os.path.lexists(run_dir / "best" / "model.zip"):
         return run_dir / "best" / "model.zip", run_dir / "best" / "vecnormalize.npz"
-    if best and (run_dir / "best_model.zip").is_file():
+    if best and os.path.lexists(run_dir / "best_model.zip"):
         return run_dir / "best_model.zip", run_dir / "best_vecnormalize.npz"
     return run_dir / "model.zip", run_dir / "vecnormalize.npz"
 

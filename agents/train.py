@@ -333,6 +333,7 @@ def run_record(args, config, trainer, command: str) -> dict:
         },
         "versions": versions(),
         "platform": platform.platform(),
+        "torch_threads": args.threads,  # free on --resume, but torch's arithmetic depends on it
     }
 
 
@@ -434,6 +435,11 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
             parser.error(f"--resume: {out} holds no run record (config.json) to resume")
         args = restore_args(parser, args, explicit, record)
         command = record.get("command", command)
+        recorded_threads = record.get("torch_threads")
+        if recorded_threads is not None and recorded_threads != args.threads:
+            print(f"note: --threads {args.threads} differs from the run's {recorded_threads}: torch's arithmetic "
+                  "depends on its thread count, so the resumed run will not equal an uninterrupted one bit for bit",
+                  flush=True)  # fmt: skip
     elif state is not None:
         parser.error(f"{out} already holds a run (checkpoint at step {state['timesteps']:,d}); "
                      "pass --resume to continue it or --overwrite to replace it")  # fmt: skip

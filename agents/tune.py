@@ -125,15 +125,14 @@ def open_study(config: Config, seed: int | None = None):
     """Create or load the study; refuse one made with other fixed settings or another space."""
     import optuna
 
-    from baselines.tune import check_study_config, open_storage
+    from baselines.tune import check_study_config, create_or_load_study
 
-    study = optuna.create_study(
-        storage=open_storage(config.storage),
+    study = create_or_load_study(
+        config.storage,
         study_name=config.study_name,
         sampler=optuna.samplers.TPESampler(seed=config.seed if seed is None else seed, n_startup_trials=5),
         pruner=optuna.pruners.MedianPruner(n_startup_trials=4, n_warmup_steps=1),
         direction="minimize",
-        load_if_exists=True,
     )
     return check_study_config(study, _study_config(config), config.study_name, config.storage)
 

@@ -363,17 +363,30 @@ def _study_config(config: Config) -> dict:
     }
 
 
-def open_study(config: Config, seed: int | None = None):
-    """Create or load the study; refuse one made for another base, episode set or space."""
+def create_or_load_study(storage: str, **kwargs):
+    """`optuna.create_study(load_if_exists=True)` on the storage of a URL; SystemExit naming the
+    storage (its password hidden) when it cannot be opened or read: a corrupt journal line, a
+    server that does not answer, an unknown URL scheme."""
     import optuna
 
-    study = optuna.create_study(
-        storage=open_storage(config.storage),
+    try:
+        return optuna.create_study(storage=open_storage(storage), load_if_exists=True, **kwargs)
+    except Exception as exc:  # optuna's and SQLAlchemy's errors have no common base (RecursionError included)
+        text = str(exc).strip().splitlines()
+        raise SystemExit(
+            f"cannot open the study storage {_hide_password(storage)}: {type(exc).__name__}: "
+            f"{_hide_password(text[0])[:300] if text else ''}"
+        ) from None
+
+
+def open_study(config: Config, seed: int | None = None):
+    """Create or load the study; refuse one made for another base, episode set or space."""
+    study = create_or_load_study(
+        config.storage,
         study_name=config.study_name,
         sampler=_sampler(config.sampler, config.seed if seed is None else seed),
         pruner=_pruner(config.pruner),
         direction="maximize",
-        load_if_exists=True,
     )
     return check_study_config(study, _study_config(config), config.study_name, config.storage)
 

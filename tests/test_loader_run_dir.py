@@ -240,3 +240,12 @@ def test_record_values_the_policy_would_refuse_later_are_refused_at_load(run_cop
     with pytest.raises(ModelLoadError, match=match) as error:
         load_trained_policy(run_copy)
     assert len(str(error.value)) < 1000
+
+
+def test_a_best_model_that_is_not_a_regular_file_is_refused_not_passed_over(run_copy):
+    import os
+
+    (run_copy / "best_model.zip").unlink()
+    os.mkfifo(run_copy / "best_model.zip")  # the final model.zip is another policy: no silent fallback
+    with pytest.raises(ModelLoadError, match="best_model.zip is not a regular file"):
+        _load_with_alarm(run_copy)

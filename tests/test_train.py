@@ -441,3 +441,16 @@ def test_run_records_that_cannot_be_read_are_one_line_errors(smoke_run, tmp_path
     err = capsys.readouterr().err
     message = "nested too deeply" if kind == "deep" else "is not a regular file"
     assert exc.value.code == 2 and str(path) in err and message in err and "Traceback" not in err
+
+
+def test_resuming_with_another_thread_count_says_it_breaks_bit_equality(smoke_run, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(smoke_run, out)
+    assert json.loads((out / "config.json").read_text())["torch_threads"] == 1
+    capsys.readouterr()
+    assert train.main(["--resume", "--out", str(out), "--threads", "2", "--no-progress"]) == 0
+    assert "note: --threads 2 differs from the run's 1" in capsys.readouterr().out
+    assert train.main(["--resume", "--out", str(out), "--no-progress"]) == 0
+    assert "note:" not in capsys.readouterr().out

@@ -403,3 +403,15 @@ def test_plot_only_without_a_study_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="--plot-only: .* holds no study"):
         tune.main(["--plot-only", "--out", str(tmp_path / "typo")])
     assert not (tmp_path / "typo").exists()
+
+
+@pytest.mark.parametrize("content", ["garbage{{\n", "[" * 100_000 + "]" * 100_000 + "\n"])
+def test_a_study_journal_that_cannot_be_read_is_named(tmp_path, content):
+    from agents import tune as ppo_tune
+
+    for module in (tune, ppo_tune):
+        out = tmp_path / module.__name__
+        out.mkdir()
+        (out / "study.journal").write_text(content)
+        with pytest.raises(SystemExit, match=f"cannot open the study storage journal:{out / 'study.journal'}"):
+            module.main(["--smoke", "--n-trials", "0", "--out", str(out)])
