@@ -120,7 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "uav_payload_env.vector_env.select_num_threads) or a count; episodes are identical either way")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
-    p.add_argument("--smoke", action="store_true", help="tiny run for tests: seconds, every artefact")
+    p.add_argument("--smoke", action="store_true",
+                   help="tiny run for tests: seconds, every artefact (2 envs; caps --eval-freq at 512, "
+                        "--checkpoint-freq at 256, --eval-episodes at 2, --bc-steps at 256, --critic-warmup at "
+                        "128; --timesteps 512 and --max-episode-steps 100 unless given)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 

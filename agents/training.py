@@ -148,7 +148,9 @@ def remove_run(run_dir: Path) -> None:
     """Delete the files of a train.py run (and nothing else) from `run_dir`."""
     for name in RUN_FILES:
         path = Path(run_dir) / name
-        if path.is_dir():
+        if path.is_symlink():  # the link is the run's entry, not what it points to (kept)
+            path.unlink()
+        elif path.is_dir():
             shutil.rmtree(path)
         elif path.exists():
             path.unlink()

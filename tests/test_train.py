@@ -454,3 +454,17 @@ def test_resuming_with_another_thread_count_says_it_breaks_bit_equality(smoke_ru
     assert "note: --threads 2 differs from the run's 1" in capsys.readouterr().out
     assert train.main(["--resume", "--out", str(out), "--no-progress"]) == 0
     assert "note:" not in capsys.readouterr().out
+
+
+def test_overwrite_removes_a_symlinked_run_entry_and_keeps_its_target(smoke_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(smoke_run, out)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.move(out / "checkpoints", elsewhere)
+    (out / "checkpoints").symlink_to(elsewhere, target_is_directory=True)
+    before = sorted(p.name for p in elsewhere.iterdir())
+    assert train.main([*TINY, "--out", str(out), "--overwrite"]) == 0
+    assert sorted(p.name for p in elsewhere.iterdir()) == before  # the link's target is untouched
+    assert (out / "checkpoints").is_dir() and not (out / "checkpoints").is_symlink()
