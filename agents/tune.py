@@ -19,13 +19,16 @@ its scale, the observation extras and the base are fixed per study (options of t
 Storage: as `baselines.tune`: a journal file DIR/study.journal by default (the same command again
 resumes the study and adds --n-trials trials), `--storage URL` for many processes or machines,
 `--n-workers K` local processes. Outputs in DIR: trials.csv and best.json (the best trial's
-train.py options, and the command that retrains it).
+train.py options, and the command that retrains it). Ctrl-C or SIGTERM: the first stops the running
+trial's training at its checkpoint (the trial is recorded as failed) and writes the outputs (exit
+130), a second stops at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import os
@@ -38,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.rundir import DefaultsHelpFormatter
+from uav_payload_env.io import atomic_write_text
 
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
 
@@ -156,9 +160,13 @@ class _PruneHook:
             raise optuna.TrialPruned
 
 
-def _objective(config: Config):
+class TrialStopped(Exception):
+    """A signal stopped the running trial's training at its checkpoint (the trial is recorded as
+    failed: its value is not a whole trial's)."""
+
+
+def _objective(config: Config, control):
     from agents import train
-    from agents.training import StopControl
 
     def objective(trial) -> float:
         params = suggest(trial)
@@ -168,11 +176,12 @@ def _objective(config: Config):
         trial.set_user_attr("train_options", shlex.join(argv[:-3]))
         parser = train.build_parser()
         args = parser.parse_args(argv)
-        control = StopControl()
         hook = _PruneHook(trial)
         control.on_evaluation = hook
         started = time.time()
         code = train.run(parser, args, argv, train.explicit_options(parser, argv), out, control)
+        if code == 130 and control.stop_requested:
+            raise TrialStopped(f"trial {trial.number} stopped by a signal")
         if code != 0:
             raise RuntimeError(f"trial {trial.number}: train.py exited with {code}")
         trial.set_user_attr("wall_time_s", round(time.time() - started, 1))
@@ -184,21 +193,38 @@ def _objective(config: Config):
     return objective
 
 
-def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> list[int]:
-    from agents.rundir import import_held
+def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bool:
+    """Run up to n_trials trials on the study; True when a signal stopped them. SIGINT and SIGTERM
+    as in train.py (`agents.rundir.StopControl`): the first, while a trial trains, stops its
+    training at the checkpoint and the trial is recorded as failed (TrialStopped); elsewhere, or
+    the second, a KeyboardInterrupt (the running trial, if any, recorded as failed)."""
+    from agents.rundir import StopControl, import_held
 
     import_held("numba", "torch", "torch._dynamo", "stable_baselines3", "optuna")  # not cut short by a Ctrl-C
     import optuna
     import torch
 
+    from baselines.tune import quiet_interrupted_trials
+
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    quiet_interrupted_trials(TrialStopped)
     torch.set_num_threads(1)
     seed = int(np.random.SeedSequence([config.seed, index, n_existing]).generate_state(1)[0])
-    study = open_study(config, seed=seed)
-    mine: list[int] = []
-    if n_trials > 0:
-        study.optimize(_objective(config), n_trials=n_trials, callbacks=[lambda s, t: mine.append(t.number)])
-    return mine
+    control = StopControl()
+    with control.installed():  # a worker's SIGINT is ignored and stays so: its parent sends SIGTERM
+        study = open_study(config, seed=seed)
+        if n_trials > 0:
+            try:
+                study.optimize(_objective(config, control), n_trials=n_trials)
+            except TrialStopped:
+                return True
+    return False
+
+
+def _spawned_worker(config: Config, index: int, n_trials: int, n_existing: int) -> None:
+    from baselines.tune import worker_main
+
+    worker_main(run_worker, config, index, n_trials, n_existing)
 
 
 def write_outputs(config: Config, study) -> Path:
@@ -211,13 +237,14 @@ def write_outputs(config: Config, study) -> Path:
                      "last_step": max(t.intermediate_values) if t.intermediate_values else None,
                      "wall_time_s": t.user_attrs.get("wall_time_s")})  # fmt: skip
     names = ["number", "state", "value", *SEARCH_SPACE, "last_step", "wall_time_s"]
-    with (out / "trials.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=names)
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=names)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "trials.csv", text.getvalue())
     complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     path = out / "best.json"
-    if complete:
+    if complete:  # each file whole or as it was (a signal may come while they are written)
         best = min(complete, key=lambda t: t.value)
         task = _fixed_options(config)[:8]  # --base, --residual, --obs-extras, --env: the task, not the budget
         if config.max_episode_steps is not None:
@@ -231,7 +258,7 @@ def write_outputs(config: Config, study) -> Path:
             "study": _study_config(config),
             "counts": {s.name: sum(t.state == s for t in study.trials) for s in optuna.trial.TrialState},
         }
-        path.write_text(json.dumps(record, indent=2) + "\n")
+        atomic_write_text(path, json.dumps(record, indent=2) + "\n")
     return path
 
 
@@ -320,21 +347,37 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     _check_trial_options(config)  # before the study records these settings
     args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run_study(args, config)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the study {config.study_name!r} keeps its trials; the outputs in {args.out} may "
+              "not all be updated (each file is whole, old or new): the same command with --n-trials 0 writes "
+              "them", flush=True)  # fmt: skip
+        return 130
+
+
+def _run_study(args, config: Config) -> int:
+    from baselines.tune import TuneStop, run_processes
+
     started = time.time()
     study = open_study(config)
     n_existing = len(study.trials)
     if n_existing == 0:
         study.enqueue_trial(DEFAULTS, skip_if_exists=True)
     shares = [args.n_trials // args.n_workers + (i < args.n_trials % args.n_workers) for i in range(args.n_workers)]
+    stop = TuneStop()
     if args.n_workers == 1:
-        run_worker(config, 0, shares[0], n_existing)
+        stopped = run_worker(config, 0, shares[0], n_existing)  # its own handler while trials run
     else:
-        from baselines.tune import run_processes
-
-        if not run_processes(run_worker, [(config, i, shares[i], n_existing) for i in range(args.n_workers)]):
-            return 1
-    study = open_study(config)
-    path = write_outputs(config, study)
+        with stop.installed():  # forwards signals to the workers
+            arguments = [(config, i, shares[i], n_existing) for i in range(args.n_workers)]
+            if not run_processes(_spawned_worker, arguments, stop=stop):
+                return 1
+        stopped = stop.requested
+    stop.trials_over = True  # a signal while the outputs are written: KeyboardInterrupt at once
+    with stop.installed():
+        study = open_study(config)
+        path = write_outputs(config, study)
     counts = {s: n for s, n in ((s.name, sum(t.state == s for t in study.trials)) for s in _states()) if n}
     print(f"study {config.study_name!r}: trials {counts}, wall {time.time() - started:.1f} s -> {path}")
     if path.exists():
@@ -342,6 +385,10 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"best trial {best['trial']}: IAE / baseline {best['value_iae_over_baseline']:.4f}; retrain: {best['retrain']}"
         )
+    if stopped:
+        print("stopped by a signal: the stopped trial is recorded as failed; the outputs are those of the "
+              "complete trials; the same command adds trials")  # fmt: skip
+        return 130
     return 0
 
 

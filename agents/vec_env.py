@@ -126,6 +126,8 @@ class SB3VectorEnv(VecEnv):
         self._held_threads = None
         self._held_threads_mode = None
         self._failed = None  # the error of a step that stopped part-way: reset() before the next
+        if "render_fps" in venv.metadata:  # SB3's VecVideoRecorder reads it (default 30)
+            self.metadata["render_fps"] = venv.metadata["render_fps"]
 
     def _observe(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if self.base is None:
@@ -367,6 +369,12 @@ class SB3VectorEnv(VecEnv):
             info_list[i] = info
         self._returns[dones] = 0.0
         self._lengths[dones] = 0
+
+    def get_images(self) -> list[np.ndarray | None]:
+        """One rgb frame (H, W, 3) uint8 per environment (SB3's `render()` tiles them and
+        `VecVideoRecorder` records them), or None per environment without a render_mode."""
+        frames = self.venv.render()
+        return [None] * self.num_envs if frames is None else list(frames)
 
     def close(self) -> None:
         self.venv.close()

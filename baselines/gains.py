@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_payload_env.io import atomic_write_text
 from uav_payload_env.linearize import linearize
 from uav_payload_env.params import UAVParams
 from uav_payload_env.state import N_DIST, N_STATE
@@ -214,7 +215,7 @@ class TunedGains:
         """Write the file (floats as the shortest repr that reads back to the same double)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")  # whole or not at all
         return path
 
 

@@ -37,7 +37,8 @@ pruner stops trials below the median of the earlier ones at the same point.
 Storage: by default a journal file DIR/study.journal (no server); the same command again resumes
 the study and adds --n-trials trials. `--storage URL` (an Optuna RDB URL, e.g. PostgreSQL) lets
 any number of processes on any number of machines work on one study; `--n-workers K` starts K
-local processes, which share this command's --n-trials.
+local processes, which share this command's --n-trials. Ctrl-C or SIGTERM: the first stops the
+study after its running trial and writes the outputs (exit 130), a second stops at once (`TuneStop`).
 
 Outputs in DIR: <base>.json (the gains file, `baselines.gains`), <base>_study.png (objective
 over trials; IAE against control effort with the chosen trial marked), trials.csv, and
@@ -48,16 +49,21 @@ files are copies: baselines/tuned/<base>.json and <base>_study.png (docs/tuning.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import io
 import json
+import logging
 import math
 import multiprocessing
 import os
 import platform
 import re
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -65,6 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import TUNE_SEED_BASE
 
 from .controllers import ControllerGains
@@ -77,6 +84,7 @@ __all__ = [
     "TUNE_SEED_BASE",
     "VALIDATION_SEED_BASE",
     "EpisodeSet",
+    "TuneStop",
     "choose_best",
     "default_params",
     "main",
@@ -482,17 +490,97 @@ def choose_best(study):
     return min(complete, key=lambda t: (*violations(t, limit), -t.value, t.number))
 
 
+class TuneStop:
+    """SIGINT and SIGTERM in a tuner (`installed()` makes `handle` their handler).
+
+    While trials run, the first signal asks the study to stop after its running trial
+    (`callback`, an Optuna callback; `agents.tune` stops a trial's training at its checkpoint
+    instead), so every trial it records is whole and the outputs are written from them; a second
+    signal raises KeyboardInterrupt at once. Once the trials are over (`trials_over`, while the
+    outputs are written) a signal raises KeyboardInterrupt at once. A parent of worker processes
+    (`run_processes`) forwards every signal to its live workers as SIGTERM and never raises while
+    one runs: the workers, which ignore SIGINT, stop their trials and exit, and the parent writes
+    the outputs after them.
+    """
+
+    def __init__(self, quiet: bool = False) -> None:
+        self.requested = False
+        self.trials_over = False
+        self.quiet = quiet  # workers: the parent prints the one message
+        self.children: list = []  # live worker processes (run_processes)
+
+    def handle(self, signum: int, frame: object) -> None:
+        alive = [proc for proc in self.children if proc.is_alive()]
+        for proc in alive:
+            with contextlib.suppress(OSError):  # it may have exited since
+                os.kill(proc.pid, signal.SIGTERM)
+        if alive:
+            if not self.requested and not self.quiet:
+                os.write(2, b"\nstopping the workers after their running trials (again: at once)\n")
+            self.requested = True
+            return
+        if self.requested or self.trials_over:
+            raise KeyboardInterrupt
+        self.requested = True
+        if not self.quiet:
+            os.write(2, b"\nstopping after the running trial (Ctrl-C again: at once)\n")
+
+    def callback(self, study, trial) -> None:
+        if self.requested:
+            study.stop()
+
+    @contextlib.contextmanager
+    def installed(self, signums: tuple = (signal.SIGINT, signal.SIGTERM)):
+        """`handle` as the handler of `signums` for the block, on the main thread (elsewhere no
+        handler can be set: the block runs with the handlers it has). A signal the process ignores
+        (SIG_IGN: `nohup`, a worker's SIGINT) stays ignored."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        chosen = [s for s in signums if signal.getsignal(s) != signal.SIG_IGN]
+        previous = {s: signal.signal(s, self.handle) for s in chosen}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+class _DropInterruptedTrialLog(logging.Filter):
+    """Optuna logs a trial that a KeyboardInterrupt (or `exceptions`) ended as failed, with the
+    exception's traceback; the tuners print one line of their own for it instead."""
+
+    def __init__(self, exceptions: tuple = ()) -> None:
+        super().__init__()
+        self.exceptions = (KeyboardInterrupt, *exceptions)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], self.exceptions))
+
+
+def quiet_interrupted_trials(*exceptions: type[BaseException]) -> None:
+    """Drop Optuna's failed-trial log record (with its traceback) for trials a signal ended."""
+    logger = logging.getLogger("optuna.study._optimize")
+    logger.filters = [f for f in logger.filters if not isinstance(f, _DropInterruptedTrialLog)]
+    logger.addFilter(_DropInterruptedTrialLog(exceptions))
+
+
 def _worker_seed(seed: int, index: int, n_existing: int) -> int:
     # Distinct streams for each worker and each resumed run, so no two draw the same points.
     return int(np.random.SeedSequence([seed, index, n_existing]).generate_state(1)[0])
 
 
-def run_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> dict:
-    """One worker process: run up to n_trials trials on the shared study until the deadline."""
+def run_worker(
+    config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int, stop: TuneStop | None = None
+) -> dict:
+    """One worker process: run up to n_trials trials on the shared study until the deadline, or
+    until `stop` is requested (after the running trial)."""
     import numba
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    quiet_interrupted_trials()
+    stop = stop or TuneStop()
     warnings.filterwarnings("ignore", message="Constraints have been set, but CmaEsSampler")
     worker = f"{socket.gethostname()}-{os.getpid()}"
     episodes = EpisodeSet(config.episodes, TUNE_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
@@ -505,13 +593,13 @@ def run_worker(config: Config, index: int, n_trials: int, deadline: float | None
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        if n_trials > 0 and (timeout is None or timeout > 0):
+        if n_trials > 0 and (timeout is None or timeout > 0) and not stop.requested:
             study.optimize(
                 _objective(config, episodes, worker),
                 n_trials=n_trials,
                 timeout=timeout,
                 catch=(ValueError, FloatingPointError),
-                callbacks=[lambda s, t: mine.append(t.number)],
+                callbacks=[lambda s, t: mine.append(t.number), stop.callback],
                 show_progress_bar=config.progress and index == 0,
             )
     finally:
@@ -539,23 +627,55 @@ def _wait_for_running_trials(study, limit_s: float = 300.0, poll_s: float = 0.25
         time.sleep(poll_s)
 
 
-def run_processes(target, arguments: list[tuple]) -> bool:
+def run_processes(target, arguments: list[tuple], stop: TuneStop | None = None) -> bool:
     """Run target(*args) for each args in its own spawned process; False (exit codes printed)
-    when any of them failed."""
+    when any of them failed. The workers start with SIGINT ignored (a terminal's Ctrl-C reaches
+    the whole process group): `stop`, installed in this process, forwards each signal to them as
+    SIGTERM, which a worker takes as `worker_main` says; a worker stopped that way (exit 0, 130, or
+    -SIGTERM before it set its handler) has not failed."""
     context = multiprocessing.get_context("spawn")
     procs = [context.Process(target=target, args=args) for args in arguments]
-    for proc in procs:
-        proc.start()
-    for proc in procs:
-        proc.join()
-    if any(proc.exitcode != 0 for proc in procs):
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        for proc in procs:
+            proc.start()  # the spawned interpreter keeps SIGINT ignored
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+    if stop is not None:
+        stop.children = procs
+    try:
+        for proc in procs:
+            proc.join()
+    finally:
+        if stop is not None:
+            stop.children = []
+    stopped = (0, 130, -signal.SIGTERM) if stop is not None and stop.requested else (0,)
+    if any(proc.exitcode not in stopped for proc in procs):
         print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
         return False
     return True
 
 
+def worker_main(run, *args) -> None:
+    """A spawned worker's body, run(*args) with SIGINT ignored (its parent forwards signals as
+    SIGTERM, whose handler `run` sets); a KeyboardInterrupt from it exits with 130, quietly."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        run(*args)
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+def _stoppable_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
+    stop = TuneStop(quiet=True)  # SIGTERM: the first stops after the running trial, the second at once
+    with stop.installed((signal.SIGTERM,)):
+        run_worker(config, index, n_trials, deadline, n_existing, stop=stop)
+
+
 def _spawned_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
-    run_worker(config, index, n_trials, deadline, n_existing)
+    worker_main(_stoppable_worker, config, index, n_trials, deadline, n_existing)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,19 +800,13 @@ def _write_csv(study, path: Path) -> None:
     names = sorted({k for t in trials for k in t.params})
     attrs = sorted({k for t in trials for k in t.user_attrs})
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["number", "state", "value", *names, *attrs])
-        for t in trials:
-            w.writerow(
-                [
-                    t.number,
-                    t.state.name,
-                    t.value,
-                    *(t.params.get(k) for k in names),
-                    *(t.user_attrs.get(k) for k in attrs),
-                ]
-            )
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    w.writerow(["number", "state", "value", *names, *attrs])
+    for t in trials:
+        w.writerow([t.number, t.state.name, t.value, *(t.params.get(k) for k in names),
+                    *(t.user_attrs.get(k) for k in attrs)])  # fmt: skip
+    atomic_write_text(path, text.getvalue())  # a signal while it is written leaves the old file
 
 
 def plot_study(study, best, path: Path, base: str) -> None:
@@ -747,8 +861,10 @@ def plot_study(study, best, path: Path, base: str) -> None:
     ax2.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    image = io.BytesIO()
+    fig.savefig(image, dpi=110, format="png")
     plt.close(fig)
+    atomic_write_bytes(path, image.getvalue())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -856,6 +972,27 @@ def main(argv: list[str] | None = None) -> int:
         if best is not None:
             plot_study(study, best, out / f"{config.base}_study.png", config.base)
         return 0
+    stop = TuneStop()
+    with stop.installed():
+        try:
+            return _run_study(args, args_list, config, n_trials, validation, stop)
+        except KeyboardInterrupt:
+            print(f"\ninterrupted: {_interrupted_note(config, storage)}; the outputs in {out} may not all be "
+                  "updated (each file is whole, old or new): the same command with --n-trials 0 writes them",
+                  flush=True)  # fmt: skip
+            return 130
+
+
+def _interrupted_note(config: Config, storage: str) -> str:
+    """What the study holds after a stop (read anew: a worker may have added trials)."""
+    try:
+        counts = _counts(open_study(config))
+    except Exception as exc:  # the stop may have come while the storage was being opened
+        return f"the study's storage ({_hide_password(storage)}) could not be read: {exc}"
+    return f"the study {config.study_name!r} keeps its trials {counts}"
+
+
+def _run_study(args, args_list: list[str], config: Config, n_trials: int, validation: int, stop: TuneStop) -> int:
     started = time.time()
     deadline = None if args.timeout is None or args.timeout <= 0 else started + args.timeout
     study = open_study(config)
@@ -864,19 +1001,20 @@ def main(argv: list[str] | None = None) -> int:
         study.enqueue_trial(default_params(args.base), skip_if_exists=True)
     shares = [n_trials // args.n_workers + (i < n_trials % args.n_workers) for i in range(args.n_workers)]
     if args.n_workers == 1:
-        run_worker(config, 0, shares[0], deadline, n_existing)
+        run_worker(config, 0, shares[0], deadline, n_existing, stop=stop)
     else:
-        if not run_processes(
-            _spawned_worker, [(config, i, shares[i], deadline, n_existing) for i in range(args.n_workers)]
-        ):
+        arguments = [(config, i, shares[i], deadline, n_existing) for i in range(args.n_workers)]
+        if not run_processes(_spawned_worker, arguments, stop=stop):
             return 1
+    stop.trials_over = True  # from here a signal stops the outputs at once (each file is whole or as it was)
     study = open_study(config)
     budget = {"n_trials": n_trials, "timeout_s": args.timeout, "n_workers": args.n_workers}
     path = write_outputs(config, study, args_list, budget, time.time() - started, validation)
     best = choose_best(study)
     counts = _counts(study)
     print(
-        f"study {config.study_name!r} ({_hide_password(storage)}): trials {counts}, wall {time.time() - started:.1f} s"
+        f"study {config.study_name!r} ({_hide_password(config.storage)}): trials {counts}, "
+        f"wall {time.time() - started:.1f} s"
     )
     if best is not None:
         m = best.user_attrs
@@ -884,6 +1022,9 @@ def main(argv: list[str] | None = None) -> int:
             f"best trial {best.number}: return {best.value:.2f}, IAE {m['iae']:.3f} m s, "
             f"failures {m['failures']}/{m['episodes']}, max swing {m['max_swing_deg']:.2f} deg -> {path}"
         )
+    if stop.requested:
+        print("stopped by a signal: the outputs are those of the complete trials; the same command adds trials")
+        return 130
     return 0
 
 

@@ -347,3 +347,33 @@ def test_sb3_adapter_names_a_wrong_action_shape():
                            (np.full((4, 4), "0"), "real numbers")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
             venv.step(actions)
+
+
+def test_sb3_adapter_renders_every_row_for_sb3s_render_and_video_recorder(tmp_path):
+    # SB3's VecEnv.render() and VecVideoRecorder call get_images(), which the adapter lacked
+    # (NotImplementedError); the recorder writes at metadata["render_fps"] (default 30).
+    from moviepy import VideoFileClip
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+
+    from agents.vec_env import make_sb3_vec_env
+
+    kwargs = {"render_mode": "rgb_array", "ctrl_dt": 0.04}
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=0, env_kwargs=kwargs)
+    assert venv.metadata["render_fps"] == pytest.approx(25.0)  # 1 / ctrl_dt
+    venv.reset()
+    frames = venv.get_images()
+    assert len(frames) == 2 and all(f.shape == (480, 640, 3) and f.dtype == np.uint8 for f in frames)
+    assert venv.render().shape == (960, 640, 3)  # SB3 tiles the two rows' frames, one above the other
+    steps = 20
+    recorder = VecVideoRecorder(venv, str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=steps)
+    recorder.reset()
+    for _ in range(steps):
+        recorder.step(np.zeros((2, 4), dtype=np.float32))
+    recorder.close()
+    (video,) = tmp_path.glob("*.mp4")
+    with VideoFileClip(str(video)) as clip:
+        assert clip.size == [640, 960] and clip.duration == pytest.approx(steps * 0.04, abs=0.04)
+    plain = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=0)
+    assert plain.get_images() == [None, None]
+    with pytest.warns(UserWarning, match="no `render_mode`"):
+        assert plain.render() is None
