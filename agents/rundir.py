@@ -31,6 +31,8 @@ import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from uav_payload_env.cli import DefaultsHelpFormatter  # noqa: F401  (the tools import it from here)
+
 __all__ = [
     "RunLock",
     "RunLockedError",
@@ -273,16 +275,6 @@ def output_directory(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("must be a directory path, got an empty string")
     return Path(text)
-
-
-class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """`ArgumentDefaultsHelpFormatter` without "(default: None)": an option whose default is None
-    says in its help what leaving it out means."""
-
-    def _get_help_string(self, action):
-        if action.default is None:
-            return action.help
-        return super()._get_help_string(action)
 
 
 MAX_RECORD_BYTES = 2**20  # a run record, config.json (the shipped ones: 3 kB)

@@ -71,6 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_payload_env.cli import DefaultsHelpFormatter
 from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import TUNE_SEED_BASE
 
@@ -879,18 +880,11 @@ def _smoke_value(parsed, flag: str, value):
     return value
 
 
-class _DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Without "(default: None)": an option whose default is None says in its help what that means."""
-
-    def _get_help_string(self, action):
-        return action.help if action.default is None else super()._get_help_string(action)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m baselines.tune",
         description="Tune the gains of the Reference or DOBC controller with Optuna on the training task.",
-        formatter_class=_DefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--base", choices=("dobc", "reference"), default="dobc", help="the controller whose gains are tuned")
     p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe", help="Optuna sampler")
