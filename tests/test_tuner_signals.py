@@ -135,7 +135,7 @@ def _wait_for(predicate, proc, limit_s: float):
 )
 def test_workers_stop_with_their_parent_and_the_outputs_are_written(tmp_path, module, name, target):
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", module, "--smoke", "--n-workers", "2", "--n-trials", "40", "--out", str(out)]
+    cmd = [sys.executable, "-m", module, "--smoke", "--n-workers", "2", "--n-trials", "400", "--out", str(out)]
     if module == "baselines.tune":
         cmd += ["--no-progress", "--pruner", "none"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -154,7 +154,7 @@ def test_workers_stop_with_their_parent_and_the_outputs_are_written(tmp_path, mo
     assert "Traceback" not in stderr and "worker exit codes" not in stderr, stderr[-3000:]
     assert "stopped by a signal" in stdout
     states = _states(out, name)
-    assert len(states) < 40 and "RUNNING" not in states
+    assert len(states) < 400 and "RUNNING" not in states
     if module == "baselines.tune":
         assert "FAIL" not in states  # each worker finished its running trial
         assert (out / "dobc.json").is_file()
