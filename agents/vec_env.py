@@ -83,6 +83,7 @@ class SB3VectorEnv(VecEnv):
         from gymnasium.vector import AutoresetMode
 
         venv.autoreset_mode = AutoresetMode.SAME_STEP
+        venv.metadata = dict(venv.metadata, autoreset_mode=AutoresetMode.SAME_STEP)  # what wrappers read
         self.venv = venv
         self.base = None
         self.interface = None

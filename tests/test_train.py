@@ -276,7 +276,11 @@ def test_help_documents_every_option():
                             timeout=60, env=ENV)  # fmt: skip
     assert result.returncode == 0
     text = " ".join(result.stdout.split())  # one default per option, none of them "None"
-    assert "(default: None)" not in text and "(default: False)" not in text and not re.search(r"\(default: [^()]*\) \(default:", text)
+    assert (
+        "(default: None)" not in text
+        and "(default: False)" not in text
+        and not re.search(r"\(default: [^()]*\) \(default:", text)
+    )
     for action in train.build_parser()._actions:
         for flag in action.option_strings:
             assert flag in result.stdout

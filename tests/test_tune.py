@@ -379,7 +379,11 @@ def test_tuner_help_documents_every_option(module):
     for action in parser._actions:
         assert action.help, f"{module}: {action.option_strings} has no help text"
     text = " ".join(parser.format_help().split())
-    assert "(default: None)" not in text and "(default: False)" not in text and not re.search(r"\(default: [^()]*\) \(default:", text)
+    assert (
+        "(default: None)" not in text
+        and "(default: False)" not in text
+        and not re.search(r"\(default: [^()]*\) \(default:", text)
+    )
 
 
 def test_tuners_keep_a_users_files_in_a_directory_that_is_not_a_study(tmp_path):

@@ -83,27 +83,66 @@ def test_same_step_autoreset_returns_final_observation():
     assert not np.array_equal(obs, infos["final_obs"])
 
 
-def test_same_step_final_info_has_the_keys_of_gymnasiums_sync_env():
-    """final_info holds the ended episodes' infos: the keys gymnasium's sync vector env gives
-    (with the TrackingMetrics wrapper), without final_obs or its mask (the filter had let
-    `_final_obs` through)."""
+def _flat(infos: dict, prefix: str = "") -> dict:
+    """infos as {dotted key: array}, the object arrays of final_obs stacked (sync: None rows)."""
+    flat = {}
+    for key, value in infos.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[prefix + key] = np.asarray(value)
+    return flat
+
+
+@pytest.mark.parametrize("mode", ["same_step", "next_step"])
+def test_infos_have_the_keys_shapes_and_values_of_gymnasiums_sync_env(mode):
+    """The native env's infos against `gym.make_vec(..., "sync")` with TrackingMetrics, at every
+    step of episodes that end one row at a time and all together: the same keys, masks and shapes
+    (reward_terms a dict of arrays, as the single env's dict becomes; it was an (N, 4) array), the
+    same values (the episode metrics to round-off: other summation order). In SAME_STEP the top-level
+    infos of a row that ended describe its new episode, as its observation does; they described the
+    ended one, and held its episode metrics, which belong in final_info only. final_obs is the one
+    documented difference (an (N, 36) array, zero where sync has None)."""
+    from uav_payload_env.metrics import EPISODE_METRIC_KEYS
     from uav_payload_env.wrappers import TrackingMetrics
 
-    finals = []
-    for mode in ("sync", "vector_entry_point"):
-        kwargs = {"vector_kwargs": {"autoreset_mode": AutoresetMode.SAME_STEP}, "wrappers": [TrackingMetrics]}
-        if mode == "vector_entry_point":
-            kwargs = {"autoreset_mode": "same_step"}
-        envs = gym.make_vec("UAVPayload-v0", num_envs=2, vectorization_mode=mode, max_episode_steps=5, **kwargs)
-        envs.reset(seed=0)
-        hover = np.tile(envs.unwrapped.hover_action if mode != "sync" else envs.envs[0].unwrapped.hover_action, (2, 1))
-        for _ in range(5):
-            _, _, _, trunc, infos = envs.step(hover.astype(np.float32))
-        assert trunc.all()
-        finals.append(infos["final_info"])
-        envs.close()
-    assert set(finals[1]) == set(finals[0])
-    assert not any(key.lstrip("_").startswith("final") for key in finals[1])
+    auto = AutoresetMode.SAME_STEP if mode == "same_step" else AutoresetMode.NEXT_STEP
+    sync = gym.make_vec("UAVPayloadRandomized-v0", num_envs=3, vectorization_mode="sync", max_episode_steps=60,
+                        wrappers=[TrackingMetrics], vector_kwargs={"autoreset_mode": auto})  # fmt: skip
+    native = gym.make_vec("UAVPayloadRandomized-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                          max_episode_steps=60, autoreset_mode=mode)  # fmt: skip
+    sync.reset(seed=5)
+    native.reset(seed=5)
+    rng = np.random.default_rng(0)
+    ends = []
+    for _ in range(70):
+        actions = (rng.uniform(-0.1, 0.1, (3, 4)) - [0.03, 0, 0, 0]).astype(np.float32)
+        actions[0, 1] = 1.0  # row 0 tips over every ~21 steps; rows 1 and 2 are truncated at 60
+        expected, got = sync.step(actions), native.step(actions)
+        for a, b in zip(expected[:4], got[:4], strict=True):
+            np.testing.assert_array_equal(a, b)
+        ends.append(int((expected[2] | expected[3]).sum()))
+        want, have = _flat(expected[4]), _flat(got[4])
+        assert set(have) == set(want)
+        for key, value in want.items():
+            if key == "final_obs":  # sync: an object array, None where the row did not end
+                mask = want["_final_obs"]
+                np.testing.assert_array_equal(np.stack(list(value[mask])), have[key][mask])
+                continue
+            assert have[key].shape == value.shape, key
+            parent, _, name = key.rpartition(".")
+            mask = want[f"{parent}._{name}" if parent else f"_{name}"] if not name.startswith("_") else True
+            if not name.startswith("_"):  # the rows without the key: zero in both ("" and None in strings)
+                assert not np.any(have[key][~mask].astype(bool)) and not np.any(value[~mask].astype(bool)), key
+            if name in EPISODE_METRIC_KEYS and value.dtype != bool:
+                np.testing.assert_allclose(have[key][mask], value[mask], rtol=1e-12, atol=1e-15, err_msg=key)
+            else:
+                np.testing.assert_array_equal(have[key][mask], value[mask], err_msg=key)
+    assert sorted(set(ends)) == [0, 1, 2]  # steps where one row ends, and where two do
+    if mode == "same_step":  # the top-level infos never hold an ended episode's metrics
+        assert "iae" not in got[4] and "iae" in got[4].get("final_info", {"iae": 0})
+    sync.close()
+    native.close()
 
 
 def test_episode_metrics_equal_offline_metrics():
@@ -200,7 +239,9 @@ def _rollout(env_id: str, general_only: bool, monkeypatch) -> tuple[list, int]:
         for _ in range(260):
             obs, rewards, term, trunc, infos = venv.step(hover + rng.uniform(-0.3, 0.3, (3, 4)))
             out += [obs, rewards, term, trunc]
-            out += [infos[key] for key in sorted(infos) if infos[key].dtype != object]
+            for key in sorted(infos):  # reward_terms: a dict of arrays and masks
+                values = [infos[key][k] for k in sorted(infos[key])] if isinstance(infos[key], dict) else [infos[key]]
+                out += [value for value in values if value.dtype != object]
     return out, calls["common"]
 
 
@@ -250,6 +291,8 @@ def test_step_infos_are_the_callers_own_arrays():
     hover = np.tile(venv.unwrapped.hover_action, (3, 1))
     _, _, _, _, first = venv.step(hover)
     assert set(first["termination_reason"]) == {first["termination_reason"][0]}
+    for name, value in list(first.pop("reward_terms").items()):  # its arrays and masks, as the others
+        first[f"reward_terms.{name}"] = value
     keys = [key for key in first if isinstance(first[key], np.ndarray)]
     for key in keys:
         if first[key].dtype == bool:
@@ -259,8 +302,10 @@ def test_step_infos_are_the_callers_own_arrays():
         else:
             first[key][...] = -7
     _, _, _, _, second = venv.step(hover)
+    for name, value in list(second.pop("reward_terms").items()):
+        second[f"reward_terms.{name}"] = value
     for key in keys:
-        if key.startswith("_"):
+        if key.startswith("_") or key.startswith("reward_terms._"):
             assert second[key].all(), key
         elif second[key].dtype == object:
             assert not any(reason is None for reason in second[key]), key
@@ -377,3 +422,42 @@ def test_sb3_adapter_renders_every_row_for_sb3s_render_and_video_recorder(tmp_pa
     assert plain.get_images() == [None, None]
     with pytest.warns(UserWarning, match="no `render_mode`"):
         assert plain.render() is None
+
+
+# Steps: before the first episode of seed 5 ends under this action (at 362 and 738), past the gusts' onsets.
+@pytest.mark.parametrize("preset, steps", [("dryden_light", 350), ("gusts", 700)])
+def test_a_wind_model_object_given_to_several_environments_is_not_shared(preset, steps):
+    # One WindModel object was the same object in every row or env it was given to: Dryden's
+    # sampler refused the second row's time ("t must be the next step time"), and a second env's
+    # reset redrew the first's gusts mid-episode. Each now flies its own copy, as a preset would.
+    from uav_payload_env.wind.models import make_wind
+
+    model = make_wind(preset)
+    before = repr(model.to_dict())
+    action = np.array([-0.03, 0.0, 0.0, 0.0])
+
+    def winds(envs, seed):
+        envs.reset(seed=seed)
+        rows = []
+        for _ in range(steps):
+            _, _, _, _, info = envs.step(np.tile(action, (2, 1)))
+            rows.append(np.array(info["wind"]))
+        envs.close()
+        return np.array(rows)
+
+    expected = winds(gym.make_vec("UAVPayload-v0", 2, vectorization_mode="sync", wind=preset), 5)
+    shared = winds(gym.make_vec("UAVPayload-v0", 2, vectorization_mode="sync", wind=model), 5)
+    native = UAVPayloadVectorEnv(num_envs=2)
+    native.reset(seed=5, options={"wind": model})
+    rows = [native.step(np.tile(action, (2, 1)))[4]["wind"].copy() for _ in range(steps)]
+    assert np.array_equal(shared, expected) and np.array_equal(np.array(rows), expected)
+    assert np.abs(expected[:, 0] - expected[:, 1]).max() > 0  # two rows, two winds
+    assert repr(model.to_dict()) == before  # the user's object is left as it was
+
+
+def test_sb3_adapter_states_the_autoreset_mode_it_sets():
+    from agents.vec_env import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=0)
+    assert venv.venv.autoreset_mode is AutoresetMode.SAME_STEP
+    assert venv.venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP  # gymnasium's wrappers read this

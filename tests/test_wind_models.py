@@ -365,7 +365,8 @@ def test_preset_values():
 
 def test_make_wind_forms():
     model = ConstantWind()
-    assert make_wind(model) is model
+    copied = make_wind(model)  # a copy: its episode state is never shared (test_vector_env.py)
+    assert copied is not model and copied.to_dict() == model.to_dict()
     total = make_wind({"type": "sum", "components": ["paper", {"type": "constant", "velocity": [1, 0, 0]}]})
     assert np.array_equal(run(total, 0, 0.01, 1)[0, 0], [3.0, 1.0, 0.0])
     dryden = make_wind({"type": "dryden", "altitude_m": 10, "wind_speed_20ft": 5.0})

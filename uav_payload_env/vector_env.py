@@ -32,11 +32,14 @@ observation and info of the ended episode are in `infos["final_obs"]` and `infos
 Each step's `infos` hold arrays over the environments (with the `_key` masks of gymnasium's vector
 convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `position_error`,
 `termination_reason` (object array of `TerminationReason`), `termination_code` (index into
-`REASON_CODES`), `reward_terms` (N, 4), and, in the step that ends an episode, the episode metrics
+`REASON_CODES`), `reward_terms` (a dict of (N,) arrays by `REWARD_TERMS`, with their masks), and,
+in the step that ends an episode (in NEXT_STEP mode; in SAME_STEP they are in `final_info`), the episode metrics
 `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
 `failed`, `iae_mission` and `termination_message` (the keys of `TrackingMetrics`, same
-definitions). These are the keys that `gym.make_vec(..., vectorization_mode="sync")` gives (with
-`wrappers=[TrackingMetrics]` for the episode metrics).
+definitions). These are the keys and shapes that `gym.make_vec(..., vectorization_mode="sync")` gives (with
+`wrappers=[TrackingMetrics]` for the episode metrics), with one difference: `final_obs` is an
+(N, 36) float32 array, zero in the rows whose `_final_obs` is False, where sync gives an object
+array with None there.
 
 Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as gymnasium's
 sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.
@@ -65,7 +68,7 @@ from .env import (
     sample_episode,
 )
 from .kernels.dynamics import step_batch
-from .kernels.env_step import REASON_CODES, post_step_batch
+from .kernels.env_step import REASON_CODES, REWARD_TERMS, post_step_batch
 from .kernels.vector_step import vector_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
@@ -99,6 +102,25 @@ def _none_pending_within(autoreset, ctrl_step, n_steps, limit):
         if autoreset[i] or ctrl_step[i] + n_steps >= limit:
             return False
     return True
+
+
+def _rows_only(infos: dict, rows: np.ndarray) -> dict:
+    """A copy of vector infos that holds only `rows` (as gymnasium's sync env builds final_info):
+    each mask and'ed with rows, the other rows' values zero (None in object arrays, "" in strings),
+    final_obs and its mask left out."""
+    out = {}
+    for key, value in infos.items():
+        if key in ("final_obs", "_final_obs"):
+            continue
+        if isinstance(value, dict):
+            out[key] = _rows_only(value, rows)
+        elif key.startswith("_"):
+            out[key] = value & rows
+        else:
+            kept = value.copy()
+            kept[~rows] = None if kept.dtype == object else "" if kept.dtype.kind == "U" else 0
+            out[key] = kept
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -486,17 +508,33 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
                 infos["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
                 infos["_final_obs"] = done.copy()
                 # The ended episodes' infos, without final_obs and its mask (as gymnasium's sync env).
-                infos["final_info"] = {k: v.copy() for k, v in infos.items() if k not in ("final_obs", "_final_obs")}
+                infos["final_info"] = _rows_only(infos, done)
                 infos["_final_info"] = done.copy()
                 for i in np.flatnonzero(done):
                     self._reset_one(i, None, None)
                 self._start_metrics(done)
                 obs[done] = build_observation(self.states[done], self.references[done], self.last_actions[done])
                 self._observe(np.flatnonzero(done), obs)
+                self._reset_rows_infos(infos, done)
             self._autoreset[:] = False
         else:
             self._autoreset = done
         return obs, rewards, terminated, truncated, infos
+
+    def _reset_rows_infos(self, infos: dict, done: np.ndarray) -> None:
+        """SAME_STEP: the top-level infos of the rows that ended and were reset describe their new
+        episode, as their observation does (its reset info, as gymnasium's sync env gives); the
+        ended episodes' infos, with the episode metrics, are in final_info only."""
+        fresh = self._infos(np.zeros(self.num_envs, dtype=np.int64), None, np.ones(self.num_envs, dtype=bool))
+        for key, value in fresh.items():
+            if key == "reward_terms":
+                for name in REWARD_TERMS:
+                    infos[key][name][done] = value[name][done]
+            elif not key.startswith("_"):
+                infos[key][done] = value[done]
+        for key in (*EPISODE_METRIC_KEYS, "termination_message"):  # an ended episode's only: no row has them
+            infos.pop(key, None)
+            infos.pop(f"_{key}", None)
 
     def restart_rows(self, mask: np.ndarray, obs: np.ndarray) -> None:
         """Reset the environments in `mask` as a SAME_STEP autoreset does (new episode, its metrics
@@ -666,10 +704,14 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             "disturbance": self.disturbances.copy(),
             "wind": self.winds.copy(),
             "input": self.last_inputs.copy(),
-            "position_error": (
-                np.linalg.norm(self.references[:, 0] - self.states[:, :3], axis=1) if errors is None else errors.copy()
-            ),
+            "position_error": self._reset_errors() if errors is None else errors.copy(),
         }
+
+    def _reset_errors(self) -> np.ndarray:
+        """||r_d - r|| per row as the single env's reset info computes it (np.linalg.norm of one
+        vector is sqrt(x.dot(x)); along an axis it sums otherwise, 1 ulp apart)."""
+        d = self.references[:, 0] - self.states[:, :3]
+        return np.sqrt(np.array([row.dot(row) for row in d]))
 
     def _infos(self, reasons: np.ndarray, terms: np.ndarray | None, mask: np.ndarray, errors=None) -> dict:
         infos = self._infos_arrays(errors)
@@ -686,14 +728,20 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             if self._no_reasons is None or self._no_reasons.shape[0] != self.num_envs:
                 self._no_reasons = _REASON_ARRAY[np.zeros(self.num_envs, dtype=np.int64)]
             infos["termination_reason"] = self._no_reasons.copy()
-        infos["reward_terms"] = np.zeros((self.num_envs, 4)) if terms is None else terms
-        keys = list(infos)
+        terms = np.zeros((self.num_envs, len(REWARD_TERMS))) if terms is None else terms
+        keys = [*infos, "reward_terms"]
         if mask is None:
-            masks = np.ones((len(keys), self.num_envs), dtype=bool)
+            masks = np.ones((len(keys) + len(REWARD_TERMS), self.num_envs), dtype=bool)
         else:
-            masks = np.empty((len(keys), self.num_envs), dtype=bool)
+            masks = np.empty((len(keys) + len(REWARD_TERMS), self.num_envs), dtype=bool)
             masks[:] = mask
-        for key, row in zip(keys, masks, strict=True):
+        # As the sync env gives the single env's dict: an array and its mask per term.
+        reward_terms = {}
+        for k, name in enumerate(REWARD_TERMS):
+            reward_terms[name] = terms[:, k]
+            reward_terms[f"_{name}"] = masks[len(keys) + k]
+        infos["reward_terms"] = reward_terms
+        for key, row in zip(keys, masks, strict=False):
             infos[f"_{key}"] = row
         return infos
 

@@ -1070,7 +1070,8 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
     """Build a wind model from a model, a spec dict or a preset name.
 
     Args:
-        spec: a :class:`WindModel` (returned as is); a preset name from ``WIND_PRESETS``; or a
+        spec: a :class:`WindModel` (a deep copy of it is returned: the model's episode state is
+            never shared between the environments or resets it is given to); a preset name from ``WIND_PRESETS``; or a
             dict ``{"type": name, **constructor_kwargs}`` with type one of "constant",
             "random_constant", "discrete_gust", "dryden", or ``{"type": "sum", "components":
             [spec, ...]}``. A ``derived`` key (written by ``to_dict`` for the record) is ignored,
@@ -1102,7 +1103,9 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
         except TypeError as error:
             raise ValueError(f"invalid parameters for wind type {kind!r}: {error}") from None
     if isinstance(spec, WindModel):
-        return spec
+        # A copy: a wind model keeps its episode's state (time, draws, filter states), so one
+        # object given to several environments, rows or resets must not be shared between them.
+        return copy.deepcopy(spec)
     raise ValueError(
         f"spec must be a WindModel, a spec dict or a preset name among {sorted(WIND_PRESETS)}, got {spec!r}"
     )
