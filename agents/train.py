@@ -137,11 +137,11 @@ def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[st
 
 
 def apply_smoke(args) -> None:
-    args.timesteps = args.timesteps or 512
+    args.timesteps = 512 if args.timesteps is None else args.timesteps  # an explicit 0 is refused, not replaced
     args.eval_freq = min(args.eval_freq, 512)
     args.checkpoint_freq = min(args.checkpoint_freq, 256)
     args.eval_episodes = min(args.eval_episodes, 2)
-    args.max_episode_steps = args.max_episode_steps or 100
+    args.max_episode_steps = 100 if args.max_episode_steps is None else args.max_episode_steps
     args.bc_steps = min(args.bc_steps, 256)
     args.critic_warmup = min(args.critic_warmup, 128)
 

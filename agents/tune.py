@@ -330,14 +330,12 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--n-trials must be >= 0; --n-workers, --timesteps and --eval-episodes >= 1")
     if args.smoke:
         args.timesteps, args.eval_freq = min(args.timesteps, 256), min(args.eval_freq, 128)
-        args.eval_episodes, args.max_episode_steps = min(args.eval_episodes, 2), args.max_episode_steps or 60
+        args.eval_episodes = min(args.eval_episodes, 2)
+        args.max_episode_steps = 60 if args.max_episode_steps is None else args.max_episode_steps  # 0 is refused
+    if args.study_name == "":
+        raise SystemExit("--study-name must not be empty (leave it out for the default)")
     if args.out.exists() and not args.out.is_dir():
         raise SystemExit(f"--out {args.out} exists and is not a directory")
-    if args.storage is None and not (args.out / "study.journal").exists():  # not a study directory (yet)
-        held = [name for name in ("trials.csv", "best.json", "trials") if (args.out / name).exists()]
-        if held:
-            raise SystemExit(f"{args.out} holds no study (study.journal) but holds {', '.join(held)}, which the "
-                             "tuner would replace; choose another --out")  # fmt: skip
     config = Config(
         base=args.base, residual=args.residual, obs_extras=args.obs_extras, env=args.env, timesteps=args.timesteps,
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, max_episode_steps=args.max_episode_steps,
@@ -346,7 +344,11 @@ def main(argv: list[str] | None = None) -> int:
         smoke=args.smoke,
     )  # fmt: skip
     _check_trial_options(config)  # before the study records these settings
-    args.out.mkdir(parents=True, exist_ok=True)
+    from baselines.tune import claim_output_dir
+
+    # The trials' run directories are named by their number in the study: another study's trial
+    # 0 would retrain and replace this one's (train.py --overwrite), so one directory, one study.
+    claim_output_dir(args.out, "agents.tune", config.study_name, config.storage, ("trials.csv", "best.json", "trials"))
     try:
         return _run_study(args, config)
     except KeyboardInterrupt:
@@ -379,7 +381,8 @@ def _run_study(args, config: Config) -> int:
         study = open_study(config)
         path = write_outputs(config, study)
     counts = {s: n for s, n in ((s.name, sum(t.state == s for t in study.trials)) for s in _states()) if n}
-    print(f"study {config.study_name!r}: trials {counts}, wall {time.time() - started:.1f} s -> {path}")
+    written = f" -> {path}" if path.exists() else " (no complete trial: no best.json)"
+    print(f"study {config.study_name!r}: trials {counts}, wall {time.time() - started:.1f} s{written}")
     if path.exists():
         best = json.loads(path.read_text())
         print(

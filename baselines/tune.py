@@ -378,14 +378,76 @@ def create_or_load_study(storage: str, **kwargs):
     server that does not answer, an unknown URL scheme."""
     import optuna
 
+    return _in_storage(storage, lambda: optuna.create_study(storage=open_storage(storage), load_if_exists=True,
+                                                            **kwargs))  # fmt: skip
+
+
+def study_names(storage: str) -> list[str]:
+    """The names of the studies a storage holds (SystemExit as `create_or_load_study`)."""
+    import optuna
+
+    return _in_storage(storage, lambda: [s.study_name for s in optuna.get_all_study_summaries(open_storage(storage))])
+
+
+def _in_storage(storage: str, call):
     try:
-        return optuna.create_study(storage=open_storage(storage), load_if_exists=True, **kwargs)
+        return call()
     except Exception as exc:  # optuna's and SQLAlchemy's errors have no common base (RecursionError included)
         text = str(exc).strip().splitlines()
         raise SystemExit(
             f"cannot open the study storage {_hide_password(storage)}: {type(exc).__name__}: "
             f"{_hide_password(text[0])[:300] if text else ''}"
         ) from None
+
+
+STUDY_RECORD = "tuner.json"  # which study a tuner's output directory holds the outputs of
+
+
+def claim_output_dir(out: Path, tool: str, study_name: str, storage: str, outputs: tuple[str, ...]) -> None:
+    """Make `out` the output directory of this study, or refuse it (SystemExit naming why): one
+    that holds another study's outputs (its tuner.json names that study), or a user's files among
+    `outputs` and no record of a study. A directory of an earlier version (a study journal, no
+    record) is taken when its journal holds no other study."""
+    record = out / STUDY_RECORD
+    this = {"tool": tool, "study_name": study_name, "storage": _hide_password(storage)}
+    if record.exists():
+        try:
+            held = json.loads(record.read_bytes()[: 2**16].decode("utf-8")) if record.is_file() else None
+        except (OSError, UnicodeDecodeError, ValueError):
+            held = None
+        if not isinstance(held, dict) or not {"tool", "study_name", "storage"} <= set(held):
+            raise SystemExit(f"{record} is not a tuner's record of its study; choose another --out")
+        if {k: held[k] for k in this} != this:
+            raise SystemExit(
+                f"{out} holds the outputs of study {held['study_name']!r} ({held['tool']}, storage "
+                f"{held['storage']}), which this command's study {study_name!r} ({tool}, storage "
+                f"{this['storage']}) would replace; choose another --out"
+            )
+        return
+    journal = out / "study.journal"
+    earlier = storage == f"journal:{journal}" and journal.exists()
+    if earlier:
+        names = study_names(storage)
+        if any(name != study_name for name in names):
+            raise SystemExit(f"{journal} holds the studies {names}, and {out} has no record of which one its "
+                             f"outputs are; choose another --out for study {study_name!r}")  # fmt: skip
+    else:
+        held = [name for name in outputs if (out / name).exists()]
+        if held:
+            raise SystemExit(f"{out} holds no study (no {STUDY_RECORD}) but holds {', '.join(held)}, which the "
+                             "tuner would replace; choose another --out")  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(record, json.dumps(this, indent=2) + "\n")
+
+
+def load_existing_study(config: Config):
+    """The study of config (--plot-only), never a new one: SystemExit when the storage has none of
+    that name (a typo would otherwise create an empty study in a shared database)."""
+    names = study_names(config.storage)
+    if config.study_name not in names:
+        raise SystemExit(f"--plot-only: the storage {_hide_password(config.storage)} holds no study "
+                         f"{config.study_name!r} (it holds {names})")  # fmt: skip
+    return open_study(config)
 
 
 def open_study(config: Config, seed: int | None = None):
@@ -937,20 +999,18 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("runs") / "tune" / args.base
     if out.exists() and not out.is_dir():
         raise SystemExit(f"--out {out} exists and is not a directory")
-    outputs = ("trials.csv", f"{args.base}.json", f"{args.base}_study.png")
-    if args.storage is None and not (out / "study.journal").exists():  # not a study directory (yet)
-        held = [name for name in outputs if (out / name).exists()]
-        if held:
-            raise SystemExit(f"{out} holds no study (study.journal) but holds {', '.join(held)}, which the tuner "
-                             "would replace; choose another --out")  # fmt: skip
-        if args.plot_only:
-            raise SystemExit(f"--plot-only: {out} holds no study (study.journal) to plot")
-    out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or f"journal:{out / 'study.journal'}"
+    if args.study_name == "":
+        raise SystemExit("--study-name must not be empty (leave it out for the default)")
+    study_name = args.study_name or f"{args.base}-gains"
+    if args.plot_only and args.storage is None and not (out / "study.journal").exists():
+        raise SystemExit(f"--plot-only: {out} holds no study (study.journal) to plot")
+    outputs = ("trials.csv", f"{args.base}.json", f"{args.base}_study.png", "workers")
+    claim_output_dir(out, "baselines.tune", study_name, storage, outputs)
     config = Config(
         base=args.base,
         storage=storage,
-        study_name=args.study_name or f"{args.base}-gains",
+        study_name=study_name,
         sampler=args.sampler,
         seed=args.seed,
         episodes=episodes,
@@ -960,11 +1020,14 @@ def main(argv: list[str] | None = None) -> int:
         pruner=args.pruner,
     )
     if args.plot_only:
-        study = open_study(config)
+        study = load_existing_study(config)
         best = choose_best(study)
         _write_csv(study, out / "trials.csv")
+        written = [out / "trials.csv"]
         if best is not None:
             plot_study(study, best, out / f"{config.base}_study.png", config.base)
+            written.append(out / f"{config.base}_study.png")
+        print(f"study {config.study_name!r}: trials {_counts(study)} -> {', '.join(map(str, written))}")
         return 0
     stop = TuneStop()
     with stop.installed():

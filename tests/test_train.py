@@ -472,3 +472,13 @@ def test_overwrite_removes_a_symlinked_run_entry_and_keeps_its_target(smoke_run,
     assert train.main([*TINY, "--out", str(out), "--overwrite"]) == 0
     assert sorted(p.name for p in elsewhere.iterdir()) == before  # the link's target is untouched
     assert (out / "checkpoints").is_dir() and not (out / "checkpoints").is_symlink()
+
+
+@pytest.mark.parametrize("option", ["--timesteps", "--max-episode-steps"])
+def test_smoke_refuses_an_explicit_zero_instead_of_replacing_it(tmp_path, option, capsys):
+    from agents import train as train_module
+
+    with pytest.raises(SystemExit) as exit_info:
+        train_module.main(["--smoke", option, "0", "--out", str(tmp_path / "run")])
+    assert exit_info.value.code == 2 and f"{option} must be positive, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -419,3 +419,71 @@ def test_a_study_journal_that_cannot_be_read_is_named(tmp_path, content):
         (out / "study.journal").write_text(content)
         with pytest.raises(SystemExit, match=f"cannot open the study storage journal:{out / 'study.journal'}"):
             module.main(["--smoke", "--n-trials", "0", "--out", str(out)])
+
+
+def test_one_output_directory_holds_one_study(tmp_path):
+    """A second study in an --out (another --study-name, base or residual, or any --storage) replaced
+    the first one's outputs; agents.tune retrained the first study's trial directories (named by
+    their number in a study) over its models. Found by a black-box review (2026-12-19)."""
+    import hashlib
+
+    from agents import tune as ppo_tune
+
+    out = tmp_path / "ppo"
+    assert ppo_tune.main(["--smoke", "--n-trials", "1", "--out", str(out)]) == 0
+    model = out / "trials" / "0000" / "model.zip"
+    digest = hashlib.md5(model.read_bytes()).hexdigest()
+    for other in (["--residual", "torque"], ["--study-name", "other"]):
+        with pytest.raises(SystemExit, match="holds the outputs of study 'ppo-dobc-tuned-setpoint'"):
+            ppo_tune.main(["--smoke", "--n-trials", "1", "--out", str(out), *other])
+    assert hashlib.md5(model.read_bytes()).hexdigest() == digest
+    gains = tmp_path / "gains"
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(gains)]) == 0
+    before = (gains / "dobc.json").read_bytes()
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    for other in (["--study-name", "other"], ["--storage", url]):
+        with pytest.raises(SystemExit, match="holds the outputs of study 'dobc-gains'"):
+            tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(gains), *other])
+    assert (gains / "dobc.json").read_bytes() == before
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(gains)]) == 0  # its own study
+
+
+def test_a_users_files_are_kept_with_a_storage_url_too(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "trials.csv").write_text("the user's")
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    with pytest.raises(SystemExit, match="holds no study .* but holds trials.csv"):
+        tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--storage", url])
+    assert (out / "trials.csv").read_text() == "the user's"
+
+
+def test_plot_only_never_creates_a_study(tmp_path):
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    out = tmp_path / "run"
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--storage", url]) == 0
+    with pytest.raises(SystemExit, match="holds no study 'typo'"):
+        tune.main(["--plot-only", "--storage", url, "--study-name", "typo", "--out", str(tmp_path / "plot")])
+    assert [s.study_name for s in optuna.get_all_study_summaries(tune.open_storage(url))] == ["dobc-gains"]
+
+
+def test_a_directory_of_an_earlier_version_is_taken_when_its_journal_holds_only_this_study(tmp_path):
+    out = tmp_path / "run"
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out)]) == 0
+    (out / tune.STUDY_RECORD).unlink()  # as an earlier version left it: a journal, no record
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out)]) == 0
+    assert len(_study(out).trials) == 2
+    (out / tune.STUDY_RECORD).unlink()
+    with pytest.raises(SystemExit, match="holds the studies"):
+        tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--study-name", "b"])
+
+
+def test_empty_study_names_and_smoke_zeros_are_refused(tmp_path):
+    from agents import tune as ppo_tune
+
+    for module in (tune, ppo_tune):
+        with pytest.raises(SystemExit, match="--study-name must not be empty"):
+            module.main(["--smoke", "--study-name", "", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="--max-episode-steps must be positive, got 0"):
+        ppo_tune.main(["--smoke", "--max-episode-steps", "0", "--out", str(tmp_path / "y")])
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
