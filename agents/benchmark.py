@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter, output_directory, read_json_file, thread_count
+from agents.rundir import DefaultsHelpFormatter, output_directory, quiet_interrupt, read_json_file, thread_count
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
@@ -407,6 +407,8 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
     print(f"wrote {out} in {record['wall_time_s']} s ({computed} blocks computed, {len(plan) - computed} reused)")
     return 0
 
+
+main = quiet_interrupt(main, "the blocks finished so far are kept in --out's blocks/ and the same command reuses them")
 
 if __name__ == "__main__":
     os.environ.setdefault("MPLBACKEND", "Agg")

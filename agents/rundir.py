@@ -27,18 +27,20 @@ import importlib
 import os
 import shutil
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from uav_payload_env.cli import DefaultsHelpFormatter  # noqa: F401  (the tools import it from here)
-
 __all__ = [
+    "DefaultsHelpFormatter",
     "RunLock",
     "RunLockedError",
     "StopControl",
     "clean_temporary_files",
     "import_held",
+    "output_directory",
+    "quiet_interrupt",
     "recover_units",
     "thread_count",
     "write_unit",
@@ -256,25 +258,72 @@ def clean_temporary_files(directory: str | os.PathLike, recursive: bool = False)
     return removed
 
 
+def numba_thread_limit() -> int:
+    """numba's NUMBA_NUM_THREADS as numba.core.config derives it (the environment variable, else the
+    CPUs this process may run on), without importing numba (whose import a Ctrl-C must not cut)."""
+    try:
+        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
+    except (KeyError, ValueError):
+        pass
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
 def thread_count(text: str):
-    """argparse type of a thread-count option: 'adaptive', 'auto' or a positive integer."""
+    """argparse type of a numba thread-count option: 'adaptive', 'auto' or an integer in
+    [1, NUMBA_NUM_THREADS] (numba refuses more, after the run directory was made)."""
     if text in ("adaptive", "auto"):
         return text
     try:
         value = int(text)
     except ValueError:
         value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 'adaptive', 'auto' or a positive integer, got {text!r}")
+    limit = numba_thread_limit()
+    if not 1 <= value <= limit:
+        raise argparse.ArgumentTypeError(
+            f"must be 'adaptive', 'auto' or an integer in [1, {limit}] (NUMBA_NUM_THREADS), got {text!r}"
+        )
     return value
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """`ArgumentDefaultsHelpFormatter` without "(default: None)" (an option whose default is None
+    says in its help what leaving it out means) and without "(default: False)" on a flag."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.nargs == 0:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def output_directory(text: str) -> Path:
     """argparse type of an output-directory option: a path, not the empty string (which `Path`
-    reads as the current directory, so that a run would be written there by mistake)."""
+    reads as the current directory, so that a run would be written there by mistake), and not one
+    below a file (found at once, not as an OSError after the work)."""
     if not text.strip():
         raise argparse.ArgumentTypeError("must be a directory path, got an empty string")
-    return Path(text)
+    path = Path(text)
+    for parent in path.parents:
+        if parent.exists() and not parent.is_dir():
+            raise argparse.ArgumentTypeError(f"{text}: {parent} is not a directory")
+    return path
+
+
+def quiet_interrupt(main: Callable[[list[str] | None], int], note: str) -> Callable[[list[str] | None], int]:
+    """`main` whose KeyboardInterrupt (Ctrl-C) ends in one line, `interrupted; <note>`, and exit
+    status 130, not a traceback."""
+
+    def wrapped(argv: list[str] | None = None) -> int:
+        try:
+            return main(argv)
+        except KeyboardInterrupt:
+            print(f"\ninterrupted; {note}", file=sys.stderr, flush=True)
+            return 130
+
+    wrapped.__doc__, wrapped.__name__, wrapped.__wrapped__ = main.__doc__, main.__name__, main
+    return wrapped
 
 
 MAX_RECORD_BYTES = 2**20  # a run record, config.json (the shipped ones: 3 kB)

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter
+from agents.rundir import DefaultsHelpFormatter, output_directory
 from uav_payload_env.io import atomic_write_text
 
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
@@ -285,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes (default: the mission)")
     p.add_argument("--n-trials", type=int, default=20, help="trials this command adds")
     p.add_argument("--seed", type=int, default=0, help="training seed of every trial and the sampler's seed")
-    p.add_argument("--out", type=Path, default=Path("runs/tune_ppo"), help="study directory")
+    p.add_argument("--out", type=output_directory, default=Path("runs/tune_ppo"), help="study directory")
     p.add_argument(
         "--storage",
         default=None,
@@ -332,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
         args.timesteps, args.eval_freq = min(args.timesteps, 256), min(args.eval_freq, 128)
         args.eval_episodes = min(args.eval_episodes, 2)
         args.max_episode_steps = 60 if args.max_episode_steps is None else args.max_episode_steps  # 0 is refused
+    if not 0 <= args.seed < 2**32:
+        raise SystemExit(f"--seed must be in [0, 2**32), got {args.seed}")
     if args.study_name == "":
         raise SystemExit("--study-name must not be empty (leave it out for the default)")
     if args.out.exists() and not args.out.is_dir():

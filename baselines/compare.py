@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from agents.rundir import quiet_interrupt
 from uav_payload_env.scenarios import BENCH_SEED_BASE, SCENARIOS
 
 from .policy import BaselinePolicy
@@ -58,12 +59,31 @@ def table(results: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=32)
-    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
-    p.add_argument("--bases", nargs="+", default=list(BASES_COMPARED))
-    p.add_argument("--out", type=Path, default=None, help="JSON file for the numbers")
+    from agents.rundir import DefaultsHelpFormatter
+    from uav_payload_env.io import atomic_write_text
+
+    from .policy import BASES
+
+    p = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.splitlines()[0],
+                                formatter_class=DefaultsHelpFormatter)  # fmt: skip
+    p.add_argument("--episodes", type=int, default=32, help="episodes per scenario and base (the same seeds for all)")
+    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS),
+                   help="benchmark scenarios (uav_payload_env.scenarios)")  # fmt: skip
+    p.add_argument("--bases", nargs="+", default=list(BASES_COMPARED), choices=list(BASES),
+                   help="baselines to fly (baselines.policy.BASES)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=None, help="JSON file for the numbers (default: none written)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.out is not None:  # checked before the comparison, not at the write
+        if not args.out.name or args.out.is_dir():
+            p.error(f"--out {args.out} is a directory; --out names the JSON file to write")
+        for parent in args.out.parents:
+            if parent.exists() and not parent.is_dir():
+                p.error(f"--out {args.out}: {parent} is not a directory")
+        if args.out.exists() and not args.overwrite:
+            p.error(f"{args.out} exists; pass --overwrite to replace it")
     started = time.time()
     results = compare(args.scenarios, args.bases, args.episodes)
     print(table(results))
@@ -74,10 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": f"{BENCH_SEED_BASE} + i, i < {args.episodes}",
             "results": results,
         }
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(record, indent=2) + "\n")
+        atomic_write_text(args.out, json.dumps(record, indent=2) + "\n")
     return 0
 
+
+main = quiet_interrupt(main, "nothing was written (the JSON file is written at the end)")
 
 if __name__ == "__main__":
     sys.exit(main())

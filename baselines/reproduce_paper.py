@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rundir import output_directory, quiet_interrupt
 from uav_payload_env import __version__
 from uav_payload_env.bounds import MAX_MISSION_STEPS
 from uav_payload_env.io import atomic_write_text, prepare_output_dir
@@ -192,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m baselines.reproduce_paper",
         description="Reproduce Table 1 and Figures 2-3 of the paper (Reference vs Observed/DOBC).",
     )
-    parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
+    parser.add_argument("--out", required=True, type=output_directory, help="output directory (created if missing)")
     parser.add_argument(
         "--duration",
         type=float,
@@ -223,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     ):
         parser.error(f"--ctrl-dt {args.ctrl_dt} must be a whole multiple of --sim-dt {args.sim_dt}")
     duration = paper_mission().duration if args.duration is None else args.duration
+    if duration < args.ctrl_dt:  # the metrics need two samples
+        parser.error(f"--duration {duration:g} s must be at least --ctrl-dt {args.ctrl_dt:g} s")
     if duration / args.sim_dt > MAX_MISSION_STEPS:  # hours of NumPy integration, with no output until the end
         parser.error(f"--duration / --sim-dt = {duration:g} / {args.sim_dt:g} s is {duration / args.sim_dt:.3g} RK5 "
                      f"steps, beyond the limit of {MAX_MISSION_STEPS:,} (uav_payload_env.bounds)")  # fmt: skip
@@ -270,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         print("  " + "  ".join(f"{c:>14}" for c in row))
     return 0
 
+
+main = quiet_interrupt(main, "no result file was written (they are written at the end)")
 
 if __name__ == "__main__":
     raise SystemExit(main())

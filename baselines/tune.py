@@ -71,7 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uav_payload_env.cli import DefaultsHelpFormatter
+from agents.rundir import DefaultsHelpFormatter, output_directory
 from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import TUNE_SEED_BASE
 
@@ -962,7 +962,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None, help="episodes per trial (default 32; smoke 4)")
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes (default: the mission)")
     p.add_argument("--validation-episodes", type=int, default=None, help="held-out episodes (default 64; smoke 2)")
-    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/tune/<base>)")
+    p.add_argument("--out", type=output_directory, default=None, help="run directory (default runs/tune/<base>)")
     p.add_argument(
         "--storage",
         default=None,
@@ -992,6 +992,8 @@ def main(argv: list[str] | None = None) -> int:
     validation = 64 if validation is None else validation
     if n_trials < 0 or episodes < 1 or args.n_workers < 1 or validation < 0:
         raise SystemExit("--n-trials and --validation-episodes must be >= 0, --episodes and --n-workers >= 1")
+    if not 0 <= args.seed < 2**32:
+        raise SystemExit(f"--seed must be in [0, 2**32), got {args.seed}")
     if args.timeout is not None and not math.isfinite(args.timeout):
         raise SystemExit(f"--timeout must be a number of seconds (0 or less: no limit), got {args.timeout}")
     if max_steps is not None and max_steps < 2:

@@ -182,13 +182,14 @@ def test_import_held_without_a_signal_only_imports(tmp_path, monkeypatch):
 
 
 def test_sigint_while_benchmark_py_imports_torch_waits_for_the_import(tmp_path):
-    """benchmark.py keeps Python's default Ctrl-C (a KeyboardInterrupt), but not inside torch's import."""
+    """benchmark.py ends a Ctrl-C in one line with exit 130 (agents.rundir.quiet_interrupt), and one
+    that arrives inside torch's import only after the import (import_held)."""
     args = ["--episodes", "1", "--scenarios", "paper", "--out", str(tmp_path / "bench")]
     result = subprocess.run([sys.executable, str(HARNESS), "torch.nn.modules.module", "benchmark.py", *args],
                             capture_output=True, text=True, cwd=ROOT, env=ENV, timeout=300)  # fmt: skip
     output = result.stdout + result.stderr
     assert "sending SIGINT while importing torch.nn.modules.module" in output, output[-3000:]
-    assert result.returncode == -signal.SIGINT and "KeyboardInterrupt" in output, output[-3000:]
-    assert "import_held" in output  # raised where the held imports end, not inside torch
+    assert result.returncode == 130 and "Traceback" not in output, output[-3000:]
+    assert "interrupted; the blocks finished so far are kept" in output
     lines = output.strip().splitlines()
     assert [line for line in lines if line.startswith("imported ")] == [f"imported {n}: True" for n in NATIVE]

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rundir import quiet_interrupt
+
 from .bench_rk5 import median_seconds
 
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
@@ -271,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {args.out}")
     return 0
 
+
+main = quiet_interrupt(main, "nothing was written (the JSON file is written at the end)")
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,0 +1,108 @@
+"""Shared behaviour of the command-line tools (agents.rundir's helpers and the checks every tool makes
+before its work). Found by a black-box review (2026-12-19): `--out ''` or a path below a file
+accepted by some tools (results written into the current directory, or an OSError traceback after
+the work), Ctrl-C tracebacks, thread counts numba refuses only after the run directory was made,
+and `baselines.compare` replacing a user's file."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from agents.rundir import quiet_interrupt
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "MPLBACKEND": "Agg"}
+
+
+def _run(*args, cwd=None):
+    return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, cwd=cwd or ROOT,
+                          env=ENV, timeout=300)  # fmt: skip
+
+
+def test_quiet_interrupt_ends_a_ctrl_c_in_one_line_with_130(capsys):
+    def main(argv=None):
+        """The tool."""
+        raise KeyboardInterrupt
+
+    wrapped = quiet_interrupt(main, "nothing was written")
+    assert wrapped([]) == 130 and wrapped.__doc__ == "The tool."
+    assert capsys.readouterr().err == "\ninterrupted; nothing was written\n"
+
+
+TOOLS_WITH_OUT_DIRS = [
+    ["-m", "baselines.reproduce_paper"],
+    ["-m", "baselines.tune", "--smoke"],
+    ["-m", "agents.tune", "--smoke"],
+    [ROOT / "train.py", "--smoke"],
+    [ROOT / "benchmark.py", "--episodes", "1"],
+]
+
+
+@pytest.mark.parametrize("tool", TOOLS_WITH_OUT_DIRS, ids=lambda t: t[1] if t[0] == "-m" else t[0].name)
+def test_an_empty_out_or_one_below_a_file_is_a_usage_error(tmp_path, tool):
+    (tmp_path / "file").write_text("x")
+    for out, message in (
+        ("", "must be a directory path, got an empty string"),
+        (tmp_path / "file" / "x", "is not a directory"),
+    ):
+        done = _run(*tool, "--out", out, cwd=tmp_path)
+        assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # nothing written into the current directory
+
+
+@pytest.mark.parametrize("tool", [[ROOT / "train.py", "--smoke", "--env-threads"], [ROOT / "benchmark.py", "--threads"]],
+                         ids=["train.py", "benchmark.py"])  # fmt: skip
+def test_a_thread_count_above_numbas_limit_is_refused_before_any_file(tmp_path, tool):
+    done = _run(*tool, "99999", "--out", tmp_path / "run")
+    assert done.returncode == 2 and "an integer in [1, " in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_ctrl_c_in_reproduce_paper_is_one_line_and_130(tmp_path):
+    out = tmp_path / "repro"
+    proc = subprocess.Popen([sys.executable, "-m", "baselines.reproduce_paper", "--out", str(out)], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        end = time.time() + 120
+        while not out.exists() and proc.poll() is None and time.time() < end:  # inside main: the integration
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+    assert stderr.strip() == "interrupted; no result file was written (they are written at the end)"
+
+
+def test_reproduce_paper_refuses_a_mission_shorter_than_a_control_step(tmp_path):
+    done = _run("-m", "baselines.reproduce_paper", "--out", tmp_path / "r", "--duration", "0.001")
+    assert done.returncode == 2 and "must be at least --ctrl-dt" in done.stderr and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("module", ["baselines.tune", "agents.tune"])
+def test_tuners_refuse_a_negative_seed(tmp_path, module):
+    done = _run("-m", module, "--smoke", "--seed", "-1", "--out", tmp_path / "t")
+    assert done.returncode != 0 and "--seed must be in [0, 2**32), got -1" in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "t").exists()
+
+
+def test_compare_keeps_a_users_file_and_checks_its_arguments_first(tmp_path):
+    mine = tmp_path / "mine.json"
+    mine.write_text("the user's")
+    for args, message in (
+        (["--out", mine], "exists; pass --overwrite"),
+        (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["--out", mine / "x.json"], "is not a directory"),
+        (["--out", tmp_path], "is a directory"),
+    ):
+        done = _run("-m", "baselines.compare", "--episodes", "1", "--scenarios", "paper", *args)
+        assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert mine.read_text() == "the user's"
+    done = _run("-m", "baselines.compare", "--episodes", "1", "--scenarios", "paper", "--bases", "dobc", "--out", mine,
+                "--overwrite")  # fmt: skip
+    assert done.returncode == 0 and '"results"' in mine.read_text()
