@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from uav_payload_env.actuators import ActuatorLimits
+from uav_payload_env.config import resolve_params
 from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
 from uav_payload_env.observation import OBS_DIM, OBS_FIELDS, OBS_SCALE
 from uav_payload_env.params import UAVParams
@@ -96,6 +97,45 @@ def resolve_base(kind: str, gains=None) -> tuple[str, ControllerGains, TunedGain
     return controller, tuned.gains, tuned
 
 
+_ENV_SETTINGS = ("ctrl_dt", "sim_dt", "limits", "nominal_params")
+
+
+def _env_settings(env) -> dict:
+    """ctrl_dt, sim_dt, limits and nominal_params of `env`: a UAVPayloadEnv or UAVPayloadVectorEnv
+    (or a wrapper of one), or a gymnasium or stable-baselines3 vector env of UAVPayloadEnvs (read
+    with get_attr, and the same in every environment). ValueError for any other env: a policy
+    built from an env it cannot read would fly at the default control rate and model in silence."""
+    if env is None:
+        return {}
+    base = getattr(env, "unwrapped", env)
+    if all(hasattr(base, name) for name in _ENV_SETTINGS):
+        return {name: getattr(base, name) for name in _ENV_SETTINGS}
+    get_attr = getattr(env, "get_attr", None)
+    if callable(get_attr):
+        try:
+            values = {name: get_attr(name) for name in _ENV_SETTINGS}
+        except AttributeError:
+            values = None
+        if values is not None:
+            differ = [name for name, per_env in values.items() if any(v != per_env[0] for v in per_env[1:])]
+            if differ:
+                raise ValueError(f"the environments of {type(env).__name__} differ in {differ}: one BaselinePolicy "
+                                 "runs one controller model; build one per environment")  # fmt: skip
+            return {name: per_env[0] for name, per_env in values.items()}
+    raise ValueError(
+        f"BaselinePolicy cannot read {', '.join(_ENV_SETTINGS)} from {type(env).__name__}: pass a UAVPayloadEnv, "
+        "a UAVPayloadVectorEnv, a gymnasium or stable-baselines3 vector env of them, or env=None and the settings"
+    )
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return float(value)
+
+
 class BaselinePolicy:
     """A Reference, DOBC or oracle controller behind `predict(obs, state, episode_start, deterministic)`.
 
@@ -130,15 +170,23 @@ class BaselinePolicy:
         if "gains" in controller_kwargs or "observer" in controller_kwargs:
             raise ValueError("pass gains= and observer_gain= to BaselinePolicy, not a controller object")
         controller, controller_gains, tuned = resolve_base(kind, gains)
-        base = getattr(env, "unwrapped", env)
+        settings = _env_settings(env)
         self.kind = kind
         self.controller_kind = controller
         self.gains = controller_gains
         self.tuned = tuned
-        self.params = params or getattr(base, "nominal_params", None) or UAVParams()
-        self.ctrl_dt = float(ctrl_dt or getattr(base, "ctrl_dt", 0.01))
-        self.sim_dt = float(sim_dt or getattr(base, "sim_dt", 0.002))
-        self.limits = limits or getattr(base, "limits", None) or ActuatorLimits()
+        self.params = resolve_params(params, settings.get("nominal_params", UAVParams()))
+        self.ctrl_dt = _positive("ctrl_dt", settings.get("ctrl_dt", 0.01) if ctrl_dt is None else ctrl_dt)
+        self.sim_dt = _positive("sim_dt", settings.get("sim_dt", 0.002) if sim_dt is None else sim_dt)
+        ratio = self.ctrl_dt / self.sim_dt
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"ctrl_dt ({self.ctrl_dt!r}) must be a whole multiple of sim_dt ({self.sim_dt!r})")
+        self.limits = settings.get("limits", ActuatorLimits()) if limits is None else limits
+        if not isinstance(self.limits, ActuatorLimits):
+            raise ValueError(f"limits must be an ActuatorLimits, got {type(self.limits).__name__} {self.limits!r}")
+        for name, value in controller_kwargs.items():
+            if isinstance(value, (int, float, np.floating)) and not isinstance(value, bool) and not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
         if observer_gain is None and controller == "dobc" and tuned is not None and tuned.base == "dobc":
             observer_gain = tuned.observer_gain(self.params)
         self.observer_gain = None if observer_gain is None else np.array(observer_gain, dtype=float)
@@ -210,6 +258,9 @@ class BaselinePolicy:
         if batch.dtype != np.float32 and batch.dtype != np.float64:
             batch = batch.astype(np.float64)
         batch = np.ascontiguousarray(batch[:, :OBS_DIM])
+        if not np.isfinite(batch).all():
+            bad = np.flatnonzero(~np.isfinite(batch).all(axis=1))
+            raise ValueError(f"observations must be finite: rows {bad[:8].tolist()} hold NaN or inf")
         if episode_start is None:  # an episode's first observation: its progress entry t / duration is 0
             if n == 1:
                 starts = self._one_start if batch[0, PROGRESS_INDEX] == 0.0 else self._no_starts

@@ -12,6 +12,7 @@ of the thrust system, below 1e2 for the tilts sampled here, so agreement to 1e-1
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import reference_controllers as reference
@@ -445,3 +446,60 @@ def test_one_row_calls_in_the_calling_thread_equal_the_parallel_kernel_bit_for_b
         for i, s in enumerate(singles):
             np.testing.assert_array_equal(s.update(X1[i : i + 1], U_applied[i : i + 1], 0.01), D_batch[i : i + 1])
         X0 = X1
+
+
+def test_baseline_policy_reads_its_settings_from_any_vector_env_or_refuses():
+    """Built from a gymnasium or SB3 vector env, BaselinePolicy took the defaults (ctrl_dt 0.01,
+    nominal parameters) in silence: evaluate_policy of DOBC on a ctrl_dt = 0.02, m_p = 0.8 env gave
+    a return of -451.7 where the env's own settings give -157.5. Found by a black-box review
+    (2026-12-19)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from baselines.policy import BaselinePolicy
+
+    kwargs = {"ctrl_dt": 0.02, "params": {"m_p": 0.8}}
+    single = gym.make("UAVPayload-v0", **kwargs)
+    sb3 = make_vec_env("UAVPayload-v0", n_envs=1, env_kwargs=kwargs)
+    sync = gym.make_vec("UAVPayload-v0", 2, vectorization_mode="sync", **kwargs)
+    for env in (single, sb3, sync):
+        policy = BaselinePolicy("dobc", env)
+        assert (policy.ctrl_dt, policy.params.m_p) == (0.02, 0.8), type(env).__name__
+    returns = [evaluate_policy(BaselinePolicy("dobc", env), sb3, n_eval_episodes=1)[0] for env in (sb3, sb3.envs[0])]
+    assert returns[0] == returns[1]
+    mixed = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("UAVPayload-v0"), lambda: gym.make("UAVPayload-v0", ctrl_dt=0.02)]
+    )
+    with pytest.raises(ValueError, match=r"differ in \['ctrl_dt'\]"):
+        BaselinePolicy("dobc", mixed)
+    with pytest.raises(ValueError, match="cannot read ctrl_dt"):
+        BaselinePolicy("dobc", object())
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"ctrl_dt": float("nan")}, "ctrl_dt must be finite and > 0, got nan"),
+        ({"ctrl_dt": -1}, "ctrl_dt must be finite and > 0, got -1"),
+        ({"ctrl_dt": "0.01"}, "ctrl_dt must be a number"),
+        ({"sim_dt": 0.003}, "must be a whole multiple of sim_dt"),
+        ({"yaw_reference": float("nan")}, "yaw_reference must be finite"),
+        ({"limits": "x"}, "limits must be an ActuatorLimits, got str"),
+        ({"params": {"mass": 1.0}}, "mass"),
+    ],
+)
+def test_baseline_policy_names_a_bad_setting(kwargs, match):
+    from baselines.policy import BaselinePolicy
+
+    with pytest.raises(ValueError, match=match):
+        BaselinePolicy("dobc", **kwargs)
+
+
+def test_baseline_policy_refuses_a_non_finite_observation():
+    from baselines.policy import BaselinePolicy
+
+    obs = np.zeros((3, 36))
+    obs[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"observations must be finite: rows \[1\]"):
+        BaselinePolicy("dobc").predict(obs)
+    assert BaselinePolicy("dobc", params={"m_p": 1.0}).params.m_p == 1.0  # a dict, as the env takes
