@@ -433,3 +433,24 @@ def test_a_baseline_policy_reused_for_the_next_episode_starts_it_afresh():
             done = terminated or truncated
         results.append((info["iae"], info["ise"], info["control_effort"]))
     assert results[0] == results[1]
+
+
+def test_an_env_made_from_its_spec_is_the_same_env():
+    """gym.make(env.spec) (how gymnasium's tools rebuild an env) added a TimeLimit at the
+    constructor's mission: TimeLimit wrote max_episode_steps=1000 into the spec, so an episode of a
+    20 s trajectory given at reset was cut at 10 s. Found by a black-box review (2026-12-19)."""
+    made = gym.make("UAVPayloadHover-v0")
+    assert made.spec.max_episode_steps is None
+    again = gym.make(made.spec)
+    assert str(again) == str(made)
+    long = {"trajectory": {"type": "hover", "duration": 20.0}}
+    lengths = []
+    for env in (made, again):
+        env.reset(seed=0, options=long)
+        steps, done = 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(env.unwrapped.hover_action)
+            steps, done = steps + 1, terminated or truncated
+        lengths.append((steps, terminated))
+    assert lengths[0] == lengths[1]
+    assert gym.make(gym.make("UAVPayloadHover-v0", max_episode_steps=50).spec).spec.max_episode_steps == 50

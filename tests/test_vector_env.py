@@ -461,3 +461,27 @@ def test_sb3_adapter_states_the_autoreset_mode_it_sets():
     venv = make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", seed=0)
     assert venv.venv.autoreset_mode is AutoresetMode.SAME_STEP
     assert venv.venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP  # gymnasium's wrappers read this
+
+
+def test_max_episode_steps_none_means_the_mission_in_every_mode():
+    """gymnasium's make and make_vec take max_episode_steps=None for the registered limit (the
+    mission's end here); the native env read None as "never truncate", so the same config ran
+    past the mission in one mode only. "never" now says that. Found by a black-box review
+    (2026-12-19)."""
+    hover = gym.make("UAVPayloadHover-v0").unwrapped.hover_action
+
+    def first_truncation(**kwargs):
+        envs = gym.make_vec("UAVPayloadHover-v0", 1, wind="none", **kwargs)
+        envs.reset(seed=0)
+        for n in range(1, 1201):
+            _, _, terminated, truncated, _ = envs.step(np.tile(hover, (1, 1)).astype(np.float32))
+            assert not terminated.any()
+            if truncated.any():
+                return n
+        return None
+
+    assert first_truncation(vectorization_mode="sync", max_episode_steps=None) == 1000
+    assert first_truncation(vectorization_mode="vector_entry_point", max_episode_steps=None) == 1000
+    assert first_truncation(vectorization_mode="vector_entry_point", max_episode_steps="never") is None
+    with pytest.raises(ValueError, match="'never'"):
+        UAVPayloadVectorEnv(num_envs=1, max_episode_steps="forever")

@@ -32,7 +32,7 @@ VARIANTS = ("default", "wind in Python", "resets general")
 
 
 def _make(env_id: str, variant: str, n: int):
-    envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", max_episode_steps=None)
+    envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", max_episode_steps="never")
     venv = envs.unwrapped
     if variant == "wind in Python":
         venv._wind_sampler.fused = None  # every reset then marks its row as not fused

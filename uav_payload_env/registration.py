@@ -76,6 +76,12 @@ class MissionTimeLimit(TimeLimit):
         base = env.unwrapped
         super().__init__(env, max_episode_steps=mission_steps(base.trajectory.duration, base.ctrl_dt))
 
+    @property
+    def spec(self):
+        """The inner env's spec: no fixed `max_episode_steps` (TimeLimit writes its own into it, so
+        `gym.make(env.spec)` would add a TimeLimit at the constructor's mission to every episode)."""
+        return self.env.spec
+
     def reset(self, *, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
         base = self.env.unwrapped

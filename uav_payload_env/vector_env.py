@@ -181,7 +181,9 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             ctrl_dt) steps of each episode's trajectory (the constructor's, or one given to
             `reset(options=...)`), the limit `gym.make` applies to the single env; an integer:
             after that many steps or at the end of the mission, whichever comes first (as
-            `gym.make(..., max_episode_steps=...)`); None: never truncate.
+            `gym.make(..., max_episode_steps=...)`); None: as "mission" (None is what
+            gymnasium's `make` and `make_vec` take for the registered limit, so every mode reads
+            it the same); "never": never truncate.
         autoreset_mode: "next_step" (default) or "same_step".
         num_threads: numba threads stepping the environments: "adaptive" (default: measured, see
             the module docstring), "auto" (`select_num_threads`) or an integer in
@@ -201,13 +203,14 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps not in (None, "mission") and (
+        if max_episode_steps not in (None, "mission", "never") and (
             isinstance(max_episode_steps, bool)
             or not isinstance(max_episode_steps, (int, np.integer))
             or max_episode_steps < 1
         ):
             raise ValueError(
-                f"max_episode_steps must be a positive integer, 'mission' or None, got {max_episode_steps!r}"
+                f"max_episode_steps must be a positive integer, 'mission', None (the mission) or 'never', got "
+                f"{max_episode_steps!r}"
             )
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -227,8 +230,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self.num_envs = int(num_envs)
         self.num_threads = num_threads  # validated; see the property
         # The cap on every episode (None: the mission's end alone), or no truncation at all.
-        self._never_truncate = max_episode_steps is None
-        self._step_cap = None if max_episode_steps in (None, "mission") else int(max_episode_steps)
+        self._never_truncate = isinstance(max_episode_steps, str) and max_episode_steps == "never"
+        self._step_cap = None if max_episode_steps in (None, "mission", "never") else int(max_episode_steps)
         # The limit of an episode of the constructor's trajectory (the rows on the shared grid).
         self.max_episode_steps = None if self._never_truncate else self._episode_limit(self.trajectory)
         self._renderer = None
