@@ -38,7 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter, output_directory, quiet_interrupt, read_json_file, thread_count
+from agents.rundir import (
+    DefaultsHelpFormatter,
+    invoked_as,
+    output_directory,
+    quiet_interrupt,
+    read_json_file,
+    thread_count,
+)
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
@@ -58,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     from uav_payload_env.scenarios import SCENARIOS
 
     p = argparse.ArgumentParser(
-        prog="python benchmark.py",
+        prog=invoked_as("benchmark.py", "agents.benchmark", "uav-benchmark"),
         description="Benchmark the baselines and learned residual policies on the same episodes.",
         formatter_class=DefaultsHelpFormatter,
     )

@@ -39,6 +39,7 @@ __all__ = [
     "StopControl",
     "clean_temporary_files",
     "import_held",
+    "invoked_as",
     "output_directory",
     "quiet_interrupt",
     "recover_units",
@@ -309,6 +310,20 @@ def output_directory(text: str) -> Path:
         if parent.exists() and not parent.is_dir():
             raise argparse.ArgumentTypeError(f"{text}: {parent} is not a directory")
     return path
+
+
+def invoked_as(script: str, module: str, console: str) -> str:
+    """How the user ran a tool, for its usage line and the commands it prints: `python <script>`
+    from a checkout (also the fallback, e.g. when it is called in-process), `python -m <module>`,
+    or the console script of an installed package (`<console>`), where there is no script."""
+    argv0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    if argv0 is not None:
+        if argv0.name == console:
+            return console
+        package, _, name = module.rpartition(".")
+        if argv0.name == f"{name}.py" and argv0.parent.name == package:
+            return f"python -m {module}"
+    return f"python {script}"
 
 
 def quiet_interrupt(main: Callable[[list[str] | None], int], note: str) -> Callable[[list[str] | None], int]:

@@ -37,6 +37,7 @@ from agents.rundir import (
     RunLock,
     RunLockedError,
     StopControl,
+    invoked_as,
     output_directory,
     read_json_file,
     thread_count,
@@ -52,7 +53,7 @@ OPERATIONAL = {"out", "resume", "overwrite", "no_progress", "threads", "env_thre
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python train.py",
+        prog=invoked_as("train.py", "agents.train", "uav-train"),
         description="Train a residual policy (PPO or SAC) over a baseline, or a policy from scratch (--base none).",
         formatter_class=DefaultsHelpFormatter,
     )
@@ -391,7 +392,7 @@ def interrupted_message(out: Path) -> str:
         saved = None
     if saved is None:
         return "\ninterrupted before the first checkpoint; rerun the same command to start again"
-    resume = shlex.join(["python", "train.py", "--resume", "--out", str(out)])
+    resume = shlex.join([*invoked_as("train.py", "agents.train", "uav-train").split(), "--resume", "--out", str(out)])
     return f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {resume}"
 
 

@@ -293,7 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--study-name", default=None, help="default: ppo-<base>-<residual>")
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
-    p.add_argument("--smoke", action="store_true", help="a few tiny trials (tests)")
+    p.add_argument("--smoke", action="store_true",
+                   help="tiny trials for the tests (--n-trials still applies): at most 256 steps, 2 evaluation episodes of "
+                        "60 steps; every trial runs 2 envs, --n-steps 64, --batch-size 64 and --n-epochs 2, whatever "
+                        "it sampled (trials.csv and best.json show the sampled values)")  # fmt: skip
     return p
 
 

@@ -106,3 +106,24 @@ def test_compare_keeps_a_users_file_and_checks_its_arguments_first(tmp_path):
     done = _run("-m", "baselines.compare", "--episodes", "1", "--scenarios", "paper", "--bases", "dobc", "--out", mine,
                 "--overwrite")  # fmt: skip
     assert done.returncode == 0 and '"results"' in mine.read_text()
+
+
+@pytest.mark.parametrize(
+    "argv0, expected",
+    [
+        ("train.py", "python train.py"),
+        ("/src/uav-payload-env/train.py", "python train.py"),
+        ("/src/uav-payload-env/agents/train.py", "python -m agents.train"),
+        ("/venv/bin/uav-train", "uav-train"),
+        ("/venv/bin/pytest", "python train.py"),
+    ],
+)
+def test_the_commands_a_tool_prints_are_the_way_it_was_run(monkeypatch, argv0, expected):
+    """The usage line and the resume command said `python train.py` under the installed package's
+    `uav-train`, where there is no train.py to run. Found by a black-box review (2026-12-19)."""
+    from agents import train
+    from agents.rundir import invoked_as
+
+    monkeypatch.setattr(sys, "argv", [argv0])
+    assert invoked_as("train.py", "agents.train", "uav-train") == expected
+    assert train.build_parser().prog == expected
