@@ -41,6 +41,21 @@ from .residual import (
 __all__ = ["SB3VectorEnv", "make_sb3_vec_env"]
 
 
+def _penalty(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return float(value)
+
+
+def _per_channel(name: str, value) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape not in ((), (1,), (4,)):
+        raise ValueError(f"{name} must be a number or 4 numbers (one per channel), got shape {array.shape}")
+    return np.broadcast_to(array, (4,)).copy()
+
+
 class SB3VectorEnv(VecEnv):
     """Adapter: a `UAVPayloadVectorEnv` (SAME_STEP autoreset) as an SB3 `VecEnv`.
 
@@ -89,21 +104,32 @@ class SB3VectorEnv(VecEnv):
         self.interface = None
         self.extras = None
         self.action_repeat = check_action_repeat(action_repeat)
-        penalty = float(residual_penalty)
-        if not (math.isfinite(penalty) and penalty >= 0):
-            raise ValueError(f"residual_penalty must be finite and >= 0, got {residual_penalty!r}")
-        self.residual_penalty = penalty
-        rate_penalty = float(residual_rate_penalty)
-        if not (math.isfinite(rate_penalty) and rate_penalty >= 0):
-            raise ValueError(f"residual_rate_penalty must be finite and >= 0, got {residual_rate_penalty!r}")
-        self.residual_rate_penalty = rate_penalty
+        self.residual_penalty = _penalty("residual_penalty", residual_penalty)
+        self.residual_rate_penalty = _penalty("residual_rate_penalty", residual_rate_penalty)
+        flags = {"include_d_hat": include_d_hat, "include_base_action": include_base_action,
+                 "include_d_hat_rate": include_d_hat_rate, "fused": fused}  # fmt: skip
+        for name, value in flags.items():
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
+        if base is None:  # the residual's options shape a residual over a base: without one they would do nothing
+            given = [name for name, value, default in (
+                ("residual", residual, "torque"), ("include_d_hat", include_d_hat, False),
+                ("include_base_action", include_base_action, False), ("include_d_hat_rate", include_d_hat_rate, False),
+            ) if value != default]  # fmt: skip
+            scales = [("residual_scale", residual_scale), ("setpoint_scale", setpoint_scale),
+                      ("accel_scale", accel_scale)]  # fmt: skip
+            given += [name for name, value, default in ((n, v, d) for (n, v), d in zip(scales, (0.1, 0.1, 1.0), strict=True))
+                      if not np.array_equal(np.asarray(value, dtype=object), np.asarray(default, dtype=object))]  # fmt: skip
+            if given:
+                raise ValueError(f"{', '.join(given)}: only for a residual over a base, and base is None (the "
+                                 "agent commands the UAV directly)")  # fmt: skip
         self._previous_actions = None  # the last agent step's residual, per row (None: episode start)
         obs_space = venv.single_observation_space
         action_space = venv.single_action_space
         if base is not None:
             self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, venv)
+            self.residual_scale = _per_channel("residual_scale", residual_scale)
             self.interface = ResidualInterface.make(residual, venv.limits, residual_scale, setpoint_scale, accel_scale)
-            self.residual_scale = np.broadcast_to(np.asarray(residual_scale, dtype=np.float64), (4,)).copy()
             self.step_size = self.interface.scale if residual == "torque" else None
             self.extras = ObservationExtras(self.base, venv.limits, venv.ctrl_dt, include_d_hat, include_base_action,
                                             include_d_hat_rate)  # fmt: skip

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import output_directory, quiet_interrupt
+from agents.rundir import StopControl, output_directory, quiet_interrupt
 from uav_payload_env import __version__
 from uav_payload_env.bounds import MAX_MISSION_STEPS
 from uav_payload_env.io import atomic_write_text, prepare_output_dir
@@ -234,7 +234,15 @@ def main(argv: list[str] | None = None) -> int:
     except FileExistsError as exc:
         parser.error(str(exc))
     start = time.perf_counter()
-    results = run(args.duration, args.sim_dt, args.ctrl_dt)
+    control = StopControl()
+    with control.installed():
+        # numba compiles or loads its kernels at their first call, and llvmlite's finalizers that
+        # run meanwhile print a KeyboardInterrupt raised in them as "Exception ignored" and drop it
+        # (a Ctrl-C then did nothing): a two-step run loads them with the signal held, which is
+        # raised after it.
+        with control.deferred():
+            run(2 * args.ctrl_dt, args.sim_dt, args.ctrl_dt)
+        results = run(args.duration, args.sim_dt, args.ctrl_dt)
     rows = metrics_rows(results)
     write_metrics(out / "metrics.csv", rows)
     write_eigenvalues(out / "eigenvalues.csv")

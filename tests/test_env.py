@@ -454,3 +454,23 @@ def test_an_env_made_from_its_spec_is_the_same_env():
         lengths.append((steps, terminated))
     assert lengths[0] == lengths[1]
     assert gym.make(gym.make("UAVPayloadHover-v0", max_episode_steps=50).spec).spec.max_episode_steps == 50
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"limits": "x"}, "limits must be an ActuatorLimits, a dict of its fields or None, got str"),
+        ({"limits": 0}, "limits must be an ActuatorLimits"),  # was silently the defaults
+        ({"limits": {"bogus": 1}}, r"unknown actuator limits \['bogus'\]"),
+        ({"reward_weights": [1, 2, 3]}, "reward_weights must be a RewardWeights"),
+        ({"reward_weights": []}, "reward_weights must be a RewardWeights"),  # was silently the defaults
+        ({"reward_weights": {"foo": 1}}, r"unknown reward weights \['foo'\]; available"),
+    ],
+)
+def test_limits_and_reward_weights_of_the_wrong_kind_are_named(kwargs, match):
+    # Found by a black-box review (2026-12-19): AttributeErrors ('saturate', 'as_array'), a raw
+    # dataclass TypeError, and falsy values replaced by the defaults.
+    with pytest.raises(ValueError, match=match):
+        gym.make("UAVPayload-v0", **kwargs)
+    env = gym.make("UAVPayload-v0", limits={"thrust_max": 40.0}, reward_weights={"swing": 1.0})
+    assert env.unwrapped.limits.thrust_max == 40.0

@@ -314,3 +314,22 @@ def test_episode_recorder_rows_are_independent_records() -> None:
     np.testing.assert_array_equal(episode["failed"], [1.0, 0.0, 1.0])
     remaining = 100.0 - (t - recorder.t0)
     np.testing.assert_array_equal(episode["iae_mission"], tracking["iae"] + np.where(terminated, 5.0 * remaining, 0.0))
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: iae([0, 1], ["1", "2"]), "e must be real numbers"),
+        (lambda: iae(["0", "1"], [1, 2]), "t must be real numbers"),
+        (lambda: iae([0, 1], [1j, 2]), "e must be real numbers, got an array of complex128"),
+        (lambda: ise([0, 1], [1e200, 1e200]), "ise overflows float64"),
+        (lambda: mission_iae(1.0, 1.0, float("nan"), 0.0), "mission_duration must be finite and >= 0"),
+        (lambda: mission_iae(1.0, 1.0, 2.0, -1.0), "held_error must be finite and >= 0"),
+        (lambda: mission_iae("1", 1.0, 2.0, 0.0), "iae_flown must be real numbers"),
+    ],
+)
+def test_metric_inputs_that_are_not_real_numbers_or_overflow_are_named(call, match) -> None:
+    # Found by a black-box review (2026-12-19): strings were parsed, a complex error gave float()'s
+    # TypeError, ISE overflowed to inf with a RuntimeWarning, mission_iae took NaN and negatives.
+    with pytest.raises(ValueError, match=match):
+        call()

@@ -485,3 +485,25 @@ def test_max_episode_steps_none_means_the_mission_in_every_mode():
     assert first_truncation(vectorization_mode="vector_entry_point", max_episode_steps="never") is None
     with pytest.raises(ValueError, match="'never'"):
         UAVPayloadVectorEnv(num_envs=1, max_episode_steps="forever")
+
+
+def test_bad_seeds_and_adapter_arguments_are_named():
+    # Found by a black-box review (2026-12-19): reset(seed=1.5) gave "'float' object is not
+    # iterable"; the adapter took residual_penalty="1" and include_d_hat="yes", ignored residual
+    # options without a base, and named no parameter for a residual_scale of 2 values.
+    from agents.vec_env import make_sb3_vec_env
+
+    envs = UAVPayloadVectorEnv(num_envs=2)
+    for seed, match in ((1.5, "seed must be an int, 2 ints or None"), ([1, 2.5], r"seeds must be ints or None, got \[2.5\]"),
+                        (True, "seed must be an int")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            envs.reset(seed=seed)
+    for kwargs, match in (
+        ({"base": "dobc", "residual_penalty": "1"}, "residual_penalty must be a number, got str"),
+        ({"base": "dobc", "include_d_hat": "yes"}, "include_d_hat must be True or False"),
+        ({"base": None, "residual": "bogus"}, "residual: only for a residual over a base"),
+        ({"base": None, "residual_scale": float("nan")}, "residual_scale: only for a residual over a base"),
+        ({"base": "dobc", "residual_scale": [1, 2]}, r"residual_scale must be a number or 4 numbers.*\(2,\)"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            make_sb3_vec_env("UAVPayload-v0", 2, **kwargs)

@@ -9,6 +9,7 @@ both envs the settings as read-only attributes (`env.ctrl_dt`, `env.limits`, ...
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -70,6 +71,40 @@ class RewardWeights:
             effort=self.effort,
             termination=self.termination,
         )
+
+
+def _limits(spec) -> ActuatorLimits:
+    """`ActuatorLimits` from None (the defaults), an ActuatorLimits or a dict of its fields."""
+    if spec is None:
+        return ActuatorLimits()
+    if isinstance(spec, ActuatorLimits):
+        return spec
+    if isinstance(spec, Mapping):
+        names = [f.name for f in dataclasses.fields(ActuatorLimits)]
+        unknown = sorted(set(spec) - set(names))
+        if unknown:
+            raise ValueError(f"unknown actuator limits {unknown}; available: {names}")
+        return ActuatorLimits(**spec)
+    raise ValueError(
+        f"limits must be an ActuatorLimits, a dict of its fields or None, got {type(spec).__name__} {spec!r}"
+    )
+
+
+def _reward_weights(spec) -> RewardWeights:
+    """`RewardWeights` from None (the defaults), a RewardWeights or a dict of its weights."""
+    if spec is None:
+        return RewardWeights()
+    if isinstance(spec, RewardWeights):
+        return spec
+    if isinstance(spec, Mapping):
+        names = ["tracking", "swing", "effort", "termination"]
+        unknown = sorted(set(spec) - set(names))
+        if unknown:
+            raise ValueError(f"unknown reward weights {unknown}; available: {names}")
+        return RewardWeights(**spec)
+    raise ValueError(
+        f"reward_weights must be a RewardWeights, a dict of its weights or None, got {type(spec).__name__} {spec!r}"
+    )
 
 
 def resolve_params(spec, base: UAVParams) -> UAVParams:
@@ -240,10 +275,8 @@ class EnvConfig:
         trajectory = make_trajectory(trajectory)
         wind_model = make_wind(wind)
         randomization = DomainRandomization.from_spec(randomize)
-        limits = limits or ActuatorLimits()
-        if isinstance(reward_weights, Mapping):
-            reward_weights = RewardWeights(**reward_weights)
-        reward_weights = reward_weights or RewardWeights()
+        limits = _limits(limits)
+        reward_weights = _reward_weights(reward_weights)
         bounds_array = np.empty(N_BOUNDS)
         bounds_array[BOUND_TILT] = max_tilt
         bounds_array[BOUND_SWING] = max_swing

@@ -59,9 +59,18 @@ EPISODE_METRIC_KEYS = (
 )
 
 
+def _real_array(name: str, value: Any) -> np.ndarray:
+    """value as a float array; ValueError naming it for strings, complex numbers or objects (which
+    np.asarray(dtype=float) would parse, or refuse with an error that names no argument)."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be real numbers, got an array of {raw.dtype}")
+    return raw.astype(float)
+
+
 def _error_norms(e: Any, n: int | None = None) -> np.ndarray:
     """Norm of each error sample, shape (n,); validates e as shape (n,) or (n, k), finite."""
-    errors = np.asarray(e, dtype=float)
+    errors = _real_array("e", e)
     if errors.ndim not in (1, 2):
         raise ValueError(f"e must have shape (n,) or (n, k), got {errors.shape}")
     if n is not None and errors.shape[0] != n:
@@ -75,7 +84,7 @@ def _error_norms(e: Any, n: int | None = None) -> np.ndarray:
 
 def _validate(t: Any, e: Any) -> tuple[np.ndarray, np.ndarray]:
     """Times, shape (n,), and error norms, shape (n,), after validating both."""
-    times = np.asarray(t, dtype=float)
+    times = _real_array("t", t)
     if times.ndim != 1 or times.size < 2:
         raise ValueError(f"t must have shape (n,) with n >= 2, got {times.shape}")
     if not np.all(np.isfinite(times)):
@@ -90,7 +99,11 @@ def _iae(times: np.ndarray, norms: np.ndarray) -> float:
 
 
 def _ise(times: np.ndarray, norms: np.ndarray) -> float:
-    return float(np.trapezoid(norms**2, times))  # Eq. 34
+    with np.errstate(over="ignore"):
+        value = float(np.trapezoid(norms**2, times))  # Eq. 34
+    if not np.isfinite(value):
+        raise ValueError(f"ise overflows float64: the errors (largest {norms.max():.3g}) are too large to square")
+    return value
 
 
 def _itae(times: np.ndarray, norms: np.ndarray) -> float:
@@ -194,6 +207,17 @@ def mission_iae(iae_flown, elapsed, mission_duration, held_error):
     Returns:
         IAE_mission [m s], float or an array of the broadcast shape.
     """
+    values = {"iae_flown": iae_flown, "elapsed": elapsed, "mission_duration": mission_duration,
+              "held_error": held_error}  # fmt: skip
+    for name, value in values.items():
+        array = _real_array(name, value)
+        if not (np.all(np.isfinite(array)) and np.all(array >= 0)):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return _mission_iae(iae_flown, elapsed, mission_duration, held_error)
+
+
+def _mission_iae(iae_flown, elapsed, mission_duration, held_error):
+    """`mission_iae` without its checks (the recorder's arrays, already checked by their kernels)."""
     remaining = np.maximum(np.asarray(mission_duration, dtype=float) - elapsed, 0.0)
     result = iae_flown + np.asarray(held_error, dtype=float) * remaining
     return float(result) if np.ndim(result) == 0 else result
@@ -325,7 +349,7 @@ class EpisodeRecorder:
         result["episode_time"] = self.last_t.copy()
         result["failed"] = terminated.astype(np.float64)
         held = np.where(terminated, held_error, 0.0)  # no hold after a truncation
-        result["iae_mission"] = mission_iae(result["iae"], self.last_t - self.t0, mission_duration, held)
+        result["iae_mission"] = _mission_iae(result["iae"], self.last_t - self.t0, mission_duration, held)
         return result
 
 

@@ -406,11 +406,17 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
     def _seeds(self, seed) -> list:
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)):
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             return [int(seed) + i for i in range(self.num_envs)]
-        seeds = list(seed)
+        try:
+            seeds = list(seed)
+        except TypeError:
+            raise ValueError(f"seed must be an int, {self.num_envs} ints or None, got {seed!r}") from None
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed must be an int or {self.num_envs} seeds, got {len(seeds)}")
+        bad = [s for s in seeds if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)))]
+        if bad:
+            raise ValueError(f"seeds must be ints or None, got {bad[:4]!r}")
         return seeds
 
     # ------------------------------------------------------------------ gymnasium API
