@@ -306,6 +306,8 @@ def output_directory(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("must be a directory path, got an empty string")
     path = Path(text)
+    if path.is_symlink() and not path.exists():
+        raise argparse.ArgumentTypeError(f"{text} is a symbolic link to {os.readlink(path)}, which does not exist")
     for parent in path.parents:
         if parent.exists() and not parent.is_dir():
             raise argparse.ArgumentTypeError(f"{text}: {parent} is not a directory")

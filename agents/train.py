@@ -147,6 +147,26 @@ def apply_smoke(args) -> None:
     args.critic_warmup = min(args.critic_warmup, 128)
 
 
+# Options that act only in some runs: (option, does it act in this run?, what it needs).
+_CONDITIONAL_OPTIONS = (
+    ("residual_scale", lambda a: a.base != "none" and a.residual == "torque", "--residual torque and a --base"),
+    ("setpoint_scale", lambda a: a.residual == "setpoint", "--residual setpoint"),
+    ("accel_scale", lambda a: a.residual == "accel", "--residual accel"),
+    ("prior_kp", lambda a: a.warm_start == "pd", "--warm-start pd"),
+    ("prior_kd", lambda a: a.warm_start == "pd", "--warm-start pd"),
+    ("bc_steps", lambda a: a.warm_start == "pd", "--warm-start pd"),
+)
+
+
+def check_relevant(parser: argparse.ArgumentParser, args, explicit: set[str]) -> None:
+    """Refuse an option given on the command line that this run would not use (it would be
+    recorded in the run's record and do nothing): --residual-scale of a setpoint residual,
+    --prior-kp without the warm start, ..."""
+    for name, acts, needs in _CONDITIONAL_OPTIONS:
+        if name in explicit and not acts(args):
+            parser.error(f"--{name.replace('_', '-')} acts only with {needs}; this run would record it and not use it")
+
+
 def check_args(parser: argparse.ArgumentParser, args) -> None:
     import gymnasium as gym
 
@@ -360,8 +380,12 @@ def main(argv: list[str] | None = None) -> int:
                     parser.error(f"--out {out} exists and is not a directory")
                 if args.resume and args.overwrite:  # before --overwrite makes run() skip the record
                     parser.error("--resume and --overwrite exclude each other")
+                if args.resume and not out.exists():  # before the lock creates it
+                    parser.error(f"--resume: {out} does not exist (no run to resume)")
                 if not args.resume:  # refuse bad options before anything is created
-                    check_args(parser, _fresh_args(copy.copy(args)))
+                    fresh = _fresh_args(copy.copy(args))
+                    check_args(parser, fresh)
+                    check_relevant(parser, fresh, explicit)  # with the residual check_args resolved
             try:
                 lock = RunLock(out, "run directory")
             except (RunLockedError, OSError) as exc:

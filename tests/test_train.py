@@ -252,7 +252,7 @@ def test_corrupt_checkpoint_records_give_one_line_errors(smoke_run, tmp_path, ca
         (["--resume", "--overwrite"], "--resume and --overwrite exclude each other"),
         (["--warm-start", "pd", "--algo", "sac"], "--warm-start pd needs"),
         (["--warm-start", "pd", "--base", "none"], "--warm-start pd needs"),
-        (["--resume"], "holds no run record"),
+        (["--resume"], "does not exist (no run to resume)"),
     ],
 )
 def test_train_rejects_bad_arguments(tmp_path, args, message, capsys):
@@ -482,3 +482,38 @@ def test_smoke_refuses_an_explicit_zero_instead_of_replacing_it(tmp_path, option
         train_module.main(["--smoke", option, "0", "--out", str(tmp_path / "run")])
     assert exit_info.value.code == 2 and f"{option} must be positive, got 0" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (["--residual", "setpoint", "--residual-scale", "0.5"], "--residual-scale acts only with --residual torque"),
+        (
+            ["--base", "none", "--residual-scale", "0.5"],
+            "--residual-scale acts only with --residual torque and a --base",
+        ),
+        (["--residual", "torque", "--setpoint-scale", "0.2"], "--setpoint-scale acts only with --residual setpoint"),
+        (["--accel-scale", "2"], "--accel-scale acts only with --residual accel"),
+        (["--prior-kp", "1.0"], "--prior-kp acts only with --warm-start pd"),
+        (["--bc-steps", "1000"], "--bc-steps acts only with --warm-start pd"),
+    ],
+)
+def test_an_option_the_run_would_not_use_is_refused(tmp_path, options, message, capsys):
+    # Found by a black-box review (2026-12-19): recorded in config.json and silently without effect.
+    from agents import train as train_module
+
+    with pytest.raises(SystemExit):
+        train_module.main(["--smoke", *options, "--out", str(tmp_path / "run")])
+    assert message in capsys.readouterr().err and not (tmp_path / "run").exists()
+
+
+def test_resume_of_a_missing_directory_and_a_dangling_out_link_are_named(tmp_path, capsys):
+    from agents import train as train_module
+
+    with pytest.raises(SystemExit):
+        train_module.main(["--resume", "--out", str(tmp_path / "missing")])
+    assert "does not exist (no run to resume)" in capsys.readouterr().err and not (tmp_path / "missing").exists()
+    (tmp_path / "link").symlink_to(tmp_path / "gone")
+    with pytest.raises(SystemExit):
+        train_module.main(["--smoke", "--out", str(tmp_path / "link")])
+    assert "is a symbolic link to" in capsys.readouterr().err  # was "[Errno 17] File exists"
