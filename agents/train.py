@@ -501,7 +501,8 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
         trainer.train(progress_bar=not args.no_progress)
         result = trainer.finish(record)
     except TrainingInterrupted:
-        print(interrupted_message(out), flush=True)
+        if getattr(control, "print_interrupt", True):  # a tuner's control prints its own line
+            print(interrupted_message(out), flush=True)
         return 130
     except (ModelLoadError, NormalizationError) as exc:
         parser.error(f"{out}: the checkpoint cannot be loaded: {exc}; rerun with --overwrite")

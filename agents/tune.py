@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter, output_directory
+from agents.rundir import DefaultsHelpFormatter, StopControl, output_directory, quiet_interrupt
 from uav_payload_env.io import atomic_write_text
 
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
@@ -198,7 +198,7 @@ def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bo
     as in train.py (`agents.rundir.StopControl`): the first, while a trial trains, stops its
     training at the checkpoint and the trial is recorded as failed (TrialStopped); elsewhere, or
     the second, a KeyboardInterrupt (the running trial, if any, recorded as failed)."""
-    from agents.rundir import StopControl, import_held
+    from agents.rundir import import_held
 
     import_held("numba", "torch", "torch._dynamo", "stable_baselines3", "optuna")  # not cut short by a Ctrl-C
     import optuna
@@ -210,7 +210,7 @@ def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bo
     quiet_interrupted_trials(TrialStopped)
     torch.set_num_threads(1)
     seed = int(np.random.SeedSequence([config.seed, index, n_existing]).generate_state(1)[0])
-    control = StopControl()
+    control = _CountingStopControl()
     with control.installed():  # a worker's SIGINT is ignored and stays so: its parent sends SIGTERM
         study = open_study(config, seed=seed)
         if n_trials > 0:
@@ -218,7 +218,27 @@ def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bo
                 study.optimize(_objective(config, control), n_trials=n_trials)
             except TrialStopped:
                 return True
+            except KeyboardInterrupt:
+                if control.signals > 1:  # the second: at once, no outputs
+                    raise
+                return True  # the first, outside learn() (building a trial, between trials): a stop
     return False
+
+
+class _CountingStopControl(StopControl):
+    """train.py's StopControl that counts the signals (run_worker: the first one is a stop wherever
+    it lands, the second stops at once), and keeps train.py's "resume with" line out of a tuner's
+    output (a trial is not resumed by hand)."""
+
+    print_interrupt = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signals = 0
+
+    def handle_signal(self, signum: int, frame: object) -> None:
+        self.signals += 1
+        super().handle_signal(signum, frame)
 
 
 def _spawned_worker(config: Config, index: int, n_trials: int, n_existing: int) -> None:
@@ -328,17 +348,18 @@ def _check_trial_options(config: Config) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.n_trials < 0 or args.n_workers < 1 or args.timesteps < 1 or args.eval_episodes < 1:
-        raise SystemExit("--n-trials must be >= 0; --n-workers, --timesteps and --eval-episodes >= 1")
+        parser.error("--n-trials must be >= 0; --n-workers, --timesteps and --eval-episodes >= 1")
     if args.smoke:
         args.timesteps, args.eval_freq = min(args.timesteps, 256), min(args.eval_freq, 128)
         args.eval_episodes = min(args.eval_episodes, 2)
         args.max_episode_steps = 60 if args.max_episode_steps is None else args.max_episode_steps  # 0 is refused
     if not 0 <= args.seed < 2**32:
-        raise SystemExit(f"--seed must be in [0, 2**32), got {args.seed}")
+        parser.error(f"--seed must be in [0, 2**32), got {args.seed}")
     if args.study_name == "":
-        raise SystemExit("--study-name must not be empty (leave it out for the default)")
+        parser.error("--study-name must not be empty (leave it out for the default)")
     if args.out.exists() and not args.out.is_dir():
         raise SystemExit(f"--out {args.out} exists and is not a directory")
     config = Config(
@@ -349,13 +370,15 @@ def main(argv: list[str] | None = None) -> int:
         smoke=args.smoke,
     )  # fmt: skip
     _check_trial_options(config)  # before the study records these settings
-    from baselines.tune import claim_output_dir
+    from baselines.tune import check_output_dir
 
     # The trials' run directories are named by their number in the study: another study's trial
     # 0 would retrain and replace this one's (train.py --overwrite), so one directory, one study.
-    claim_output_dir(args.out, "agents.tune", config.study_name, config.storage, ("trials.csv", "best.json", "trials"))
+    claim = check_output_dir(args.out, "agents.tune", config.study_name, config.storage,
+                             ("trials.csv", "best.json", "trials"))  # fmt: skip
+    args.out.mkdir(parents=True, exist_ok=True)
     try:
-        return _run_study(args, config)
+        return _run_study(args, config, claim)
     except KeyboardInterrupt:
         print(f"\ninterrupted: the study {config.study_name!r} keeps its trials; the outputs in {args.out} may "
               "not all be updated (each file is whole, old or new): the same command with --n-trials 0 writes "
@@ -363,11 +386,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _run_study(args, config: Config) -> int:
-    from baselines.tune import TuneStop, run_processes
+def _run_study(args, config: Config, claim: dict) -> int:
+    from baselines.tune import TuneStop, record_output_dir, run_processes
 
     started = time.time()
     study = open_study(config)
+    record_output_dir(args.out, claim)
     n_existing = len(study.trials)
     if n_existing == 0:
         study.enqueue_trial(DEFAULTS, skip_if_exists=True)
@@ -405,6 +429,8 @@ def _states():
 
     return list(optuna.trial.TrialState)
 
+
+main = quiet_interrupt(main, "the study keeps the trials it recorded")
 
 if __name__ == "__main__":
     os.environ.setdefault("MPLBACKEND", "Agg")

@@ -41,7 +41,18 @@ from .residual import (
 __all__ = ["SB3VectorEnv", "make_sb3_vec_env"]
 
 
+def _is_default(value, default: float) -> bool:
+    """value is the scalar default, written as a number or as equal numbers per channel."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return array.ndim <= 1 and array.size >= 1 and bool(np.all(array == default))
+
+
 def _penalty(name: str, value) -> float:
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     if not (math.isfinite(value) and value >= 0):
@@ -118,8 +129,8 @@ class SB3VectorEnv(VecEnv):
             ) if value != default]  # fmt: skip
             scales = [("residual_scale", residual_scale), ("setpoint_scale", setpoint_scale),
                       ("accel_scale", accel_scale)]  # fmt: skip
-            given += [name for name, value, default in ((n, v, d) for (n, v), d in zip(scales, (0.1, 0.1, 1.0), strict=True))
-                      if not np.array_equal(np.asarray(value, dtype=object), np.asarray(default, dtype=object))]  # fmt: skip
+            given += [name for (name, value), default in zip(scales, (0.1, 0.1, 1.0), strict=True)
+                      if not _is_default(value, default)]  # fmt: skip
             if given:
                 raise ValueError(f"{', '.join(given)}: only for a residual over a base, and base is None (the "
                                  "agent commands the UAV directly)")  # fmt: skip

@@ -179,7 +179,7 @@ class BaselinePolicy:
         self.ctrl_dt = _positive("ctrl_dt", settings.get("ctrl_dt", 0.01) if ctrl_dt is None else ctrl_dt)
         self.sim_dt = _positive("sim_dt", settings.get("sim_dt", 0.002) if sim_dt is None else sim_dt)
         ratio = self.ctrl_dt / self.sim_dt
-        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6 * round(ratio):  # float32 settings pass
             raise ValueError(f"ctrl_dt ({self.ctrl_dt!r}) must be a whole multiple of sim_dt ({self.sim_dt!r})")
         self.limits = settings.get("limits", ActuatorLimits()) if limits is None else limits
         if not isinstance(self.limits, ActuatorLimits):

@@ -69,15 +69,28 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from agents.rundir import import_held
 
-from agents.rundir import DefaultsHelpFormatter, output_directory
-from uav_payload_env.io import atomic_write_bytes, atomic_write_text
-from uav_payload_env.scenarios import TUNE_SEED_BASE
+# numba (llvmlite's C++), numpy and gymnasium load here, before main: a Ctrl-C while they do waits
+# for them (a KeyboardInterrupt inside a native import can abort the process or leave a module
+# half-imported; agents.rundir.StopControl), then stops the tuner with one line.
+try:
+    import_held("numpy", "numba", "gymnasium", "uav_payload_env", "baselines.batched")
+except KeyboardInterrupt:
+    if __name__ != "__main__":
+        raise
+    print("\ninterrupted; nothing was started", file=sys.stderr)
+    sys.exit(130)
 
-from .controllers import ControllerGains
-from .gains import ObserverDesign, TunedGains
-from .policy import BaselinePolicy
+import numpy as np  # noqa: E402
+
+from agents.rundir import DefaultsHelpFormatter, output_directory, quiet_interrupt  # noqa: E402
+from uav_payload_env.io import atomic_write_bytes, atomic_write_text  # noqa: E402
+from uav_payload_env.scenarios import TUNE_SEED_BASE  # noqa: E402
+
+from .controllers import ControllerGains  # noqa: E402
+from .gains import ObserverDesign, TunedGains  # noqa: E402
+from .policy import BaselinePolicy  # noqa: E402
 
 __all__ = [
     "SEARCH_SPACE",
@@ -403,13 +416,23 @@ def _in_storage(storage: str, call):
 STUDY_RECORD = "tuner.json"  # which study a tuner's output directory holds the outputs of
 
 
-def claim_output_dir(out: Path, tool: str, study_name: str, storage: str, outputs: tuple[str, ...]) -> None:
-    """Make `out` the output directory of this study, or refuse it (SystemExit naming why): one
-    that holds another study's outputs (its tuner.json names that study), or a user's files among
-    `outputs` and no record of a study. A directory of an earlier version (a study journal, no
-    record) is taken when its journal holds no other study."""
+def _storage_key(storage: str) -> str:
+    """The storage as the record compares it: a journal file by its resolved path (a relative
+    --out from another directory, `a/../a` or a link name the same file), a URL without password."""
+    if storage.startswith("journal:"):
+        return "journal:" + str(Path(storage[len("journal:") :]).resolve())
+    return _hide_password(storage)
+
+
+def check_output_dir(out: Path, tool: str, study_name: str, storage: str, outputs: tuple[str, ...]) -> dict:
+    """Whether `out` can hold this study's outputs; SystemExit naming why not: it holds another
+    study's outputs (its tuner.json names that study), or a user's files among `outputs` and no
+    record of a study. A directory of an earlier version (a study journal, no record) is taken
+    when its journal holds no other study. Returns the record to write (`record_output_dir`) once
+    the study is open: a command that fails before (a storage that does not open, a --plot-only
+    study that does not exist) leaves no record that would refuse the corrected command."""
     record = out / STUDY_RECORD
-    this = {"tool": tool, "study_name": study_name, "storage": _hide_password(storage)}
+    this = {"tool": tool, "study_name": study_name, "storage": _storage_key(storage)}
     if record.exists():
         try:
             held = json.loads(record.read_bytes()[: 2**16].decode("utf-8")) if record.is_file() else None
@@ -423,7 +446,7 @@ def claim_output_dir(out: Path, tool: str, study_name: str, storage: str, output
                 f"{held['storage']}), which this command's study {study_name!r} ({tool}, storage "
                 f"{this['storage']}) would replace; choose another --out"
             )
-        return
+        return this
     journal = out / "study.journal"
     earlier = storage == f"journal:{journal}" and journal.exists()
     if earlier:
@@ -436,8 +459,14 @@ def claim_output_dir(out: Path, tool: str, study_name: str, storage: str, output
         if held:
             raise SystemExit(f"{out} holds no study (no {STUDY_RECORD}) but holds {', '.join(held)}, which the "
                              "tuner would replace; choose another --out")  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(record, json.dumps(this, indent=2) + "\n")
+    return this
+
+
+def record_output_dir(out: Path, record: dict) -> None:
+    """Write the record `check_output_dir` returned (after the study opened), if not there yet."""
+    path = out / STUDY_RECORD
+    if not path.exists():
+        atomic_write_text(path, json.dumps(record, indent=2) + "\n")
 
 
 def load_existing_study(config: Config):
@@ -616,9 +645,16 @@ class _DropInterruptedTrialLog(logging.Filter):
     def __init__(self, exceptions: tuple = ()) -> None:
         super().__init__()
         self.exceptions = (KeyboardInterrupt, *exceptions)
+        self.dropped: set[str] = set()  # "Trial N" of the records dropped
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return not (record.exc_info and isinstance(record.exc_info[1], self.exceptions))
+        message = record.getMessage()
+        trial = " ".join(message.split()[:2])  # "Trial 7"
+        if record.exc_info and isinstance(record.exc_info[1], self.exceptions):
+            self.dropped.add(trial)
+            return False
+        # Optuna's second line of the same failure, "Trial N failed with value None.", has no exc_info.
+        return not (trial in self.dropped and " failed with value " in message)
 
 
 def quiet_interrupted_trials(*exceptions: type[BaseException]) -> None:
@@ -979,7 +1015,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run (or resume) a study and write the gains file, plot and trials of its best trial."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(args_list)
+    parser = build_parser()
+    args = parser.parse_args(args_list)
+    import_held("optuna")  # its import runs C code too; a Ctrl-C there waits for it (then: quiet_interrupt)
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -991,24 +1029,25 @@ def main(argv: list[str] | None = None) -> int:
     validation = _smoke_value(args, "--validation-episodes", args.validation_episodes)
     validation = 64 if validation is None else validation
     if n_trials < 0 or episodes < 1 or args.n_workers < 1 or validation < 0:
-        raise SystemExit("--n-trials and --validation-episodes must be >= 0, --episodes and --n-workers >= 1")
+        parser.error("--n-trials and --validation-episodes must be >= 0, --episodes and --n-workers >= 1")
     if not 0 <= args.seed < 2**32:
-        raise SystemExit(f"--seed must be in [0, 2**32), got {args.seed}")
+        parser.error(f"--seed must be in [0, 2**32), got {args.seed}")
     if args.timeout is not None and not math.isfinite(args.timeout):
-        raise SystemExit(f"--timeout must be a number of seconds (0 or less: no limit), got {args.timeout}")
+        parser.error(f"--timeout must be a number of seconds (0 or less: no limit), got {args.timeout}")
     if max_steps is not None and max_steps < 2:
-        raise SystemExit(f"--max-episode-steps must be >= 2, got {max_steps}")
+        parser.error(f"--max-episode-steps must be >= 2, got {max_steps}")
     out = args.out or Path("runs") / "tune" / args.base
     if out.exists() and not out.is_dir():
         raise SystemExit(f"--out {out} exists and is not a directory")
     storage = args.storage or f"journal:{out / 'study.journal'}"
     if args.study_name == "":
-        raise SystemExit("--study-name must not be empty (leave it out for the default)")
+        parser.error("--study-name must not be empty (leave it out for the default)")
     study_name = args.study_name or f"{args.base}-gains"
     if args.plot_only and args.storage is None and not (out / "study.journal").exists():
         raise SystemExit(f"--plot-only: {out} holds no study (study.journal) to plot")
     outputs = ("trials.csv", f"{args.base}.json", f"{args.base}_study.png", "workers")
-    claim_output_dir(out, "baselines.tune", study_name, storage, outputs)
+    claim = check_output_dir(out, "baselines.tune", study_name, storage, outputs)
+    out.mkdir(parents=True, exist_ok=True)
     config = Config(
         base=args.base,
         storage=storage,
@@ -1023,6 +1062,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.plot_only:
         study = load_existing_study(config)
+        record_output_dir(out, claim)
         best = choose_best(study)
         _write_csv(study, out / "trials.csv")
         written = [out / "trials.csv"]
@@ -1034,7 +1074,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = TuneStop()
     with stop.installed():
         try:
-            return _run_study(args, args_list, config, n_trials, validation, stop)
+            return _run_study(args, args_list, config, n_trials, validation, stop, claim)
         except KeyboardInterrupt:
             print(f"\ninterrupted: {_interrupted_note(config, storage)}; the outputs in {out} may not all be "
                   "updated (each file is whole, old or new): the same command with --n-trials 0 writes them",
@@ -1051,10 +1091,13 @@ def _interrupted_note(config: Config, storage: str) -> str:
     return f"the study {config.study_name!r} keeps its trials {counts}"
 
 
-def _run_study(args, args_list: list[str], config: Config, n_trials: int, validation: int, stop: TuneStop) -> int:
+def _run_study(
+    args, args_list: list[str], config: Config, n_trials: int, validation: int, stop: TuneStop, claim: dict
+) -> int:
     started = time.time()
     deadline = None if args.timeout is None or args.timeout <= 0 else started + args.timeout
     study = open_study(config)
+    record_output_dir(Path(config.out), claim)
     n_existing = len(study.trials)
     if n_existing == 0:
         study.enqueue_trial(default_params(args.base), skip_if_exists=True)
@@ -1086,6 +1129,8 @@ def _run_study(args, args_list: list[str], config: Config, n_trials: int, valida
         return 130
     return 0
 
+
+main = quiet_interrupt(main, "the study keeps the trials it recorded")
 
 if __name__ == "__main__":
     sys.exit(main())

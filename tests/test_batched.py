@@ -503,3 +503,12 @@ def test_baseline_policy_refuses_a_non_finite_observation():
     with pytest.raises(ValueError, match=r"observations must be finite: rows \[1\]"):
         BaselinePolicy("dobc").predict(obs)
     assert BaselinePolicy("dobc", params={"m_p": 1.0}).params.m_p == 1.0  # a dict, as the env takes
+
+
+def test_baseline_policy_takes_the_settings_the_env_takes():
+    # Regressions of the checks above, found by a review (2026-12-19): a float32 ctrl_dt (the
+    # env takes it) failed the whole-multiple check of an absolute 1e-9.
+    from baselines.policy import BaselinePolicy
+
+    env = gym.make("UAVPayload-v0", ctrl_dt=np.float32(0.01))
+    assert BaselinePolicy("dobc", env).ctrl_dt == pytest.approx(0.01)

@@ -100,10 +100,11 @@ def test_study_refuses_other_settings(tmp_path):
         (["--max-episode-steps", "-5"], "--max-episode-steps must be >= 2"),
     ],
 )
-def test_bad_tuner_arguments_are_refused_before_a_study_is_made(tmp_path, args, message):
+def test_bad_tuner_arguments_are_refused_before_a_study_is_made(tmp_path, args, message, capsys):
     out = tmp_path / "run"
-    with pytest.raises(SystemExit, match=message):
+    with pytest.raises(SystemExit) as exc:
         tune.main(["--smoke", "--out", str(out), "--no-progress", *args])
+    assert exc.value.code == 2 and message in capsys.readouterr().err  # a usage error, as row 22's
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -478,12 +479,39 @@ def test_a_directory_of_an_earlier_version_is_taken_when_its_journal_holds_only_
         tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--study-name", "b"])
 
 
-def test_empty_study_names_and_smoke_zeros_are_refused(tmp_path):
+def test_empty_study_names_and_smoke_zeros_are_refused(tmp_path, capsys):
     from agents import tune as ppo_tune
 
     for module in (tune, ppo_tune):
-        with pytest.raises(SystemExit, match="--study-name must not be empty"):
+        with pytest.raises(SystemExit) as exc:
             module.main(["--smoke", "--study-name", "", "--out", str(tmp_path / "x")])
+        assert exc.value.code == 2 and "--study-name must not be empty" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="--max-episode-steps must be positive, got 0"):
         ppo_tune.main(["--smoke", "--max-episode-steps", "0", "--out", str(tmp_path / "y")])
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_same_study_resumes_whatever_the_spelling_of_its_directory(tmp_path, monkeypatch):
+    # Found by a review of the record (2026-12-19): the default journal was compared as the text
+    # of --out, so the same command from another directory, or with a/../a, was refused.
+    out = tmp_path / "run"
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out)]) == 0
+    monkeypatch.chdir(tmp_path)
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", "run"]) == 0
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", "run/../run/"]) == 0
+    assert len(_study(out).trials) == 3
+
+
+def test_a_command_that_fails_before_its_study_opens_leaves_no_record(tmp_path):
+    out = tmp_path / "run"
+    good = f"sqlite:///{tmp_path / 'shared.db'}"
+    with pytest.raises(SystemExit, match="cannot open the study storage"):
+        tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out),
+                   "--storage", f"sqlite:///{tmp_path / 'no' / 'dir' / 'x.db'}"])  # fmt: skip
+    assert not (out / tune.STUDY_RECORD).exists()
+    assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--storage", good]) == 0
+    plot = tmp_path / "plot"
+    with pytest.raises(SystemExit, match="holds no study 'typo'"):
+        tune.main(["--smoke", "--plot-only", "--storage", good, "--study-name", "typo", "--out", str(plot)])
+    assert tune.main(["--smoke", "--plot-only", "--storage", good, "--out", str(plot)]) == 0  # the real one: plotted
+    assert (plot / "trials.csv").is_file()

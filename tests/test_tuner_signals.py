@@ -188,11 +188,36 @@ def test_agents_tune_a_signal_stops_the_trials_training_and_the_study(tmp_path, 
     assert ppo_tune.main(["--smoke", "--n-trials", "3", "--out", str(out)]) == 130
     captured = capfd.readouterr()
     assert "Traceback" not in captured.err and "failed with" not in captured.err, captured.err[-3000:]
+    assert "failed with" not in captured.out
     assert rc_line in captured.out
     assert _states(out, "ppo-dobc-tuned-setpoint") == ["COMPLETE", "FAIL"]  # trial 1 stopped, no trial 2
     if signals == 1:  # the outputs of the complete trials, and the stopped trial's checkpoint
         with (out / "trials.csv").open() as fh:
             assert [r["state"] for r in csv.DictReader(fh)] == ["COMPLETE", "FAIL"]
         assert (out / "best.json").is_file()
-        assert "interrupted; checkpoint at step" in captured.out  # train.py's line for the trial's run
+        assert "resume with" not in captured.out  # train.py's line for a run: a trial is not resumed by hand
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_agents_tune_a_first_signal_outside_training_is_a_stop_too(tmp_path, monkeypatch, capfd):
+    # Found by a review (2026-12-19): a first signal while a trial built its envs and model (outside
+    # SB3's learn()) stopped at once and wrote no outputs, as a second one does.
+    from agents import train
+    from agents import tune as ppo_tune
+    from agents.training import Trainer
+
+    out = tmp_path / "study"
+    runs = _signal_in_call(monkeypatch, train, "run", 2, ())
+    original = Trainer.build
+
+    def build(self, state):
+        if len(runs) == 2:  # trial 1, before its training
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, state)
+
+    monkeypatch.setattr(Trainer, "build", build)
+    assert ppo_tune.main(["--smoke", "--n-trials", "3", "--out", str(out)]) == 130
+    captured = capfd.readouterr()
+    assert "Traceback" not in captured.err and "stopped by a signal" in captured.out
+    assert _states(out, "ppo-dobc-tuned-setpoint") == ["COMPLETE", "FAIL"]
+    assert (out / "trials.csv").is_file() and (out / "best.json").is_file()

@@ -507,3 +507,26 @@ def test_bad_seeds_and_adapter_arguments_are_named():
     ):
         with pytest.raises(ValueError, match=match):
             make_sb3_vec_env("UAVPayload-v0", 2, **kwargs)
+
+
+def test_adapter_arguments_at_their_defaults_written_out_are_taken():
+    from agents.vec_env import make_sb3_vec_env
+
+    make_sb3_vec_env("UAVPayload-v0", 2, residual_scale=[0.1] * 4)  # the default, per channel, without a base
+    make_sb3_vec_env("UAVPayload-v0", 2, base="dobc", residual_penalty=np.array(0.1))  # a 0-d array
+
+
+def test_a_wind_model_that_cannot_be_copied_is_used_as_it_is_with_a_warning(tmp_path):
+    from uav_payload_env.wind.models import ConstantWind
+
+    class Replayed(ConstantWind):  # a user's model holding an open file
+        def __init__(self):
+            super().__init__()
+            self.log = (tmp_path / "wind.log").open("w")
+
+    model = Replayed()
+    with pytest.warns(UserWarning, match="cannot be copied .* must not be given to more than one environment"):
+        env = gym.make("UAVPayload-v0", wind=model)
+    env.reset(seed=0)
+    assert env.unwrapped.wind_model is model
+    model.log.close()

@@ -73,38 +73,31 @@ class RewardWeights:
         )
 
 
-def _limits(spec) -> ActuatorLimits:
-    """`ActuatorLimits` from None (the defaults), an ActuatorLimits or a dict of its fields."""
+def _from_spec(cls, spec, names: list[str], argument: str, what: str):
+    """An instance of cls from None (the defaults), an instance, or a dict of some of `names`."""
     if spec is None:
-        return ActuatorLimits()
-    if isinstance(spec, ActuatorLimits):
+        return cls()
+    if isinstance(spec, cls):
         return spec
     if isinstance(spec, Mapping):
-        names = [f.name for f in dataclasses.fields(ActuatorLimits)]
         unknown = sorted(set(spec) - set(names))
         if unknown:
-            raise ValueError(f"unknown actuator limits {unknown}; available: {names}")
-        return ActuatorLimits(**spec)
+            raise ValueError(f"unknown {what} {unknown}; available: {names}")
+        return cls(**spec)
     raise ValueError(
-        f"limits must be an ActuatorLimits, a dict of its fields or None, got {type(spec).__name__} {spec!r}"
+        f"{argument} must be {'an' if cls.__name__[0] in 'AEIOU' else 'a'} {cls.__name__}, a dict of its fields "
+        f"or None, got {type(spec).__name__} {spec!r}"
     )
+
+
+def _limits(spec) -> ActuatorLimits:
+    return _from_spec(ActuatorLimits, spec, [f.name for f in dataclasses.fields(ActuatorLimits)], "limits",
+                      "actuator limits")  # fmt: skip
 
 
 def _reward_weights(spec) -> RewardWeights:
-    """`RewardWeights` from None (the defaults), a RewardWeights or a dict of its weights."""
-    if spec is None:
-        return RewardWeights()
-    if isinstance(spec, RewardWeights):
-        return spec
-    if isinstance(spec, Mapping):
-        names = ["tracking", "swing", "effort", "termination"]
-        unknown = sorted(set(spec) - set(names))
-        if unknown:
-            raise ValueError(f"unknown reward weights {unknown}; available: {names}")
-        return RewardWeights(**spec)
-    raise ValueError(
-        f"reward_weights must be a RewardWeights, a dict of its weights or None, got {type(spec).__name__} {spec!r}"
-    )
+    return _from_spec(RewardWeights, spec, ["tracking", "swing", "effort", "termination"], "reward_weights",
+                      "reward weights")  # fmt: skip
 
 
 def resolve_params(spec, base: UAVParams) -> UAVParams:

@@ -37,9 +37,11 @@ in the step that ends an episode (in NEXT_STEP mode; in SAME_STEP they are in `f
 `iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
 `failed`, `iae_mission` and `termination_message` (the keys of `TrackingMetrics`, same
 definitions). These are the keys and shapes that `gym.make_vec(..., vectorization_mode="sync")` gives (with
-`wrappers=[TrackingMetrics]` for the episode metrics), with one difference: `final_obs` is an
+`wrappers=[TrackingMetrics]` for the episode metrics), with these differences: `final_obs` is an
 (N, 36) float32 array, zero in the rows whose `_final_obs` is False, where sync gives an object
-array with None there.
+array with None there; `termination_message` is a string array where sync gives an object array
+of strings; and after `reset(options={"reset_mask": ...})` the rows not reset hold their current
+values (masks as sync's), where sync gives zeros.
 
 Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as gymnasium's
 sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.

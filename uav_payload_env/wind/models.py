@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -1105,7 +1106,15 @@ def make_wind(spec: WindModel | Mapping[str, Any] | str) -> WindModel:
     if isinstance(spec, WindModel):
         # A copy: a wind model keeps its episode's state (time, draws, filter states), so one
         # object given to several environments, rows or resets must not be shared between them.
-        return copy.deepcopy(spec)
+        try:
+            return copy.deepcopy(spec)
+        except Exception as exc:  # a user's model holding a file, a lock, a connection, ...
+            warnings.warn(
+                f"the wind model {type(spec).__name__} cannot be copied ({type(exc).__name__}: {exc}); it is used "
+                "as it is, so it must not be given to more than one environment or vector env row",
+                stacklevel=2,
+            )
+            return spec
     raise ValueError(
         f"spec must be a WindModel, a spec dict or a preset name among {sorted(WIND_PRESETS)}, got {spec!r}"
     )
