@@ -37,7 +37,7 @@ class PPOConfig:
     def warm_started(cls) -> PPOConfig:
         """Fine-tuning a residual warm-started from the PD prior (`agents.warmstart`): a small
         learning rate and target KL and little exploration noise (exp(-2.5) = 0.08 action units),
-        so PPO stays near the cloned policy (the second session's shipped residuals)."""
+        so PPO stays near the cloned policy."""
         return cls(batch_size=2048, learning_rate=3e-5, gamma=0.99, log_std_init=-2.5)
 
     @classmethod

@@ -256,8 +256,8 @@ def residual_kwargs_of(args) -> dict:
         "include_d_hat": extras in ("dhat", "both", "dhat-rate"),
         "include_base_action": extras in ("base", "both"),
     }
-    # Keys a run of the second session did not have are written only when not at their defaults,
-    # so that its records and fingerprints stay as they were.
+    # Keys the oldest shipped run records (torque residuals) lack are written only when not at
+    # their defaults, so that those records and fingerprints stay as they were.
     residual = getattr(args, "residual", "torque")
     if residual != "torque":
         kwargs["residual"] = residual

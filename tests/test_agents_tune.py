@@ -150,7 +150,7 @@ def test_nan_residuals_are_refused_by_the_environment():
 
 @pytest.mark.parametrize("run, base", [("residual_dobc_tuned", "dobc-tuned"), ("residual_reference_tuned", "reference-tuned"),
                                        ("ppo_scratch", None)])  # fmt: skip
-def test_shipped_fourth_session_policies_load_and_fly(run, base):
+def test_shipped_policies_load_and_fly(run, base):
     from pathlib import Path
 
     from agents.evaluation import run_block

@@ -1,4 +1,4 @@
-"""Gymnasium conventions (issue 11.6): a recorded video plays in simulated time, the vector env
+"""Gymnasium conventions: a recorded video plays in simulated time, the vector env
 lists its render modes, native and sync vector envs give the same info keys, the time limit
 follows ctrl_dt, and the documented observation size is the real one."""
 

@@ -1,4 +1,4 @@
-"""No NaN or inf reaches a user through any channel (issue 10.7): observation, reward, every info
+"""No NaN or inf reaches a user through any channel: observation, reward, every info
 key, the episode metrics of the TrackingMetrics wrapper and of the vector env.
 
 Inputs that no bound could keep finite are refused at construction with a ValueError naming the

@@ -1,4 +1,4 @@
-"""Usage errors of the vector env and the size limits of an episode (issue 10.8): each refused
+"""Usage errors of the vector env and the size limits of an episode: each refused
 with a named error (the parameter, the value and the limit) instead of a silent run, a warning,
 a MemoryError or a minute-long reset."""
 

@@ -1,4 +1,4 @@
-"""The tilt and swing bounds hold at every RK5 substep (issue 10.6), under adversarial actions.
+"""The tilt and swing bounds hold at every RK5 substep, under adversarial actions.
 
 Before the fix the bounds were checked only at the control instants, so a pumped payload crossed
 the alpha = 90 deg singularity inside one control period (93.9 deg with a 0.1 m rod, 103.9 deg

@@ -1,4 +1,4 @@
-"""Thread count of the native vector env (issue 11.3): chosen by the batch size alone, settable,
+"""Thread count of the native vector env: chosen by the batch size alone, settable,
 and without influence on the episodes."""
 
 import gymnasium as gym

@@ -1,4 +1,4 @@
-"""The fused agent step (`agents.held_step`, issue 15 item 2) against the adapter's general path.
+"""The fused agent step (`agents.held_step`) against the adapter's general path.
 
 `SB3VectorEnv(fused=True)` runs each agent step (k control steps of baseline, residual and
 environment) as one compiled call; `fused=False` takes one vector-env step and two baseline calls
@@ -182,7 +182,7 @@ def test_a_non_finite_baseline_command_stops_the_step_with_its_rows():
 
 def test_torque_residual_with_baseline_limits_other_than_the_environments():
     """The torque residual is combined and saturated with the environment's limits on both paths,
-    while the baseline computes its command with its own (review finding of issue 15)."""
+    while the baseline computes its command with its own."""
     from agents.vec_env import SB3VectorEnv
     from baselines.policy import BaselinePolicy
     from uav_payload_env.actuators import ActuatorLimits

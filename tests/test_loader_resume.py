@@ -1,4 +1,4 @@
-"""The probe of issue 10.1 through `train.py --resume`: a checkpoint whose every serialized item is
+"""The poisoned-model probe through `train.py --resume`: a checkpoint whose every serialized item is
 an `os.system` payload resumes without running any of them."""
 
 import json

@@ -121,7 +121,7 @@ def test_missing_record(tmp_path):
 
 
 def test_poisoned_run_directory_never_runs_its_payload(run_copy, tmp_path):
-    """The probe of issue 10.1 through `load_trained_policy` (what benchmark.py calls): every model
+    """The poisoned-model probe through `load_trained_policy` (what benchmark.py calls): every model
     file of the run carries an `os.system` payload in `ep_info_buffer` and `ep_success_buffer`."""
     from test_untrusted_files import _entries, _serialized_payload, _zip
 

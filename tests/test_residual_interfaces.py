@@ -1,4 +1,4 @@
-"""Residual interfaces (torque, setpoint, accel), held residuals and the current d_hat (issue 14).
+"""Residual interfaces (torque, setpoint, accel), held residuals and the current d_hat.
 
 The references are independent loops: a plain environment with a `BaselinePolicy`, with the
 residual added by hand (`combine`, or the shifted reference passed to `BaselinePolicy.act`).

@@ -116,7 +116,7 @@ def test_bad_model_files(model_zip, tmp_path, make, match):
 
 @pytest.mark.parametrize("source", SHIPPED[:2], ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_truncated_model_says_truncated_at_every_cut(source, tmp_path):
-    """Issue 11: most cuts leave the end of an embedded torch archive, which zipfile opens."""
+    """Most cuts leave the end of an embedded torch archive, which zipfile opens."""
     good = source.read_bytes()
     path = tmp_path / "cut.zip"
     for cut in range(0, len(good), 4099):

@@ -1,4 +1,4 @@
-"""The winds sampled inside the compiled steps (`wind.fused`, issue 15): the bits of each model's
+"""The winds sampled inside the compiled steps (`wind.fused`): the bits of each model's
 own `sample`, which the vector env's single-env equality rests on."""
 
 import gymnasium as gym

@@ -534,7 +534,7 @@ def test_dryden_rows_of_the_vector_env_are_the_single_models_over_long_blocks(ct
 
 
 def test_dryden_batch_noise_blocks_across_refills_reloads_and_growth():
-    """The batch draws each row's noise a block at a time (issue 15): over blocks of 7 steps that
+    """The batch draws each row's noise a block at a time: over blocks of 7 steps that
     cross the refills at odd places, a row reloaded with a new episode's model halfway, and one
     call longer than the block (which grows it), every row equals its own model's sample calls."""
     from uav_payload_env.wind.batched import BatchedWindSampler
