@@ -15,6 +15,8 @@
   (imports of native libraries, which an exception raised half-way can leave able to abort the
   process). `import_held` does the same for the imports of the tools without a StopControl of
   their own (benchmark.py, agents.tune).
+- `CompileWatch`: a notice when numba is about to compile (a first run), and the time it spent, which
+  the tools leave out of their time-left estimates.
 """
 
 from __future__ import annotations
@@ -29,11 +31,14 @@ import shutil
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 __all__ = [
+    "CompileWatch",
     "DefaultsHelpFormatter",
+    "NotedInterrupt",
     "RunLock",
     "RunLockedError",
     "StopControl",
@@ -314,10 +319,11 @@ def output_directory(text: str) -> Path:
     return path
 
 
-def invoked_as(script: str, module: str, console: str) -> str:
+def invoked_as(script: str | None, module: str, console: str) -> str:
     """How the user ran a tool, for its usage line and the commands it prints: `python <script>`
     from a checkout (also the fallback, e.g. when it is called in-process), `python -m <module>`,
-    or the console script of an installed package (`<console>`), where there is no script."""
+    or the console script of an installed package (`<console>`), where there is no script. A tool
+    with no script in the checkout (`script` None) falls back to `python -m <module>`."""
     argv0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
     if argv0 is not None:
         if argv0.name == console:
@@ -325,18 +331,28 @@ def invoked_as(script: str, module: str, console: str) -> str:
         package, _, name = module.rpartition(".")
         if argv0.name == f"{name}.py" and argv0.parent.name == package:
             return f"python -m {module}"
-    return f"python {script}"
+    return f"python {script}" if script is not None else f"python -m {module}"
+
+
+class NotedInterrupt(KeyboardInterrupt):
+    """A KeyboardInterrupt that says what the interrupted work left behind: `quiet_interrupt`
+    prints its note instead of the tool's fixed one."""
+
+    def __init__(self, note: str) -> None:
+        super().__init__(note)
+        self.note = note
 
 
 def quiet_interrupt(main: Callable[[list[str] | None], int], note: str) -> Callable[[list[str] | None], int]:
     """`main` whose KeyboardInterrupt (Ctrl-C) ends in one line, `interrupted; <note>`, and exit
-    status 130, not a traceback."""
+    status 130, not a traceback; a `NotedInterrupt` prints its own note instead."""
 
     def wrapped(argv: list[str] | None = None) -> int:
         try:
             return main(argv)
-        except KeyboardInterrupt:
-            print(f"\ninterrupted; {note}", file=sys.stderr, flush=True)
+        except KeyboardInterrupt as exc:
+            said = exc.note if isinstance(exc, NotedInterrupt) else note
+            print(f"\ninterrupted; {said}", file=sys.stderr, flush=True)
             return 130
 
     wrapped.__doc__, wrapped.__name__, wrapped.__wrapped__ = main.__doc__, main.__name__, main
@@ -365,3 +381,74 @@ def read_json_file(path: str | os.PathLike, limit: int, what: str):
         raise ValueError(f"{path} is nested too deeply to be a {what}") from None
     except ValueError as exc:  # UnicodeDecodeError, JSONDecodeError, an integer of too many digits
         raise ValueError(f"{path} is not a valid {what} ({type(exc).__name__}: {str(exc)[:200]})") from None
+
+
+class CompileWatch:
+    """Notices numba compiling in this process: a one-line notice before its first compilation,
+    and `seconds`, the time spent compiling so far.
+
+    numba raises its `numba:compile` event for a kernel it compiles, never for one it loads from its
+    on-disk cache (`cache=True`, `numba.core.dispatcher.Dispatcher.compile`), so the notice appears
+    exactly when a run compiles: the first one after an install, or after the sources changed. A
+    kernel compiled inside another's compilation is counted once. Use as a context manager (numba
+    is imported when it is entered).
+
+    Args:
+        print_line: where the notice goes (default: print to stdout).
+    """
+
+    def __init__(self, print_line: Callable[[str], None] | None = None) -> None:
+        self.seconds = 0.0
+        self.announced = False
+        self._print = print_line or (lambda line: print(line, flush=True))
+        self._depth = 0
+        self._started = 0.0
+        self._listener = None
+
+    def _start(self, event) -> None:
+        if self._depth == 0:
+            if not self.announced:
+                self.announced = True
+                self._print(f"compiling the numba kernels (once: later runs load them from numba's cache in "
+                            f"{_numba_cache_location(event.data.get('dispatcher'))})")  # fmt: skip
+            self._started = time.perf_counter()
+        self._depth += 1
+
+    def _end(self, event) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._started
+
+    def __enter__(self) -> CompileWatch:
+        from numba.core import event
+
+        watch = self
+
+        class _Listener(event.Listener):
+            def on_start(self, ev) -> None:
+                watch._start(ev)
+
+            def on_end(self, ev) -> None:
+                watch._end(ev)
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+
+
+def _numba_cache_location(dispatcher) -> str:
+    """Where numba caches the kernel of `dispatcher`: NUMBA_CACHE_DIR, the `__pycache__` folders
+    beside the sources, or the user cache folder numba falls back to when those are not writable."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    path = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)  # numba's FunctionCache
+    if not path:
+        return "the __pycache__ folders beside the sources"
+    if Path(path).name == "__pycache__":
+        return f"the __pycache__ folders beside the sources, e.g. {path}"
+    return str(path)

@@ -9,8 +9,8 @@ setpoint residual (`--residual setpoint`: the position and velocity the baseline
 by up to 0.1 m and 0.1 m/s) held for 5 control steps (`--action-repeat 5`: the agent acts at
 20 Hz), the observer's estimate and its rate in the observation (`--obs-extras dhat-rate`), the
 residual starting at exactly zero, 400,000 agent steps (2,000,000 control steps), and the best
-checkpoint chosen on 64 fixed held-out seeds. `--warm-start pd` behaviour-clones the second
-session's PD torque prior first (`agents.warmstart`). `python -m agents.tune` searches PPO's
+checkpoint chosen on 64 fixed held-out seeds. `--warm-start pd` behaviour-clones a PD torque
+residual prior first (`agents.warmstart`). `python -m agents.tune` searches PPO's
 hyperparameters. Why these choices: docs/training.md.
 
 The run directory is described in `agents.training`. An existing run is never overwritten without
@@ -33,6 +33,7 @@ from pathlib import Path
 
 from agents.rundir import (
     MAX_RECORD_BYTES,
+    CompileWatch,
     DefaultsHelpFormatter,
     RunLock,
     RunLockedError,
@@ -492,23 +493,26 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     if state is not None and state["timesteps"] >= trainer.schedule.total and (out / "result.json").exists():
         print(f"{out} is complete ({state['timesteps']:,d} steps); nothing to do", flush=True)
         return 0
-    try:
-        trainer.build(state)
-        if state is None:
-            record = run_record(args, config, trainer, command)
-            write_json(record_path, record)
-            trainer.start_fresh()
-        trainer.train(progress_bar=not args.no_progress)
-        result = trainer.finish(record)
-    except TrainingInterrupted:
-        if getattr(control, "print_interrupt", True):  # a tuner's control prints its own line
-            print(interrupted_message(out), flush=True)
-        return 130
-    except (ModelLoadError, NormalizationError) as exc:
-        parser.error(f"{out}: the checkpoint cannot be loaded: {exc}; rerun with --overwrite")
-    finally:
-        if trainer.progress is not None:
-            trainer.progress.close()
+    with CompileWatch() as compiling:  # a first run compiles the kernels: say so, instead of a silent minute
+        try:
+            trainer.build(state)
+            if state is None:
+                record = run_record(args, config, trainer, command)
+                write_json(record_path, record)
+                trainer.start_fresh()
+            trainer.train(progress_bar=not args.no_progress)
+            result = trainer.finish(record)
+        except TrainingInterrupted:
+            if getattr(control, "print_interrupt", True):  # a tuner's control prints its own line
+                print(interrupted_message(out), flush=True)
+            return 130
+        except (ModelLoadError, NormalizationError) as exc:
+            parser.error(f"{out}: the checkpoint cannot be loaded: {exc}; rerun with --overwrite")
+        finally:
+            if trainer.progress is not None:
+                trainer.progress.close()
+    if compiling.seconds >= 1:
+        print(f"numba compiled its kernels in {compiling.seconds:.0f} s (once: later runs load them)", flush=True)
     print(f"wrote {out}/model.zip after {result['timesteps']:,d} steps in {result['wall_time_s']} s", flush=True)
     return 0
 

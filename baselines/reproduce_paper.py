@@ -190,7 +190,7 @@ def plot_disturbances(path: Path, result: SimulationResult) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m baselines.reproduce_paper",
+        prog=__import__("agents.rundir").rundir.invoked_as(None, "baselines.reproduce_paper", "uav-reproduce"),
         description="Reproduce Table 1 and Figures 2-3 of the paper (Reference vs Observed/DOBC).",
     )
     parser.add_argument("--out", required=True, type=output_directory, help="output directory (created if missing)")

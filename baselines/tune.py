@@ -980,7 +980,7 @@ def _smoke_value(parsed, flag: str, value):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m baselines.tune",
+        prog=__import__("agents.rundir").rundir.invoked_as(None, "baselines.tune", "uav-tune"),
         description="Tune the gains of the Reference or DOBC controller with Optuna on the training task.",
         formatter_class=DefaultsHelpFormatter,
     )

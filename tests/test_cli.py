@@ -5,6 +5,7 @@ the work), Ctrl-C tracebacks, thread counts numba refuses only after the run dir
 and `baselines.compare` replacing a user's file."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -127,3 +128,47 @@ def test_the_commands_a_tool_prints_are_the_way_it_was_run(monkeypatch, argv0, e
     monkeypatch.setattr(sys, "argv", [argv0])
     assert invoked_as("train.py", "agents.train", "uav-train") == expected
     assert train.build_parser().prog == expected
+
+
+@pytest.mark.parametrize(
+    "console, module",
+    [
+        ("uav-train", "agents.train"),
+        ("uav-benchmark", "agents.benchmark"),
+        ("uav-tune", "baselines.tune"),
+        ("uav-reproduce", "baselines.reproduce_paper"),
+        ("uav-bench", "uav_payload_env.bench"),
+    ],
+)
+def test_every_console_script_names_itself_in_its_usage(console, module):
+    """`uav-tune --help` said `usage: python -m baselines.tune`; the module still names itself as a module."""
+    script = Path(sys.executable).parent / console
+    if not script.exists():
+        pytest.skip(f"{console} is not installed beside {sys.executable}")
+    for command, name in (([str(script)], console), ([sys.executable, "-m", module], f"python -m {module}")):
+        done = subprocess.run([*command, "--help"], capture_output=True, text=True, cwd=ROOT, env=ENV, timeout=120)
+        assert done.returncode == 0 and done.stdout.startswith(f"usage: {name} "), done.stdout[:200] + done.stderr
+
+
+def test_a_tool_without_a_script_falls_back_to_its_module(monkeypatch):
+    from agents.rundir import invoked_as
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/pytest"])
+    assert invoked_as(None, "baselines.tune", "uav-tune") == "python -m baselines.tune"
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/uav-tune"])
+    assert invoked_as(None, "baselines.tune", "uav-tune") == "uav-tune"
+
+
+@pytest.mark.slow
+def test_a_training_run_that_compiles_says_so_and_a_warm_one_does_not(tmp_path):
+    """train.py spent its first minute compiling without a word."""
+    env = {**ENV, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    argv = [sys.executable, str(ROOT / "train.py"), "--smoke", "--no-progress"]
+    cold = subprocess.run([*argv, "--out", tmp_path / "a"], capture_output=True, text=True, env=env, timeout=900)
+    assert cold.returncode == 0, cold.stderr[-2000:]
+    lines = cold.stdout.splitlines()
+    notice = f"compiling the numba kernels (once: later runs load them from numba's cache in {tmp_path / 'numba'})"
+    assert lines[0] == notice and re.fullmatch(r"numba compiled its kernels in \d+ s \(once: later runs load them\)",
+                                               lines[-2])  # fmt: skip
+    warm = subprocess.run([*argv, "--out", tmp_path / "b"], capture_output=True, text=True, env=env, timeout=900)
+    assert warm.returncode == 0 and "compil" not in warm.stdout

@@ -191,7 +191,7 @@ def add_ratios_to_numpy(figures: dict, reference: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from agents.rundir import DefaultsHelpFormatter
 
-    parser = argparse.ArgumentParser(prog="python -m uav_payload_env.bench", description=__doc__.split("\n")[0],
+    parser = argparse.ArgumentParser(prog=__import__("agents.rundir").rundir.invoked_as(None, "uav_payload_env.bench", "uav-bench"), description=__doc__.split("\n")[0],
                                      formatter_class=DefaultsHelpFormatter)  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (for tests)")
