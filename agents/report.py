@@ -1,4 +1,8 @@
-"""The benchmark's tables and figures, from the entries of `agents.evaluation.summarize`."""
+"""The benchmark's tables and figures, from the entries of `agents.evaluation.summarize`.
+
+Every figure draws a policy in the same colour (`policy_colors`): the shipped rows have fixed ones,
+any other label the next of a fixed list, in the order of the sorted labels.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +13,116 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_metrics", "plot_trajectories", "write_summary"]
+__all__ = ["compact_table", "plot_metrics", "plot_trajectories", "policy_colors", "write_summary"]
 
 _COLUMNS = (("iae", ".3f"), ("iae_mission", ".3f"), ("ise", ".3f"), ("itae", ".2f"), ("rmse", ".3f"),
             ("max_swing_deg", ".1f"), ("control_effort", ".3f"), ("return", ".1f"))  # fmt: skip
 _CHANGES = ("iae_vs_reference_pct", "iae_vs_dobc_pct", "iae_vs_dobc_tuned_pct", "ise_vs_dobc_tuned_pct",
             "itae_vs_dobc_tuned_pct")  # fmt: skip
+
+
+# The benchmark's rows, in a fixed order, with a colour each (matplotlib's tab10, chosen so that the
+# tuned DOBC and its residual, the main comparison, are blue and orange) and a short name for the
+# compact table.
+SHIPPED_POLICIES = {
+    "Reference": ("#7f7f7f", "Ref"),
+    "Reference-tuned": ("#bcbd22", "Ref-t"),
+    "DOBC": ("#2ca02c", "DOBC"),
+    "DOBC-tuned": ("#1f77b4", "DOBC-t"),
+    "DOBC-oracle": ("#9467bd", "Oracle"),
+    "Residual-DOBC-tuned": ("#ff7f0e", "R/DOBC-t"),
+    "Residual-Reference-tuned": ("#e377c2", "R/Ref-t"),
+    "Residual-DOBC": ("#8c564b", "R/DOBC"),
+    "Residual-Reference": ("#17becf", "R/Ref"),
+    "PPO-scratch": ("#d62728", "PPO"),
+}
+# Colours of other labels (a user's --policy rows), in turn (tab20b and tab20c's dark shades).
+OTHER_COLORS = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354",
+                "#756bb1", "#636363")  # fmt: skip
+
+
+def policy_colors(labels) -> dict[str, str]:
+    """A colour for each policy label: the shipped rows' fixed ones, then OTHER_COLORS in turn for
+    the other labels, sorted (so the same labels get the same colours in every figure of a run)."""
+    labels = list(labels)
+    others = sorted(set(labels) - set(SHIPPED_POLICIES))
+    colors = {name: color for name, (color, _) in SHIPPED_POLICIES.items()}
+    colors.update({name: OTHER_COLORS[i % len(OTHER_COLORS)] for i, name in enumerate(others)})
+    return {name: colors[name] for name in dict.fromkeys(labels)}
+
+
+def _iae_cell(iae, failed) -> str:
+    """Mean IAE with 3 significant digits (at least the units), and the failure rate when not 0."""
+    iae, failed = float(iae), float(failed)
+    if not math.isfinite(iae):
+        text = "n/a"
+    else:
+        text = f"{iae:.{max(0, 2 - int(math.floor(math.log10(abs(iae)))))}f}" if iae else "0"
+    return text + (f" F{100 * failed:.0f}%" if failed > 0 else "")
+
+
+def _short_names(policies: list[str]) -> dict[str, str]:
+    """The column heading of each policy: the shipped rows' short names, another label as it is
+    (cut to 12 characters, numbered if two cuts are the same)."""
+    short = {}
+    for name in policies:
+        abbreviation = SHIPPED_POLICIES[name][1] if name in SHIPPED_POLICIES else name
+        if len(abbreviation) > 12:
+            abbreviation = abbreviation[:11] + "~"
+        taken, k = set(short.values()), 2
+        candidate = abbreviation
+        while candidate in taken:
+            candidate, k = f"{abbreviation[:10]}{k}", k + 1
+        short[name] = candidate
+    return short
+
+
+def compact_table(table: list[dict], not_realizable=frozenset(), width: int = 100) -> list[str]:
+    """The benchmark at a glance: one row per scenario, one column per policy, each cell the mean
+    IAE and, when not 0, the failure rate (`0.193`, `4.05 F100%`), in lines of at most `width`
+    characters (the policies split into several tables if they do not fit in one), then a legend
+    of the short names.
+
+    Args:
+        table: entries with scenario, policy, iae_mean and failed_mean (`agents.evaluation.summarize`,
+            or the rows of summary.csv as strings).
+        not_realizable: policies marked with `*`.
+    """
+    scenarios = list(dict.fromkeys(e["scenario"] for e in table))
+    policies = list(dict.fromkeys(e["policy"] for e in table))
+    cells = {(e["scenario"], e["policy"]): _iae_cell(e["iae_mean"], e["failed_mean"]) for e in table}
+    short = _short_names(policies)
+    heading = {p: short[p] + ("*" if p in not_realizable else "") for p in policies}
+    first = max(len("scenario"), *(len(s) for s in scenarios))
+    widths = {p: max(len(heading[p]), *(len(cells.get((s, p), "-")) for s in scenarios)) for p in policies}
+    groups, group, used = [], [], first
+    for p in policies:
+        if group and used + 2 + widths[p] > width:
+            groups.append(group)
+            group, used = [], first
+        group.append(p)
+        used += 2 + widths[p]
+    groups.append(group)
+    lines = ["mean IAE [m s] per scenario; F: failure rate, when not 0"]
+    for group in groups:
+        lines.append("")
+        lines.append("scenario".ljust(first) + "".join("  " + heading[p].rjust(widths[p]) for p in group))
+        for s in scenarios:
+            lines.append(s.ljust(first) + "".join("  " + cells.get((s, p), "-").rjust(widths[p]) for p in group))
+    legend = [f"{short[p]} = {p}" for p in policies if short[p] != p]
+    if any(p in not_realizable for p in policies):
+        legend.append("*: not realizable (uses the true disturbance)")
+    if legend:
+        lines.append("")
+        line = ""
+        for item in legend:  # whole items per line
+            if line and len(line) + 2 + len(item) + 1 > width:
+                lines.append(line + ",")
+                line = item
+            else:
+                line = f"{line}, {item}" if line else item
+        lines.append(line)
+    return lines
 
 
 def _cell(entry: dict, key: str, fmt: str) -> str:
@@ -71,8 +179,12 @@ def write_summary(out: Path, table: list[dict], not_realizable: set[str] = froze
     atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
 
 
-def plot_metrics(out: Path, table: list[dict], scenario: str) -> None:
-    """IAE and ISE (log scale, 95% CI), the IAE change against the tuned DOBC, and the failure rate."""
+def plot_metrics(out: Path, table: list[dict], scenario: str, colors: dict[str, str] | None = None) -> None:
+    """IAE and ISE (log scale, 95% CI), the IAE change against the tuned DOBC, and the failure rate.
+
+    Args:
+        colors: policy label -> colour (default: `policy_colors` of the table's policies).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -83,7 +195,8 @@ def plot_metrics(out: Path, table: list[dict], scenario: str) -> None:
     entries = sorted((e for e in table if e["scenario"] == scenario), key=lambda e: e["rank"])
     names = [e["policy"] for e in entries]
     x = np.arange(len(entries))
-    colors = [f"C{i % 10}" for i in range(len(entries))]
+    colors = colors or policy_colors(e["policy"] for e in table)
+    colors = [colors[name] for name in names]
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
     for ax, (key, label) in zip(axes[:2], (("iae", "IAE [m s] (log)"), ("ise", "ISE [m^2 s] (log)")), strict=True):
         means = np.array([e[f"{key}_mean"] for e in entries])
@@ -112,8 +225,13 @@ def plot_metrics(out: Path, table: list[dict], scenario: str) -> None:
     plt.close(fig)
 
 
-def plot_trajectories(out: Path, scenario: str, traces: dict) -> None:
-    """Top view of the first episode of every policy, and its position error over time."""
+def plot_trajectories(out: Path, scenario: str, traces: dict, colors: dict[str, str] | None = None) -> None:
+    """Top view of the first episode of every policy, and its position error over time.
+
+    Args:
+        traces: policy label -> {"t", "x", "ref"} (`agents.evaluation.run_block`).
+        colors: policy label -> colour (default: `policy_colors` of the traces' policies).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -123,10 +241,11 @@ def plot_trajectories(out: Path, scenario: str, traces: dict) -> None:
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
     longest = max(traces.values(), key=lambda tr: len(tr["t"]))  # a failed episode ends early
-    ax1.plot(longest["ref"][:, 0], longest["ref"][:, 1], "c--", lw=2, label="reference")
-    for i, (name, tr) in enumerate(traces.items()):
-        ax1.plot(tr["x"][:, 0], tr["x"][:, 1], color=f"C{i % 10}", label=name)
-        ax2.plot(tr["t"], np.linalg.norm(tr["ref"] - tr["x"][:, :3], axis=1), color=f"C{i % 10}", label=name)
+    colors = colors or policy_colors(traces)
+    ax1.plot(longest["ref"][:, 0], longest["ref"][:, 1], "k--", lw=1.5, label="reference")  # no policy's colour
+    for name, tr in traces.items():
+        ax1.plot(tr["x"][:, 0], tr["x"][:, 1], color=colors[name], label=name)
+        ax2.plot(tr["t"], np.linalg.norm(tr["ref"] - tr["x"][:, :3], axis=1), color=colors[name], label=name)
     ax1.set_xlabel("x [m]")
     ax1.set_ylabel("y [m]")
     ax1.set_title("UAV path (top view)")
