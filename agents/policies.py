@@ -36,10 +36,17 @@ class PolicySpec:
         name: label in the tables.
         base: "dobc", "reference" or None (the agent commands the UAV directly).
         residual: keyword arguments of the residual (`residual_scale`, `include_d_hat`, ...).
-        act: obs (n, d) -> actions (n, 4); None means zero residual (the baseline alone).
+        act: obs (n, d) -> actions (n, 4); None means zero residual (the baseline alone). An
+            object with `predict` and `observation_space` (a stable-baselines3 model) must take the
+            observations and give the actions of `base` with `residual`, or it is refused at once: a
+            train.py run directory is loaded with `load_trained_policy(run_dir)`, which reads its
+            residual settings and normalization statistics, none of which a bare model holds.
         source: where the policy comes from (for the run record).
         digest: SHA-256 of the exact bytes the policy was loaded from (record, model, statistics),
             for result fingerprints; None for a baseline.
+
+    Raises:
+        ValueError: `act` is a model whose spaces are not those of `base` with `residual`.
     """
 
     name: str
@@ -48,6 +55,27 @@ class PolicySpec:
     act: object = None
     source: str = "baseline"
     digest: str | None = None
+
+    def __post_init__(self) -> None:
+        model_obs = getattr(getattr(self.act, "observation_space", None), "shape", None)
+        if model_obs is None or not hasattr(self.act, "predict"):
+            return
+        from uav_payload_env.observation import OBS_DIM
+
+        from .residual import extra_size
+
+        flags = {k: bool(self.residual.get(k, False)) for k in _RESIDUAL_FLAGS}
+        obs = (OBS_DIM + extra_size(**flags),) if self.base else (OBS_DIM,)
+        actions = (RESIDUALS.get(self.residual.get("residual", "torque"), 4),) if self.base else (4,)
+        model_actions = getattr(getattr(self.act, "action_space", None), "shape", None)
+        if tuple(model_obs) != obs or (model_actions is not None and tuple(model_actions) != actions):
+            raise ValueError(
+                f"PolicySpec {self.name!r}: act takes observations of shape {tuple(model_obs)} and gives actions of "
+                f"shape {tuple(model_actions or ())}, but base={self.base!r} with residual={self.residual!r} gives "
+                f"observations of shape {obs} and takes actions of shape {actions}. Load a train.py run directory "
+                "with agents.policies.load_trained_policy(run_dir): it reads the run's residual settings and "
+                "normalization statistics, which a bare model (PPO.load) does not hold"
+            )
 
 
 def baseline_policy(name: str, kind: str) -> PolicySpec:
