@@ -1,7 +1,7 @@
 """Sampling the wind of N environments at once (for the vector environment).
 
 A `BatchedWindSampler` holds the `WindBatch` of the environments' wind models (each model class
-provides its own, `wind.models.BatchableWind`): after each reset it loads that environment's model
+provides its own, `wind.protocols.BatchableWind`): after each reset it loads that environment's model
 into its row, and then produces the winds of all environments for a block of steps in a few
 vectorized or compiled operations, the same bits as calling each model's `sample` once per step.
 A model without a batch, or one the batch cannot hold (a reset option that changes the wind's
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .fused import FusedWind
-from .models import BatchableWind
+from .protocols import BatchableWind
 
 __all__ = ["BatchedWindSampler"]
 

@@ -20,12 +20,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .models import _dryden_step_at, _DrydenBatch, _gust_wind_at, _GustBatch, _SteadyWindBatch, _SumBatch
+from .dryden import DrydenBatch, dryden_step_at
+from .gust import GustBatch, gust_wind_at
+from .steady import SteadyWindBatch
+from .sum import SumBatch
 
 __all__ = ["PART_DRYDEN", "PART_GUST", "PART_STEADY", "FusedWind", "empty_wind_arrays", "wind_substeps_row"]
 
 PART_STEADY, PART_GUST, PART_DRYDEN = 0, 1, 2
-_KINDS = {_SteadyWindBatch: PART_STEADY, _GustBatch: PART_GUST, _DrydenBatch: PART_DRYDEN}
+_KINDS = {SteadyWindBatch: PART_STEADY, GustBatch: PART_GUST, DrydenBatch: PART_DRYDEN}
 N_WIND_ARRAYS = 14
 
 
@@ -62,7 +65,7 @@ class FusedWind:
     @classmethod
     def of(cls, batch) -> FusedWind | None:
         """The fused view of a `WindBatch`, or None."""
-        parts = batch.parts if type(batch) is _SumBatch else [batch]
+        parts = batch.parts if type(batch) is SumBatch else [batch]
         kinds = [_KINDS.get(type(part)) for part in parts]
         if None in kinds or len(set(kinds)) != len(kinds):
             return None
@@ -74,7 +77,7 @@ class FusedWind:
         dryden = self._parts.get(PART_DRYDEN)
         if dryden is not None and rows.size:
             for i in _rows_short_of(rows, dryden.cursor, n_steps, dryden.noise.shape[1]):
-                dryden._refill(int(i), n_steps)
+                dryden.refill(int(i), n_steps)
 
     def arrays(self) -> tuple:
         """The `N_WIND_ARRAYS` arguments of `wind_substeps_row` (the batch's arrays themselves,
@@ -133,7 +136,7 @@ def wind_substeps_row(i, step, n_substeps, W, winds, order, steady, g_amp, g_on,
     (n_substeps, 3) are scratch.
 
     Part by part over the substeps (the batches' own loops), each added to the running sum in
-    the order of the parts: the sum's additions in `_SumBatch.sample`'s order. One part's loop at
+    the order of the parts: the sum's additions in `SumBatch.sample`'s order. One part's loop at
     a time also keeps the arrays of the other parts out of the inner loops (a loop with all of
     them in it ran 4x slower, for the reference counts of its array arguments)."""
     for k in range(order.shape[0]):
@@ -144,10 +147,10 @@ def wind_substeps_row(i, step, n_substeps, W, winds, order, steady, g_amp, g_on,
                     part[0, s, c] = steady[i, c]
         elif kind == PART_GUST:
             for s in range(n_substeps):
-                _gust_wind_at((step + 1 + s) * g_dt, g_amp, g_on, g_dur, g_dir, i, part, 0, s)
+                gust_wind_at((step + 1 + s) * g_dt, g_amp, g_on, g_dur, g_dir, i, part, 0, s)
         else:
             for s in range(n_substeps):
-                _dryden_step_at(d_state, i, Phi, noise_factor, C, d_mean, noise, cursor[i], part, 0, s, new)
+                dryden_step_at(d_state, i, Phi, noise_factor, C, d_mean, noise, cursor[i], part, 0, s, new)
                 cursor[i] += 1
         for s in range(n_substeps):
             for c in range(3):
