@@ -1,8 +1,8 @@
 """Shared behaviour of the command-line tools (agents.rundir's helpers and the checks every tool makes
-before its work). Found by a black-box review (2026-12-19): `--out ''` or a path below a file
-accepted by some tools (results written into the current directory, or an OSError traceback after
-the work), Ctrl-C tracebacks, thread counts numba refuses only after the run directory was made,
-and `baselines.compare` replacing a user's file."""
+before its work): `--out ''` and a path below a file refused (not results written into the current
+directory, or an OSError traceback after the work), Ctrl-C in one line, thread counts numba would
+refuse refused before the run directory is made, a user's file kept by `baselines.compare`, and
+usage lines that name the tool as it was run."""
 
 import os
 import re
@@ -121,7 +121,7 @@ def test_compare_keeps_a_users_file_and_checks_its_arguments_first(tmp_path):
 )
 def test_the_commands_a_tool_prints_are_the_way_it_was_run(monkeypatch, argv0, expected):
     """The usage line and the resume command said `python train.py` under the installed package's
-    `uav-train`, where there is no train.py to run. Found by a black-box review (2026-12-19)."""
+    `uav-train`, where there is no train.py to run."""
     from agents import train
     from agents.rundir import invoked_as
 
