@@ -5,11 +5,13 @@
 
 Policies: Reference and DOBC with the hand-chosen gains, Reference-tuned and DOBC-tuned with the
 gains of `baselines/tuned/` (`python -m baselines.tune`), DOBC-oracle (the tuned DOBC fed the true
-disturbance: an upper bound, not realizable), the residual policies over the tuned baselines and PPO from scratch (the
-shipped models under agents/pretrained, or --residual-dobc-tuned / --residual-reference-tuned /
---scratch run directories), and optionally residuals over the hand-chosen baselines
-(--residual-dobc / --residual-reference). Scenarios: `uav_payload_env.scenarios.SCENARIOS`. Every policy flies the
-same episodes (seeds BENCH_SEED_BASE + i: the same winds, payloads and initial states).
+disturbance: an upper bound, not realizable), the residual policies over the tuned baselines and
+PPO from scratch (the shipped models under agents/pretrained, or --residual-dobc-tuned /
+--residual-reference-tuned / --scratch run directories in their place), optionally residuals over
+the hand-chosen baselines (--residual-dobc / --residual-reference), and any train.py run beside
+them (`--policy NAME=RUN_DIR`, a row NAME). Scenarios: `uav_payload_env.scenarios.SCENARIOS`.
+Every policy flies the same episodes (seeds BENCH_SEED_BASE + i: the same winds, payloads and
+initial states).
 
 Results are kept per (scenario, policy) block in --out/blocks/, each with the fingerprint of every
 input that changes it (scenario and environment definition, seeds, episode length, the policy's
@@ -19,7 +21,14 @@ ones, and keeps the blocks of other scenarios or policies; a block whose inputs 
 recomputed only with --overwrite. From the blocks of this configuration it writes episodes.csv
 (one row per episode), summary.csv, summary.md (mean +- 95% CI, failure rate with its Wilson
 interval, rank, change against Reference, DOBC and DOBC-tuned), metrics_<scenario>.png,
-trajectory_<scenario>.png and run.json.
+trajectory_<scenario>.png and run.json, and prints a compact table (mean IAE and failure rate per
+scenario and policy; `--summary` prints it again from --out without computing anything).
+
+The baselines' blocks (the controllers: deterministic functions of the scenario, the seeds and the
+gains) are also kept in a cache shared by every --out (`--cache-dir`, by default
+$XDG_CACHE_HOME/uav-payload-env/benchmark or ~/.cache/uav-payload-env/benchmark; `--no-cache`):
+a block is taken from it only when its fingerprint and the machine's CPU (whose instruction sets
+numpy's and numba's arithmetic depends on) are those of this run.
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ import numpy as np
 
 from agents.rundir import (
     DefaultsHelpFormatter,
+    NotedInterrupt,
     invoked_as,
     output_directory,
     quiet_interrupt,
@@ -59,6 +69,43 @@ OUTPUT_FILES = ("episodes.csv", "summary.csv", "summary.md", "run.json")
 EPISODE_FIELDS = ("scenario", "policy", "episode", "seed", "iae", "iae_mission", "ise", "itae", "rmse",
                   "max_swing_deg", "control_effort", "failed", "return", "max_error", "episode_time",
                   "termination_code")  # fmt: skip
+SHIPPED_ROWS = (*(n for n, _ in BASELINE_POLICIES), *SLOT_BASES)
+POLICY_NAME = re.compile(r"[A-Za-z0-9_.+-]+")  # a block's file name and a CSV cell
+
+
+def run_directory(text: str) -> Path | None:
+    """argparse type of a run-directory option: '' (the row is skipped) or a directory holding a
+    run record, checked at once (before the imports of the learning libraries)."""
+    if not text.strip():
+        return None
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text} does not exist")
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is not a directory (a train.py run directory is)")
+    if not (path / "config.json").exists():
+        raise argparse.ArgumentTypeError(f"{text} has no config.json (not a train.py run directory)")
+    return path
+
+
+def named_run(text: str) -> tuple[str, Path]:
+    """argparse type of --policy: NAME=RUN_DIR."""
+    name, sep, directory = text.partition("=")
+    if not sep or not name or not directory:
+        raise argparse.ArgumentTypeError(f"must be NAME=RUN_DIR, got {text!r}")
+    if not POLICY_NAME.fullmatch(name):
+        raise argparse.ArgumentTypeError(f"{text!r}: the name must be letters, digits and _.+- only")
+    path = run_directory(directory)
+    if path is None:
+        raise argparse.ArgumentTypeError(f"must be NAME=RUN_DIR, got {text!r}")
+    return name, path
+
+
+def default_cache_dir() -> Path:
+    """$XDG_CACHE_HOME/uav-payload-env/benchmark, or ~/.cache/uav-payload-env/benchmark."""
+    base = os.environ.get("XDG_CACHE_HOME") or ""
+    root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"  # the XDG spec ignores a relative path
+    return root / "uav-payload-env" / "benchmark"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,21 +123,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--baselines", default="all",
                    help="comma-separated baseline labels, or 'all': " + ", ".join(n for n, _ in BASELINE_POLICIES))  # fmt: skip
-    p.add_argument("--residual-dobc-tuned", type=Path, default=PRETRAINED / "residual_dobc_tuned",
-                   help="run dir of the residual over DOBC-tuned ('' to skip)")  # fmt: skip
-    p.add_argument("--residual-reference-tuned", type=Path, default=PRETRAINED / "residual_reference_tuned",
-                   help="run dir of the residual over Reference-tuned ('' to skip)")  # fmt: skip
-    p.add_argument("--scratch", type=Path, default=PRETRAINED / "ppo_scratch",
+    p.add_argument("--residual-dobc-tuned", type=run_directory, default=PRETRAINED / "residual_dobc_tuned",
+                   help="run dir of the residual over DOBC-tuned, in the shipped one's row ('' to skip)")  # fmt: skip
+    p.add_argument("--residual-reference-tuned", type=run_directory, default=PRETRAINED / "residual_reference_tuned",
+                   help="run dir of the residual over Reference-tuned, in the shipped one's row ('' to skip)")  # fmt: skip
+    p.add_argument("--scratch", type=run_directory, default=PRETRAINED / "ppo_scratch",
                    help="run dir of a PPO policy trained from scratch (--base none; '' to skip)")  # fmt: skip
-    p.add_argument("--residual-dobc", type=Path, default=None,
-                   help="run dir of a residual over the hand-chosen DOBC (the second session's: "
+    p.add_argument("--residual-dobc", type=run_directory, default=None,
+                   help="run dir of a residual over the hand-chosen DOBC (the one shipped: "
                         "agents/pretrained/residual_dobc)")  # fmt: skip
-    p.add_argument(
-        "--residual-reference",
-        type=Path,
-        default=None,
-        help="run dir of a residual over the hand-chosen Reference (agents/pretrained/residual_reference)",
-    )
+    p.add_argument("--residual-reference", type=run_directory, default=None,
+                   help="run dir of a residual over the hand-chosen Reference (the one shipped: "
+                        "agents/pretrained/residual_reference)")  # fmt: skip
+    p.add_argument("--policy", type=named_run, action="append", default=None, metavar="NAME=RUN_DIR",
+                   help="a train.py run directory of any base (read from its run record), in a row NAME beside the "
+                        "shipped ones (repeatable)")  # fmt: skip
     p.add_argument(
         "--max-episode-steps",
         type=int,
@@ -99,32 +146,60 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--overwrite", action="store_true", help="recompute blocks whose inputs changed")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--cache-dir", type=output_directory, default=None,
+                   help="cache of the baselines' blocks shared by every --out (default: "
+                        "$XDG_CACHE_HOME/uav-payload-env/benchmark, or ~/.cache/uav-payload-env/benchmark)")  # fmt: skip
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache of baseline blocks")
+    p.add_argument("--summary", action="store_true",
+                   help="print the compact table of --out's summary.csv and the paths of its tables and figures, "
+                        "computing nothing (a full run ends with the same print)")  # fmt: skip
     p.add_argument("--threads", type=thread_count, default="adaptive",
                    help="numba threads of the vector envs ('adaptive': measured, 'auto': one thread below 65,536 "
                         "envs, or a count); results do not depend on it")  # fmt: skip
     return p
 
 
-def policies_from_args(args) -> list:
-    from agents.policies import baseline_policy, load_trained_policy
+def _learned_slots(args) -> list[tuple[str, Path]]:
+    slots = (("Residual-DOBC-tuned", args.residual_dobc_tuned), ("Residual-Reference-tuned",
+             args.residual_reference_tuned), ("Residual-DOBC", args.residual_dobc),
+             ("Residual-Reference", args.residual_reference), ("PPO-scratch", args.scratch))  # fmt: skip
+    return [(name, path) for name, path in slots if path is not None]
 
+
+def check_rows(args) -> None:
+    """Refuse unknown --baselines and a --policy NAME that is another row's (or a shipped row's)
+    label, before anything is loaded."""
     wanted = [n for n, _ in BASELINE_POLICIES] if args.baselines == "all" else args.baselines.split(",")
     known = dict(BASELINE_POLICIES)
     unknown = [n for n in wanted if n not in known]
     if unknown:
         raise ValueError(f"unknown baselines {unknown}; available: {', '.join(known)}")
+    seen: dict[str, str] = {}
+    for name, path in args.policy:
+        value = f"--policy {name}={path}"
+        if name in SHIPPED_ROWS:
+            raise ValueError(f"{value}: {name} is the label of a shipped row; give the policy another name")
+        if name in seen:
+            raise ValueError(f"{value}: the name {name} is already the row of {seen[name]}")
+        seen[name] = value
+
+
+def policies_from_args(args) -> list:
+    from agents.policies import baseline_policy, load_trained_policy
+
+    check_rows(args)
+    known = dict(BASELINE_POLICIES)
+    wanted = list(known) if args.baselines == "all" else args.baselines.split(",")
     specs = [baseline_policy(name, known[name]) for name in known if name in wanted]
-    learned = (("Residual-DOBC-tuned", args.residual_dobc_tuned), ("Residual-Reference-tuned",
-               args.residual_reference_tuned), ("Residual-DOBC", args.residual_dobc),
-               ("Residual-Reference", args.residual_reference), ("PPO-scratch", args.scratch))  # fmt: skip
-    for name, path in learned:
-        if path is not None and str(path) not in ("", "."):
-            spec = load_trained_policy(path, name=name)
-            if spec.base != SLOT_BASES[name]:  # the row's name says what the policy is
-                option = "--" + ("scratch" if name == "PPO-scratch" else name.lower())
-                raise ValueError(f"{option} {path}: that run's base is {spec.base or 'none'}, not "
-                                 f"{SLOT_BASES[name] or 'none'}; give it to the option of its base")  # fmt: skip
-            specs.append(spec)
+    for name, path in _learned_slots(args):
+        spec = load_trained_policy(path, name=name)
+        if spec.base != SLOT_BASES[name]:  # the row's name says what the policy is
+            option = "--" + ("scratch" if name == "PPO-scratch" else name.lower())
+            raise ValueError(f"{option} {path}: that run's base is {spec.base or 'none'}, not "
+                             f"{SLOT_BASES[name] or 'none'}; give it to the option of its base")  # fmt: skip
+        specs.append(spec)
+    for name, path in args.policy:  # any base: the run record says which
+        specs.append(load_trained_policy(path, name=name))
     return specs
 
 
@@ -213,6 +288,18 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_block(block) -> bool:
+    """Whether a JSON value is a block: fingerprint, components and episode records with every
+    metric as a number."""
+    return (
+        isinstance(block, dict)
+        and isinstance(block.get("fingerprint"), str)
+        and isinstance(block.get("components"), dict)
+        and isinstance(block.get("episodes"), list)
+        and all(isinstance(r, dict) and all(_is_number(r.get(f)) for f in _RECORD_FIELDS) for r in block["episodes"])
+    )
+
+
 def read_block(path: Path) -> dict | None:
     """A stored block, None if there is none, or a block that matches nothing (recomputed with
     --overwrite) if the file is not one: unreadable, not a block's JSON, or an episode record
@@ -225,14 +312,83 @@ def read_block(path: Path) -> dict | None:
         block = read_json_file(path, 64 * 2**20, "benchmark block")
     except ValueError:
         return dict(_CORRUPT)
-    valid = (
-        isinstance(block, dict)
-        and isinstance(block.get("fingerprint"), str)
-        and isinstance(block.get("components"), dict)
-        and isinstance(block.get("episodes"), list)
-        and all(isinstance(r, dict) and all(_is_number(r.get(f)) for f in _RECORD_FIELDS) for r in block["episodes"])
-    )
-    return block if valid else dict(_CORRUPT)
+    return block if _is_block(block) else dict(_CORRUPT)
+
+
+def host_identity() -> dict:
+    """What a block's last digits depend on besides its fingerprint: the CPU, whose instruction sets
+    numpy's dispatched kernels and numba's machine code use (the same inputs give other last digits
+    on an AVX-512 host), and numpy's switches for them."""
+    import llvmlite.binding as llvm
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:  # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__
+    try:
+        features = llvm.get_host_cpu_features().flatten()
+    except RuntimeError:  # llvmlite cannot read them on this platform
+        features = ""
+    return {
+        "machine": platform.machine(),
+        "cpu": llvm.get_host_cpu_name(),
+        "cpu_features": features,
+        "numpy_cpu_features": sorted(k for k, v in __cpu_features__.items() if v),
+        "numpy_environment": {k: v for k, v in os.environ.items() if k.startswith("NPY_") and "CPU" in k},
+    }
+
+
+class BlockCache:
+    """The baselines' blocks shared by every --out: DIR/<hash>.json, one per (fingerprint, host).
+
+    A block is taken from it only if the file holds this host's identity and a block whose
+    fingerprint is the one asked for and is the hash of its own components, with one episode per
+    seed of this run, in order; anything else is passed over (and replaced when this run computes
+    the block). Files are written atomically. A cache that cannot be written is reported once and
+    then left alone: it never stops a run.
+    """
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.host = host_identity()
+        self.broken: str | None = None
+
+    def path(self, key: str) -> Path:
+        from agents.evaluation import stable_hash
+
+        return self.directory / f"{stable_hash({'fingerprint': key, 'host': self.host})}.json"
+
+    def get(self, key: str, seeds: list[int]) -> dict | None:
+        from agents.evaluation import stable_hash
+
+        path = self.path(key)
+        try:
+            if path.is_symlink() or not path.is_file():
+                return None
+            entry = read_json_file(path, 64 * 2**20, "cached benchmark block")
+        except (OSError, ValueError):  # unreadable, or not JSON: not a block of this run
+            return None
+        if not isinstance(entry, dict) or entry.get("host") != self.host:
+            return None
+        block = entry.get("block")
+        if not _is_block(block) or block["fingerprint"] != key or stable_hash(block["components"]) != key:
+            return None
+        if [r["seed"] for r in block["episodes"]] != [int(s) for s in seeds]:
+            return None
+        return block
+
+    def put(self, key: str, block: dict) -> None:
+        from uav_payload_env.io import atomic_write_text
+
+        if self.broken is not None:
+            return
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.path(key), json.dumps({"host": self.host, "block": block}, indent=1) + "\n")
+        except OSError as exc:
+            self.broken = str(exc)
+            print(f"note: cannot write the block cache {self.directory} ({exc}); the run goes on without it",
+                  flush=True)  # fmt: skip
 
 
 def changed_inputs(old: dict, new: dict) -> list[str]:
@@ -256,12 +412,49 @@ def write_outputs(out: Path, rows: list[dict], table: list[dict]) -> None:
     write_summary(out, table, NOT_REALIZABLE)
 
 
+def print_results(out: Path, table: list[dict]) -> None:
+    """The compact table (`agents.report.compact_table`), then where the full tables and figures are."""
+    from agents.report import compact_table
+    from uav_payload_env.scenarios import SCENARIOS
+
+    print("\n".join(compact_table(table, NOT_REALIZABLE)))
+    print(f"\nfull tables: {out / 'summary.md'}, {out / 'summary.csv'}, {out / 'episodes.csv'}")
+    figures = [out / f"{kind}_{s}.png" for s in SCENARIOS for kind in ("metrics", "trajectory")]
+    figures = [f for f in figures if f.is_file()]
+    if figures:
+        print(f"figures ({len(figures)}): {out}/metrics_<scenario>.png, {out}/trajectory_<scenario>.png")
+
+
+def print_summary(out: Path) -> None:
+    """The compact table of --out's summary.csv (what --summary prints, and a run at its end).
+
+    Raises:
+        ValueError: there is no summary.csv, or it is not the benchmark's.
+    """
+    path = out / "summary.csv"
+    if not path.is_file():
+        raise ValueError(f"{path} does not exist; run the benchmark with this --out first")
+    with path.open(newline="") as fh:
+        table = list(csv.DictReader(fh))
+    if not table or not {"scenario", "policy", "iae_mean", "failed_mean"} <= set(table[0]):
+        raise ValueError(f"{path} is not a benchmark summary (no scenario, policy, iae_mean and failed_mean)")
+    print_results(out, table)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.policy = args.policy or []
     from uav_payload_env.scenarios import BENCH_SEED_BASE, SCENARIOS
 
+    out: Path = args.out
+    if args.summary:
+        try:
+            print_summary(out)
+        except ValueError as exc:
+            parser.error(f"--summary: {exc}")
+        return 0
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.max_episode_steps is not None and args.max_episode_steps < 2:
@@ -270,7 +463,12 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
         parser.error(f"unknown scenarios {unknown}; available: {', '.join(SCENARIOS)}")
-    out: Path = args.out
+    if args.no_cache and args.cache_dir is not None:
+        parser.error("--cache-dir and --no-cache exclude each other")
+    try:
+        check_rows(args)
+    except ValueError as exc:
+        parser.error(str(exc))
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
     from agents.rundir import RunLock, RunLockedError, clean_temporary_files, import_held
@@ -285,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         specs = policies_from_args(args)
     except (ModelLoadError, NormalizationError, ValueError) as exc:
         parser.error(str(exc))
-    bad = [s.name for s in specs if not re.fullmatch(r"[A-Za-z0-9_.+-]+", s.name)]
+    bad = [s.name for s in specs if not POLICY_NAME.fullmatch(s.name)]
     if bad:
         parser.error(f"policy names must be letters, digits and _.+- only: {bad}")
     try:  # before any episode: an unwritable or busy --out is refused at once
@@ -308,15 +506,36 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as exc:
             parser.error(f"--out {out}: cannot create {out / 'blocks'} ({exc})")
         clean_temporary_files(out, recursive=True)
-        return run(args, argv, out, scenarios, specs, BENCH_SEED_BASE, parser)
+        cache = None if args.no_cache else BlockCache(args.cache_dir or default_cache_dir())
+        return run(args, argv, out, scenarios, specs, BENCH_SEED_BASE, parser, cache)
     finally:
         lock.release()
 
 
-def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
+def _kept_note(out: Path, written: list[str]) -> str:
+    """What an interrupted run leaves: the blocks it wrote to --out, which the same command reuses."""
+    if not written:
+        return f"no block had finished: none was written to {out / 'blocks'}"
+    names = ", ".join(written[:3]) + (", ..." if len(written) > 3 else "")
+    count = f"{len(written)} block{'s' if len(written) > 1 else ''}"
+    return f"{count} finished and kept in {out / 'blocks'} ({names}); the same command reuses them"
+
+
+def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache: BlockCache | None = None) -> int:
+    """The benchmark in the locked `out`: plan the blocks, compute or reuse them, write the outputs.
+    A Ctrl-C ends in a `NotedInterrupt` that says which blocks were kept."""
+    written: list[str] = []  # the blocks this run wrote to --out
+    try:
+        return _run(args, argv, out, scenarios, specs, seed_base, parser, cache, written)
+    except KeyboardInterrupt:
+        raise NotedInterrupt(_kept_note(out, written)) from None
+
+
+def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache, written: list[str]) -> int:
     from agents.evaluation import run_block, stable_hash, summarize
     from agents.model_io import ModelLoadError
-    from agents.report import plot_metrics, plot_trajectories
+    from agents.report import plot_metrics, plot_trajectories, policy_colors
+    from agents.rundir import CompileWatch
     from uav_payload_env import __version__
     from uav_payload_env.io import atomic_write_text
     from uav_payload_env.scenarios import SCENARIOS
@@ -337,7 +556,10 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
                 if stored is not None and matching is None and not args.overwrite:
                     changed = ", ".join(changed_inputs(stored["components"], components))
                     conflicts.append(f"{scenario}/{spec.name} ({changed})")
-                plan.append((scenario, spec, components, key, matching))
+                cached = None
+                if matching is None and cache is not None and spec.act is None:  # a baseline: the controller
+                    cached = cache.get(key, seeds)
+                plan.append((scenario, spec, components, key, matching, cached))
             elif matching is not None:
                 valid.append((scenario, spec, key, matching))  # an earlier run's block of this configuration
     if conflicts:
@@ -346,38 +568,49 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
                      "recompute them, or choose another --out")  # fmt: skip
     start = time.time()
     traces: dict[str, dict] = {s: {} for s in scenarios}
-    computed, elapsed = 0, 0.0
-    to_compute = sum(1 for *_, stored in plan if stored is None)
+    computed, from_cache, working = 0, 0, 0.0  # working: seconds of computed blocks, less numba's compilation
+    to_compute = sum(1 for *_, stored, cached in plan if stored is None and cached is None)
     rows: list[dict] = []
-    for index, (scenario, spec, components, key, stored) in enumerate(plan, start=1):
-        label = f"[{index:>2}/{len(plan)}] {scenario} / {spec.name}"
-        block_start = time.time()
-        try:
-            if stored is not None:
-                records = stored["episodes"]
-                trace = (
-                    run_block(scenario, spec, seeds[:1], args.max_episode_steps, True, args.threads)[1]
-                    if not args.no_plots
-                    else None
-                )
-                print(f"{label}: reused ({len(records)} episodes)", flush=True)
-            else:
-                records, trace = run_block(
-                    scenario, spec, seeds, args.max_episode_steps, not args.no_plots, args.threads
-                )
-                block = {"scenario": scenario, "policy": spec.name, "fingerprint": key, "components": components,
-                         "episodes": records, "wall_time_s": round(time.time() - block_start, 2)}  # fmt: skip
-                atomic_write_text(block_path(out, scenario, spec.name), json.dumps(block, indent=1) + "\n")
-                computed += 1
-                elapsed += time.time() - block_start
-                eta = elapsed / computed * (to_compute - computed)
-                print(f"{label}: {len(records)} episodes in {time.time() - block_start:.1f} s "
-                      f"(time left ~{fmt_seconds(eta)})", flush=True)  # fmt: skip
-        except ModelLoadError as exc:
-            parser.error(str(exc))
-        rows += [{"scenario": scenario, "policy": spec.name, "episode": i, **rec} for i, rec in enumerate(records)]
-        if trace is not None:
-            traces[scenario][spec.name] = trace
+    with CompileWatch() as compiling:
+        for index, (scenario, spec, components, key, stored, cached) in enumerate(plan, start=1):
+            label = f"[{index:>2}/{len(plan)}] {scenario} / {spec.name}"
+            block_start, compiled_before = time.time(), compiling.seconds
+            try:
+                trace = None
+                if stored is not None or cached is not None:
+                    records = (stored or cached)["episodes"]
+                    if not args.no_plots:
+                        trace = run_block(scenario, spec, seeds[:1], args.max_episode_steps, True, args.threads)[1]
+                    if stored is not None:
+                        print(f"{label}: reused ({len(records)} episodes)", flush=True)
+                    else:
+                        atomic_write_text(block_path(out, scenario, spec.name), json.dumps(cached, indent=1) + "\n")
+                        written.append(f"{scenario}/{spec.name}")
+                        from_cache += 1
+                        print(f"{label}: from the cache ({len(records)} episodes, {cache.directory})", flush=True)
+                else:
+                    records, trace = run_block(
+                        scenario, spec, seeds, args.max_episode_steps, not args.no_plots, args.threads
+                    )
+                    block = {"scenario": scenario, "policy": spec.name, "fingerprint": key, "components": components,
+                             "episodes": records, "wall_time_s": round(time.time() - block_start, 2)}  # fmt: skip
+                    atomic_write_text(block_path(out, scenario, spec.name), json.dumps(block, indent=1) + "\n")
+                    written.append(f"{scenario}/{spec.name}")
+                    if cache is not None and spec.act is None:
+                        cache.put(key, block)
+                    computed += 1
+                    seconds = time.time() - block_start
+                    compiled = compiling.seconds - compiled_before
+                    working += max(seconds - compiled, 0.0)
+                    eta = working / computed * (to_compute - computed)
+                    note = f", {compiled:.0f} s of it compiling" if compiled >= 1 else ""
+                    print(f"{label}: {len(records)} episodes in {seconds:.1f} s{note} "
+                          f"(time left ~{fmt_seconds(eta)})", flush=True)  # fmt: skip
+            except ModelLoadError as exc:
+                parser.error(str(exc))
+            rows += [{"scenario": scenario, "policy": spec.name, "episode": i, **rec} for i, rec in enumerate(records)]
+            if trace is not None:
+                traces[scenario][spec.name] = trace
     for scenario, spec, _key, block in valid:
         rows += [
             {"scenario": scenario, "policy": spec.name, "episode": i, **r} for i, r in enumerate(block["episodes"])
@@ -388,19 +621,23 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
     table = summarize(rows)
     write_outputs(out, rows, table)
     if not args.no_plots:
+        colors = policy_colors(e["policy"] for e in table)  # one colour per policy in every figure
         for scenario in scenarios:
-            plot_metrics(out, table, scenario)
+            plot_metrics(out, table, scenario, colors)
             if traces[scenario]:
-                plot_trajectories(out, scenario, traces[scenario])
+                plot_trajectories(out, scenario, traces[scenario], colors)
     record = {
         "command": shlex.join(["python", "benchmark.py", *argv]),
         "seeds": seeds,
         "scenarios": {s: SCENARIOS[s].to_dict() for s in scenarios},
         "policies": [{"name": s.name, "base": s.base, "residual": s.residual, "source": s.source} for s in specs],
-        "blocks": {f"{s}/{spec.name}": key for s, spec, _, key, _ in plan},
+        "blocks": {f"{s}/{spec.name}": key for s, spec, _, key, *_ in plan},
         "blocks_from_earlier_runs": {f"{s}/{spec.name}": key for s, spec, key, _ in valid},
         "kept_blocks_not_in_this_summary": kept,
         "computed_blocks": computed,
+        "blocks_from_cache": from_cache,
+        "cache": str(cache.directory) if cache is not None else None,
+        "numba_compile_s": round(compiling.seconds, 1),
         "wall_time_s": round(time.time() - start, 1),
         "versions": {"uav_payload_env": __version__, "python": platform.python_version(), "numpy": np.__version__},
         "platform": platform.platform(),
@@ -408,14 +645,17 @@ def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser) -> int:
         "load_average_at_end": os.getloadavg(),
     }
     atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
-    print((out / "summary.md").read_text())
+    print()
+    print_summary(out)  # from summary.csv, as --summary prints it
     if kept:
         print(f"kept {len(kept)} blocks of other inputs in {out}/blocks, not in this summary: {', '.join(kept[:6])}")
-    print(f"wrote {out} in {record['wall_time_s']} s ({computed} blocks computed, {len(plan) - computed} reused)")
+    reused = len(plan) - computed - from_cache
+    print(f"wrote {out} in {record['wall_time_s']} s ({computed} blocks computed, {reused} reused"
+          + (f", {from_cache} from the cache" if from_cache else "") + ")")  # fmt: skip
     return 0
 
 
-main = quiet_interrupt(main, "the blocks finished so far are kept in --out's blocks/ and the same command reuses them")
+main = quiet_interrupt(main, "no block was computed: none was kept")
 
 if __name__ == "__main__":
     os.environ.setdefault("MPLBACKEND", "Agg")

@@ -31,8 +31,22 @@ def _csv(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+@pytest.fixture(scope="module", autouse=True)
+def module_cache(tmp_path_factory):
+    """The block cache of the module's shared runs: a folder of its own, never the user's home."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg")))
+        yield
+
+
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path, monkeypatch):
+    """Each test's runs cache in a folder of the test's: a block is computed, not taken from another test."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+
+
 @pytest.fixture(scope="module")
-def bench(tmp_path_factory):
+def bench(tmp_path_factory, module_cache):
     out = tmp_path_factory.mktemp("bench") / "out"
     assert benchmark.main(["--out", str(out), "--scenarios", "paper,gusts", *BASE_ARGS]) == 0
     return out
@@ -301,6 +315,7 @@ def test_help_documents_every_option():
         for flag in action.option_strings:
             assert flag in result.stdout
         assert action.help, f"{action.dest} has no help text"
+    assert "--summary" in text and "computing nothing" in text
 
 
 def test_a_learned_policys_episode_does_not_depend_on_how_many_run_beside_it():
