@@ -421,8 +421,10 @@ def print_results(out: Path, table: list[dict]) -> None:
     print(f"\nfull tables: {out / 'summary.md'}, {out / 'summary.csv'}, {out / 'episodes.csv'}")
     figures = [out / f"{kind}_{s}.png" for s in SCENARIOS for kind in ("metrics", "trajectory")]
     figures = [f for f in figures if f.is_file()]
-    if figures:
-        print(f"figures ({len(figures)}): {out}/metrics_<scenario>.png, {out}/trajectory_<scenario>.png")
+    if 0 < len(figures) <= 4:
+        print(f"figures: {', '.join(str(f) for f in figures)}")
+    elif figures:
+        print(f"figures: {out}/metrics_<scenario>.png and {out}/trajectory_<scenario>.png ({len(figures)} files)")
 
 
 def print_summary(out: Path) -> None:
