@@ -31,16 +31,13 @@ import math
 import numba
 import numpy as np
 
-from baselines.batched import (
-    control_law_scratch,
-    input_to_action_row,
-    observer_scratch,
-    policy_command_row,
-    policy_observe_row,
-)
+from baselines.kernels.control_law import control_law_scratch
+from baselines.kernels.observer import observer_scratch
+from baselines.kernels.policy import input_to_action_row, policy_command_row, policy_observe_row
 from uav_payload_env.kernels.dynamics import _BATCH_CHUNKS, WORK_SHAPE
 from uav_payload_env.kernels.env_step import action_to_input_into
 from uav_payload_env.kernels.vector_step import step_rows
+from uav_payload_env.observation import OBS_DIM
 from uav_payload_env.state import N_DIST, N_INPUT
 
 __all__ = ["RESIDUAL_CODES", "command_rows", "held_step_batch"]
@@ -51,14 +48,14 @@ _TORQUE, _SETPOINT, _ACCEL = 0, 1, 2
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d,
-             A5, rhs, zeros_u):  # fmt: skip
-    """The baseline's command of row i (U_cmd[i], att[i], ctrl_u[i]) for its observed references
-    shifted by the setpoint or accel residual (`agents.residual.ResidualInterface.command`); ref
-    (3, 3) and the rest after ctrl_u are scratch (`baselines.batched.policy_command_row`)."""
+def _command(i, kind, res_scale, res, ref, pol, law_scratch):
+    """The baseline's command of row i (pol.U[i], pol.attitude[i], pol.controller_u[i]) for its
+    observed references shifted by the setpoint or accel residual
+    (`agents.residual.ResidualInterface.command`); ref (3, 3) and law_scratch
+    (`baselines.kernels.control_law.ControlLawScratch`) are scratch."""
     for r in range(3):
         for c in range(3):
-            ref[r, c] = R_pol[i, r, c]
+            ref[r, c] = pol.R[i, r, c]
     if kind == _SETPOINT:
         for c in range(3):
             ref[0, c] += res_scale[c] * res[i, c]
@@ -66,17 +63,16 @@ def _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_li
     elif kind == _ACCEL:
         for c in range(3):
             ref[2, c] += res_scale[c] * res[i, c]
-    policy_command_row(i, X_pol, ref, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv, Q_d, A5, rhs, zeros_u)
+    policy_command_row(i, ref, pol, law_scratch)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def command_rows(rows, kind, res_scale, res, R_pol, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u):
+def command_rows(rows, kind, res_scale, res, pol):
     """`_command` for the row indices `rows` (the general path computes it for held rows too)."""
     ref = np.empty((3, 3))
-    M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
+    law_scratch = control_law_scratch()
     for i in rows:
-        _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u, M, hv,
-                 Q_d, A5, rhs, zeros_u)  # fmt: skip
+        _command(i, kind, res_scale, res, ref, pol, law_scratch)
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
@@ -85,9 +81,7 @@ def held_step_batch(
     X, U, A, W, block, winds, invariant, P, h, n_substeps, max_tilt, max_swing, ctrl_step, sim_step, grid,
     preview_steps, ctrl_dt, durations, R_env, hover_action, weights, bounds, obs_scale, OBS, DIST, TERMS, reasons,
     errors, status, effort, t0, last_t, last_norm, count, sums, max_norm, max_swing_rec, effort_sum, env_lim,
-    mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init, hover_thrust, z, x_last, F, G_x, G_u, L,
-    u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c, pol_scale, pol_lim, X_pol, R_pol, D, applied, advance,
-    P_pol, gains, yaw, U_cmd, att,
+    pol,
     fused, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor,
     total, returns, lengths, end_step, terminated, truncated, ended, D_prev, D_prev2, bad, summary,
 ):  # fmt: skip
@@ -116,6 +110,7 @@ def held_step_batch(
         0.
     """
     n = X.shape[0]
+    D = pol.D
     for i in range(n):  # np.all(np.isfinite(actions)) first, so a bad action changes nothing
         for c in range(actions.shape[1]):
             if not math.isfinite(actions[i, c]):
@@ -130,8 +125,9 @@ def held_step_batch(
         u_sum = np.empty(N_INPUT)
         act = np.empty((1, N_INPUT), dtype=np.float32)
         act64 = np.empty(N_INPUT)
-        raw, forcing, forcing_rate, slope = observer_scratch()
-        M, hv, Q_d, A5, rhs, zeros_u = control_law_scratch()
+        raw = np.empty(OBS_DIM)
+        observer = observer_scratch()
+        law_scratch = control_law_scratch()
         part, new, wind_sum = np.empty((1, n_substeps, 3)), np.empty(5), np.empty((n_substeps, 3))
         for i in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             end_step[i] = -1
@@ -145,14 +141,13 @@ def held_step_batch(
                 for r in range(N_DIST):
                     D_prev2[i, r] = D_prev[i, r]
                     D_prev[i, r] = D[i, r]
-                _command(i, kind, res_scale, res, R_pol, ref, X_pol, D, P_pol, gains, pol_lim, yaw, U_cmd, att, ctrl_u,
-                         M, hv, Q_d, A5, rhs, zeros_u)  # fmt: skip
+                _command(i, kind, res_scale, res, ref, pol, law_scratch)
                 if kind == _TORQUE:  # agents.residual.combine, with the environment's limits
                     for c in range(N_INPUT):
-                        u_sum[c] = U_cmd[i, c] + res_scale[c] * res[i, c]
+                        u_sum[c] = pol.U[i, c] + res_scale[c] * res[i, c]
                     input_to_action_row(u_sum, env_lim, act[0])
                 else:
-                    input_to_action_row(U_cmd[i], pol_lim, act[0])
+                    input_to_action_row(pol.U[i], pol.limits, act[0])
                 for c in range(N_INPUT):
                     act64[c] = np.float64(act[0, c])
                 # The environment's step.
@@ -193,11 +188,7 @@ def held_step_batch(
                 if terminated[i] or truncated[i]:
                     end_step[i] = j
                     break
-                policy_observe_row(
-                    i, OBS[i], False, mode, pol_ctrl_dt, pol_fresh, times, ctrl_fresh, ctrl_t, ctrl_u, needs_init,
-                    hover_thrust, z, x_last, F, G_x, G_u, L, u_hover, obs_sim_dt, max_estimate, dp_a, dp_b, dp_c,
-                    pol_scale, pol_lim, X_pol, R_pol, D, applied, advance, raw, forcing, forcing_rate, slope,
-                )  # fmt: skip
+                policy_observe_row(i, OBS[i], False, pol, raw, observer)
     n_bad, n_ended, last_end = 0, 0, -1
     for i in range(n):
         ended[i] = terminated[i] or truncated[i]

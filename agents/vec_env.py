@@ -287,7 +287,7 @@ class SB3VectorEnv(VecEnv):
                 venv._durations, venv.references, venv.hover_action, venv.config.weights_array,
                 venv.config.bounds_array, OBS_SCALE_ARRAY, obs, venv.disturbances, buf["terms"], venv._reasons,
                 venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
-                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, *arrays, *winds,
+                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, arrays, *winds,
                 total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
                 buf["ended"], buf["D_prev"], buf["D_prev2"], buf["bad"], buf["summary"],
             )  # fmt: skip
@@ -299,7 +299,7 @@ class SB3VectorEnv(VecEnv):
             raise ValueError(f"{self._failed}; the agent step stopped part-way (call reset() before stepping again)")
         terminated, truncated, ended = buf["terminated"], buf["truncated"], buf["ended"].copy()
         info_list = [{} for _ in range(n)]
-        U_cmd = arrays[-2]
+        U_cmd = arrays.U
         if n_ended:
             rows = np.flatnonzero(ended)
             final = venv.episode_metrics(terminated)
@@ -331,14 +331,11 @@ class SB3VectorEnv(VecEnv):
             last = last_end if n_ended == n else k - 1
             early = np.flatnonzero(ended & (buf["end_step"] < last))
             if early.size:
-                ctrl_u, lim, X_pol, R_pol, D = arrays[6], arrays[22], arrays[23], arrays[24], arrays[25]
-                P, gains, yaw, att = arrays[28], arrays[29], arrays[30], arrays[32]
-                command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, R_pol, X_pol,
-                             D, P, gains, lim, yaw, U_cmd, att, ctrl_u)  # fmt: skip
+                command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, arrays)
                 self.base.restart_rows(obs, early)  # the general path restarts them last
                 venv.held_rows_observed(early)
         self._u_base = U_cmd.copy()
-        new_obs = self.extras.append_fused(obs, arrays[25], buf["D_prev"], ended)  # arrays[25]: the baseline's D
+        new_obs = self.extras.append_fused(obs, arrays.D, buf["D_prev"], ended)
         self._last_obs = new_obs
         self._fresh_rows = ended.copy()
         if step_penalty is not None:

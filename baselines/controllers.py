@@ -24,7 +24,7 @@ Guard rails: U1 is saturated away from zero before it divides (Eqs. 26-27), the 
 are clipped to the sine of the tilt limit (Eqs. 29-30), and the commands are saturated at the
 actuator limits. Gains and their justification: docs/paper_notes.md, Section 3.
 
-The law is computed by the compiled kernel of `baselines.batched`; the classes here are the
+The law is computed by the compiled kernel `baselines.kernels.control_law`; the classes here are the
 one-environment views of `BatchedReferenceController` and `BatchedDOBCController`. The readable
 NumPy version of Eqs. 20-30 the kernel is tested against is tests/reference_controllers.py.
 """

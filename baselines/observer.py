@@ -13,9 +13,9 @@ input that was applied since the previous one (held constant). Between two sampl
 with the plant's method and step, RK5 at `sim_dt`, with the state interpolated linearly between the
 samples (first-order hold). When the control period equals `sim_dt` this is one RK5 step per sample.
 
-The integration is the compiled kernel of `baselines.batched.BatchedObserver`; `DisturbanceObserver`
-is its one-environment view. The readable NumPy version the kernel is tested against is
-tests/reference_controllers.py.
+The integration is the compiled kernel `baselines.kernels.observer`; `DisturbanceObserver` is the
+one-environment view of `baselines.batched.BatchedObserver`. The readable NumPy version the kernel
+is tested against is tests/reference_controllers.py.
 """
 
 from __future__ import annotations

@@ -28,23 +28,21 @@ import numpy as np
 
 from uav_payload_env.actuators import ActuatorLimits
 from uav_payload_env.config import resolve_params
-from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
 from uav_payload_env.observation import OBS_DIM, OBS_FIELDS, OBS_SCALE
 from uav_payload_env.params import UAVParams
 
-from .batched import (
+from .batched import BatchedDOBCController, BatchedObserver, BatchedOracleController, BatchedReferenceController
+from .gains import ControllerGains, TunedGains, load_tuned_gains
+from .kernels.policy import (
     MODE_DOBC,
     MODE_ORACLE,
     MODE_REFERENCE,
-    BatchedDOBCController,
-    BatchedObserver,
-    BatchedOracleController,
-    BatchedReferenceController,
+    PolicyArrays,
     policy_act_rows,
     policy_observe_rows,
     policy_observe_selected,
+    policy_predict_rows,
 )
-from .gains import ControllerGains, TunedGains, load_tuned_gains
 
 __all__ = ["BASELINES", "BASES", "BaselinePolicy", "resolve_base"]
 
@@ -139,7 +137,7 @@ def _positive(name: str, value) -> float:
 class BaselinePolicy:
     """A Reference, DOBC or oracle controller behind `predict(obs, state, episode_start, deterministic)`.
 
-    The rows of a batch are evaluated in one compiled call (`baselines.batched`), each with its
+    The rows of a batch are evaluated in one compiled call (`baselines.kernels.policy`), each with its
     own observer and clock; the results equal the scalar controllers to round-off.
 
     Args:
@@ -209,19 +207,42 @@ class BaselinePolicy:
         self.n_envs = n
         self._times = np.zeros(n)
         self._fresh = np.ones(n, dtype=bool)
-        # The compiled pass's arrays (policy_observe_rows): the DOBC's own, or stand-ins.
-        ctrl = self._controller
-        self._mode = {"reference": MODE_REFERENCE, "dobc": MODE_DOBC, "oracle": MODE_ORACLE}[self.controller_kind]
-        self._needs_init = getattr(ctrl, "_needs_init", np.zeros(n, dtype=bool))
-        self._no_observer = (
-            None if self.controller_kind == "dobc" else BatchedObserver(1, self.params, sim_dt=self.sim_dt)
-        )
         self._no_starts = np.zeros(n, dtype=bool)
         self._one_start = np.ones(1, dtype=bool)
-        self._applied = np.empty((n, 4))
-        self._advance = np.empty(n, dtype=bool)
-        self._P = np.ascontiguousarray(ctrl._params_array.reshape(1, -1))
-        self._U_cmd = np.zeros((n, 4))  # the commands of a compiled step (kernel_arrays)
+        # The compiled pass's arrays: the policy's, the controller's and its observer's own (a
+        # stand-in observer without one) around X, R and D, which each `observe` makes anew.
+        ctrl = self._controller.kernel_arrays()
+        if self.controller_kind == "dobc":
+            observer = self._controller.observer.kernel_arrays()
+        else:
+            observer = BatchedObserver(1, self.params, sim_dt=self.sim_dt).kernel_arrays()
+        arrays = PolicyArrays(
+            mode={"reference": MODE_REFERENCE, "dobc": MODE_DOBC, "oracle": MODE_ORACLE}[self.controller_kind],
+            ctrl_dt=self.ctrl_dt,
+            policy_fresh=self._fresh,
+            times=self._times,
+            controller_fresh=ctrl.fresh,
+            controller_t=ctrl.t,
+            controller_u=ctrl.u,
+            needs_init=ctrl.needs_init,
+            hover_thrust=self.params.hover_thrust,
+            **observer._asdict(),
+            obs_scale=OBS_SCALE_ARRAY,
+            limits=ctrl.limits,
+            X=None,
+            R=None,
+            D=None,
+            applied=np.empty((n, 4)),
+            advance=np.empty(n, dtype=bool),
+            params=np.ascontiguousarray(ctrl.params.reshape(1, -1)),
+            gains=ctrl.gains,
+            yaw=ctrl.yaw,
+            U=np.zeros((n, 4)),
+            attitude=ctrl.attitude,
+        )
+        x = PolicyArrays._fields.index("X")  # X, R, D
+        self._arrays_head, self._arrays_tail = arrays[:x], arrays[x + 3 :]
+        self._arrays = None  # the members of the last observation's `PolicyArrays`, a plain tuple
 
     def command(self, obs: np.ndarray, episode_start=None, disturbance: np.ndarray | None = None) -> np.ndarray:
         """Physical command u (n, 4) or (4,) [N, N m] for the observation(s).
@@ -245,9 +266,17 @@ class BaselinePolicy:
         residual (`agents.residual`) calls `act(references + offset)` with an offset chosen
         after the current estimate `d_hat` is known.
 
-        One compiled pass over the rows (`baselines.batched.policy_observe_rows`) on the
+        One compiled pass over the rows (`baselines.kernels.policy.policy_observe_rows`) on the
         controller's and observer's own state arrays; a single observation pays no batch set-up.
         """
+        batch, starts = self._next_observation(obs, episode_start, disturbance)
+        policy_observe_rows(batch, starts, self._arrays)
+        return self.references
+
+    def _next_observation(self, obs, episode_start, disturbance) -> tuple[np.ndarray, np.ndarray]:
+        """An observation's checks and arrays before its compiled pass: the batch (n, 36) and the
+        rows' episode starts (n,), with the observation's new X, R and D in the kernel arrays
+        (filled by the pass)."""
         obs = np.asarray(obs)
         batch = obs[None] if obs.ndim == 1 else obs
         if batch.ndim != 2 or batch.shape[1] < OBS_DIM:
@@ -268,64 +297,42 @@ class BaselinePolicy:
                 starts = np.ascontiguousarray(batch[:, PROGRESS_INDEX] == 0.0)
         else:
             starts = np.ascontiguousarray(np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)))
-        ctrl = self._controller
         if self.needs_disturbance:
             if disturbance is None:
                 raise ValueError(
                     f"{self.kind!r} needs the true disturbance: call command(obs, disturbance=...) "
                     "or run it in agents.vec_env.SB3VectorEnv, which passes the environment's"
                 )
-            self._D = np.array(np.broadcast_to(np.asarray(disturbance, dtype=np.float64).reshape(n, 6), (n, 6)))
-            ctrl._disturbance = self._D
+            D = np.array(np.broadcast_to(np.asarray(disturbance, dtype=np.float64).reshape(n, 6), (n, 6)))
         else:
-            self._D = np.empty((n, 6))
+            D = np.empty((n, 6))
         X = np.empty((n, 16))
         R = np.empty((n, 3, 3))
-        policy_observe_rows(batch, starts, *self._observe_arrays(X, R, self._D))
-        ctrl._X_observed, ctrl._D_used = X, self._D
+        self._arrays = (*self._arrays_head, X, R, D, *self._arrays_tail)
+        self._controller.record_observation(X, D)
         self.references = R
-        return R
+        return batch, starts
 
-    def _observe_arrays(self, X: np.ndarray, R: np.ndarray, D: np.ndarray) -> tuple:
-        """The arguments of `policy_observe_rows` after (obs, starts): the policy's, controller's
-        and observer's state arrays (updated in place by the kernels) and the outputs X, R, D."""
-        ctrl = self._controller
-        obsv = ctrl.observer if self.controller_kind == "dobc" else self._no_observer
-        return (
-            self._mode, self.ctrl_dt, self._fresh, self._times, ctrl._fresh, ctrl._t, ctrl._u, self._needs_init,
-            self.params.hover_thrust, obsv.z, obsv._x, obsv.F, obsv.G_x, obsv.G_u, obsv.L, obsv.u_hover,
-            obsv.sim_dt, obsv.max_estimate, DP5_A, DP5_B, DP5_C, OBS_SCALE_ARRAY, ctrl._limits_array, X, R, D,
-            self._applied, self._advance,
-        )  # fmt: skip
-
-    def kernel_arrays(self) -> tuple:
+    def kernel_arrays(self) -> PolicyArrays:
         """Everything a compiled step needs to run this policy row by row (`agents.held_step`): the
-        arguments of `policy_observe_rows` after (obs, starts), on the arrays of the last `observe`
-        (updated in place), then those of `policy_command_row` (P, gains, yaw, the commands U
-        (n, 4) it writes, the attitude references). Only after an `observe` and not for the oracle (whose disturbance
-        comes from outside)."""
-        if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
+        policy's, its controller's and its observer's arrays, with the X, R and D of the last
+        `observe` (all updated in place) and the commands U (n, 4) a compiled step writes. Only
+        after an `observe`, and not for the oracle (whose disturbance comes from outside)."""
+        if self._controller is None or self._controller.observed_state is None:
             raise RuntimeError("kernel_arrays() before observe()")
         if self.needs_disturbance:
             raise ValueError(f"{self.kind!r} takes its disturbance from the caller; it has no kernel arrays")
-        ctrl = self._controller
-        observe = self._observe_arrays(ctrl._X_observed, self.references, ctrl._D_used)
-        command = (self._P, ctrl._gains_array, ctrl.yaw_reference, self._U_cmd, ctrl.last_attitude_reference)
-        return observe + command
+        return PolicyArrays(*self._arrays)
 
     def restart_rows(self, obs: np.ndarray, rows: np.ndarray) -> None:
         """Start new episodes in `rows` (indices) from their observations obs[rows] (obs (n, >= 36)),
         leaving the other rows as they are: `observe(obs, episode_start=...)` for those rows only.
         The arrays of the last `observe` are updated in place."""
-        ctrl = self._controller
-        if ctrl is None or getattr(ctrl, "_X_observed", None) is None:
+        if self._controller is None or self._controller.observed_state is None:
             raise RuntimeError("restart_rows() before observe()")
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         batch = np.ascontiguousarray(np.asarray(obs)[:, :OBS_DIM])
-        starts = np.ones(self.n_envs, dtype=bool)
-        policy_observe_selected(
-            rows, batch, starts, *self._observe_arrays(ctrl._X_observed, self.references, ctrl._D_used)
-        )
+        policy_observe_selected(rows, batch, np.ones(self.n_envs, dtype=bool), self._arrays)
 
     def act(self, references: np.ndarray | None = None, as_action: bool = False) -> np.ndarray:
         """Second half of `command`: the commands (n, 4) [N, N m] for `references` (n, 3, 3)
@@ -335,10 +342,9 @@ class BaselinePolicy:
 
     def act_both(self, references: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """`act`'s commands (n, 4) [N, N m] and the same as normalized float32 actions, from one
-        compiled pass (`baselines.batched.policy_act_rows`)."""
-        if self._controller is None or getattr(self._controller, "_X_observed", None) is None:
+        compiled pass (`baselines.kernels.policy.policy_act_rows`)."""
+        if self._controller is None or self._controller.observed_state is None:
             raise RuntimeError("act() before observe()")
-        ctrl = self._controller
         n = self.n_envs
         R = self.references
         if references is not None:
@@ -348,18 +354,19 @@ class BaselinePolicy:
             R = np.ascontiguousarray(R)
         U = np.empty((n, 4))
         actions = np.empty((n, 4), dtype=np.float32)
-        policy_act_rows(ctrl._X_observed, R, ctrl._D_used, self._P, ctrl._gains_array, ctrl._limits_array,
-                        ctrl.yaw_reference, U, ctrl.last_attitude_reference, ctrl._u, actions)  # fmt: skip
+        policy_act_rows(self._arrays, R, U, actions)
         return U, actions
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """stable-baselines3 signature: returns (action in [-1, 1]^4 as float32, state).
 
         Not available for "dobc-oracle", which needs more than the observation (see `command`).
+        `observe` then `act(as_action=True)`, in one compiled pass.
         """
         single = np.ndim(observation) == 1
-        self.observe(observation, episode_start)
-        actions = self.act(as_action=True)
+        batch, starts = self._next_observation(observation, episode_start, None)
+        actions = np.empty((self.n_envs, 4), dtype=np.float32)
+        policy_predict_rows(batch, starts, self._arrays, np.empty((self.n_envs, 4)), actions)
         return (actions[0] if single else actions), state
 
     @property
@@ -367,7 +374,7 @@ class BaselinePolicy:
         """Disturbance used by the rows (n, 6) [N]: the estimate (DOBC), the true one (oracle), 0."""
         if self._controller is None:
             return np.zeros((0, 6))
-        used = getattr(self._controller, "_D_used", None)
+        used = self._controller.disturbance_used
         if used is not None:  # what the last observe() gave the control law
             return used.copy()
         return np.asarray(getattr(self._controller, "d_hat", np.zeros((self.n_envs, 6))))

@@ -22,7 +22,6 @@ from baselines.batched import (
     BatchedDOBCController,
     BatchedObserver,
     BatchedReferenceController,
-    _remainder_two_pi,
     control_law_batch,
     gains_as_array,
 )
@@ -32,6 +31,7 @@ from baselines.controllers import (
     DOBCController,
     ReferenceController,
 )
+from baselines.kernels.control_law import _remainder_two_pi
 from baselines.observer import DisturbanceObserver
 from uav_payload_env.actuators import N_LIMITS
 from uav_payload_env.params import UAVParams

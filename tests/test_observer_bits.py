@@ -20,8 +20,9 @@ import math
 import numba
 import numpy as np
 import pytest
+from kernel_adapters import observer_update_row_arrays as _observer_update_row
 
-from baselines.batched import _clip, _observer_update_row
+from baselines.kernels.control_law import clip as _clip
 from uav_payload_env.integrators import DP5_A, DP5_B, DP5_C
 from uav_payload_env.state import N_DIST, N_INPUT, N_STATE
 

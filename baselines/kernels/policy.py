@@ -1,0 +1,213 @@
+"""A `BaselinePolicy` step compiled: observation -> observer -> control law -> action.
+
+`policy_observe_rows` recovers the state, the references and the last applied action from the
+observations (the inverse of `uav_payload_env.observation.build_observation`) and advances each
+row's observer; `policy_act_rows` runs the control law and maps the commands to actions. Both
+work on the arrays of the policy, its controller and its observer, gathered in one
+`PolicyArrays` (`BaselinePolicy.kernel_arrays()`), so this and the classes' own methods agree.
+The `_row` forms are for a caller that steps rows one by one (`agents.held_step`); the rows are
+independent, so calling them row by row gives the bits of one pass.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from uav_payload_env.actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_TORQUE_MAX
+from uav_payload_env.observation import OBS_DIM
+from uav_payload_env.state import N_DIST, N_INPUT, N_STATE
+
+from .control_law import clip, control_law_row, control_law_rows
+from .observer import observer_reset_row, observer_scratch, observer_update_row
+
+__all__ = [
+    "MODE_DOBC",
+    "MODE_ORACLE",
+    "MODE_REFERENCE",
+    "PolicyArrays",
+    "input_to_action_row",
+    "policy_act_rows",
+    "policy_command_row",
+    "policy_observe_row",
+    "policy_observe_rows",
+    "policy_observe_selected",
+    "policy_predict_rows",
+]
+
+# Where the control law's disturbance comes from: none, the observer, or the caller.
+MODE_REFERENCE, MODE_DOBC, MODE_ORACLE = 0, 1, 2
+
+
+class PolicyArrays(NamedTuple):
+    """Everything a compiled step needs to run a `BaselinePolicy` on N rows, updated in place.
+
+    The observer's fields carry the names of `observer.ObserverArrays`, so the observer kernels
+    take this bundle as it is.
+    """
+
+    mode: int  # MODE_REFERENCE, MODE_DOBC or MODE_ORACLE
+    ctrl_dt: float  # the policy's control period [s]
+    policy_fresh: np.ndarray  # (N,) bool: no observation since the row's episode start
+    times: np.ndarray  # (N,) the policy's clock [s]
+    controller_fresh: np.ndarray  # (N,) bool: the controller not called since its reset
+    controller_t: np.ndarray  # (N,) the time of the controller's last call [s]
+    controller_u: np.ndarray  # (N, 4) the controller's last command [N, N m]
+    needs_init: np.ndarray  # (N,) bool: the observer starts from the next sample
+    hover_thrust: float  # [N]
+    z: np.ndarray  # the observer's (`observer.ObserverArrays`) from here to dp5_c
+    x_last: np.ndarray
+    F: np.ndarray
+    G_x: np.ndarray
+    G_u: np.ndarray
+    L: np.ndarray
+    u_hover: np.ndarray
+    sim_dt: float
+    max_estimate: float
+    dp5_a: np.ndarray
+    dp5_b: np.ndarray
+    dp5_c: np.ndarray
+    obs_scale: np.ndarray  # (36,) `uav_payload_env.observation.OBS_SCALE`
+    limits: np.ndarray  # the controller's `ActuatorLimits.as_array()`
+    X: np.ndarray  # (N, 16) the observed states
+    R: np.ndarray  # (N, 3, 3) the observed references
+    D: np.ndarray  # (N, 6) the disturbance the control law uses [N]
+    applied: np.ndarray  # (N, 4) the input applied over the last period [N, N m]
+    advance: np.ndarray  # (N,) bool: the rows whose observer advanced
+    params: np.ndarray  # (1, N_PARAMS) the controller's model
+    gains: np.ndarray  # (25,) `control_law.gains_as_array`
+    yaw: np.ndarray  # (N,) psi_d [rad]
+    U: np.ndarray  # (N, 4) the commands of a compiled step [N, N m]
+    attitude: np.ndarray  # (N, 3) the attitude references of the last command [rad]
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_observe_row(i, obs, start, pol, raw, scratch):
+    """`policy_observe_rows` for row i alone, from its observation obs (>= 36,) and its episode
+    start flag; raw (36,) and scratch (`observer.ObserverScratch`) are scratch."""
+    z, x_last, L, limits = pol.z, pol.x_last, pol.L, pol.limits
+    if start:
+        pol.controller_fresh[i] = True
+        pol.controller_u[i, 0] = pol.hover_thrust
+        for j in range(1, N_INPUT):
+            pol.controller_u[i, j] = 0.0
+        if pol.mode == MODE_DOBC:
+            for j in range(N_STATE):
+                raw[j] = 0.0
+            observer_reset_row(i, raw[:N_STATE], raw[:N_DIST], z, x_last, L)
+            pol.needs_init[i] = True
+        pol.times[i] = 0.0
+        pol.policy_fresh[i] = True
+    span = limits[LIMIT_THRUST_MAX] - limits[LIMIT_THRUST_MIN]
+    for j in range(OBS_DIM):
+        raw[j] = np.float64(obs[j]) * pol.obs_scale[j]
+    x = pol.X[i]
+    R = pol.R
+    for j in range(3):
+        x[j] = raw[19 + j]
+        x[3 + j] = raw[6 + j]
+        x[8 + j] = raw[22 + j]
+        x[11 + j] = raw[9 + j]
+        R[i, 0, j] = raw[j] + x[j]
+        R[i, 1, j] = raw[3 + j] + raw[22 + j]
+        R[i, 2, j] = raw[16 + j]
+    x[6], x[7] = raw[12], raw[13]
+    x[14], x[15] = raw[14], raw[15]
+    applied = pol.applied
+    a0 = clip(raw[25], -1.0, 1.0)
+    applied[i, 0] = -(limits[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
+    for j in range(3):
+        applied[i, 1 + j] = clip(raw[26 + j], -1.0, 1.0) * limits[LIMIT_TORQUE_MAX + j]
+    if not pol.policy_fresh[i]:
+        pol.times[i] += pol.ctrl_dt
+    pol.advance[i] = not pol.controller_fresh[i]
+    if pol.mode == MODE_DOBC:
+        if pol.controller_fresh[i] and pol.needs_init[i]:
+            for j in range(N_DIST):
+                raw[j] = 0.0
+            observer_reset_row(i, x, raw[:N_DIST], z, x_last, L)
+            pol.needs_init[i] = False
+        dt_i = pol.times[i] - pol.controller_t[i] if pol.advance[i] else 1.0
+        observer_update_row(i, dt_i, pol.advance[i], pol, pol.X, applied, pol.D, scratch)
+    elif pol.mode == MODE_REFERENCE:
+        for r in range(N_DIST):
+            pol.D[i, r] = 0.0
+    pol.controller_t[i] = pol.times[i]
+    pol.controller_fresh[i] = False
+    pol.policy_fresh[i] = False
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_observe_selected(rows, obs, starts, pol):
+    """`policy_observe_rows` for the row indices `rows` only (obs and starts have all N rows);
+    the other rows are left as they are."""
+    pol = PolicyArrays(*pol)
+    raw = np.empty(OBS_DIM)
+    scratch = observer_scratch()
+    for i in rows:
+        policy_observe_row(i, obs[i], starts[i], pol, raw, scratch)
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_observe_rows(obs, starts, pol):
+    """`baselines.policy.BaselinePolicy.observe` for every row, without the per-call NumPy work:
+    restart the rows in `starts`, recover (X, R, last action) from the observations obs (N, >= 36),
+    advance each observer over ctrl_dt under the applied input, and leave the disturbance used by
+    the control law in pol.D: 0 (MODE_REFERENCE), the observer's estimate (MODE_DOBC), or
+    untouched (MODE_ORACLE: the caller's).
+
+    pol: a `PolicyArrays`, or the plain tuple of its members, as Python hands it (here and in
+    `policy_observe_selected` and `policy_act_rows`; `uav_payload_env.kernels` says why).
+    """
+    policy_observe_selected(np.arange(obs.shape[0]), obs, starts, pol)
+
+
+@numba.njit(cache=True, nogil=True)
+def input_to_action_row(u, lim, out):
+    """The normalized action (float32 (4,) into out) of the command u (4,) [N, N m], saturated
+    first: `uav_payload_env.actuators.input_to_action` then the cast to float32."""
+    span = lim[LIMIT_THRUST_MAX] - lim[LIMIT_THRUST_MIN]
+    u0 = clip(u[0], -lim[LIMIT_THRUST_MAX], -lim[LIMIT_THRUST_MIN])
+    out[0] = np.float32(clip(2.0 * (-u0 - lim[LIMIT_THRUST_MIN]) / span - 1.0, -1.0, 1.0))
+    for j in range(3):
+        t_max = lim[LIMIT_TORQUE_MAX + j]
+        uj = clip(u[1 + j], -t_max, t_max)
+        out[1 + j] = np.float32(clip(uj / t_max, -1.0, 1.0))
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_command_row(i, ref, pol, law_scratch):
+    """The control law of `policy_act_rows` for row i alone, tracking the references ref (3, 3),
+    into pol.U[i], pol.attitude[i] and pol.controller_u[i] (the action:
+    `input_to_action_row(pol.U[i], ...)`); law_scratch a `control_law.ControlLawScratch`."""
+    P, yaw, U = pol.params, pol.yaw, pol.U
+    p = P[i if P.shape[0] > 1 else 0]
+    psi_d = yaw[i if yaw.shape[0] > 1 else 0]
+    control_law_row(pol.X[i], ref, pol.D[i], p, pol.gains, pol.limits, psi_d, law_scratch, U[i], pol.attitude[i])
+    for j in range(N_INPUT):
+        pol.controller_u[i, j] = U[i, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_act_rows(pol, R, U, actions):
+    """The control law for every row, tracking R (N, 3, 3): the commands into U (N, 4) and the
+    controller's last output, the attitude references into pol.attitude, and U as normalized
+    actions (float32 (N, 4), `uav_payload_env.actuators.input_to_action`)."""
+    pol = PolicyArrays(*pol)
+    n = pol.X.shape[0]
+    control_law_rows(pol.X, R, pol.D, pol.params, pol.gains, pol.limits, pol.yaw, U, pol.attitude, 0, n)
+    for i in range(n):
+        for j in range(N_INPUT):
+            pol.controller_u[i, j] = U[i, j]
+        input_to_action_row(U[i], pol.limits, actions[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def policy_predict_rows(obs, starts, pol, U, actions):
+    """`policy_observe_rows` then `policy_act_rows` for the observed references, in one call
+    (`BaselinePolicy.predict`): U (N, 4) and actions (N, 4) float32 receive the commands."""
+    pol = PolicyArrays(*pol)
+    policy_observe_selected(np.arange(obs.shape[0]), obs, starts, pol)
+    policy_act_rows(pol, pol.R, U, actions)
