@@ -24,7 +24,7 @@ reproduce: setup
 	$(PY) -m baselines.reproduce_paper --out results/paper --overwrite
 
 bench: setup
-	$(PY) -m uav_payload_env.bench --out results/bench.json --overwrite
+	$(PY) -m agents.bench --out results/bench.json --overwrite
 
 benchmark: setup
 	$(PY) benchmark.py --out results/benchmark

@@ -1,10 +1,10 @@
-"""The speed figures of `python -m uav_payload_env.bench` that need the packages built on the env.
+"""The speed figures of `python -m agents.bench` that need the packages built on the env.
 
 `dobc_steps_per_s` times `env.step` with the DOBC baseline in the loop (`baselines`), and
 `bench_ppo` PPO's training throughput (stable-baselines3, through `agents.vec_env`) on this env
 against a trivial constant-time env with the same spaces and PPO settings. They live here, not in
 `uav_payload_env`, so that the lowest package never imports the ones above it; the benchmark's
-CLI (`uav_payload_env.bench`) imports this module when it runs, and its JSON keys are unchanged.
+CLI (`agents.bench`) imports this module when it runs, and its JSON keys are unchanged.
 """
 
 from __future__ import annotations

@@ -47,15 +47,15 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import (
+from baselines.cli import (
     DefaultsHelpFormatter,
     NotedInterrupt,
     invoked_as,
     output_directory,
     quiet_interrupt,
-    read_json_file,
     thread_count,
 )
+from baselines.rundir import read_json_file
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
@@ -473,7 +473,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
-    from agents.rundir import RunLock, RunLockedError, clean_temporary_files, import_held
+    from baselines.cli import import_held
+    from baselines.rundir import RunLock, RunLockedError, clean_temporary_files
 
     # Every block needs them (the policies, the versions in its components): a Ctrl-C while they
     # load waits for them, instead of cutting `import torch` short (which can abort the process).
@@ -537,7 +538,7 @@ def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache,
     from agents.evaluation import run_block, stable_hash, summarize
     from agents.model_io import ModelLoadError
     from agents.report import plot_metrics, plot_trajectories, policy_colors
-    from agents.rundir import CompileWatch
+    from baselines.cli import CompileWatch
     from uav_payload_env import __version__
     from uav_payload_env.io import atomic_write_text
     from uav_payload_env.scenarios import SCENARIOS

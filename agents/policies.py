@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.rundir import MAX_RECORD_BYTES, read_json_file
+
 from .limits import MAX_ACCEL_SCALE, MAX_ACTION_REPEAT, MAX_SETPOINT_SCALE
 from .model_io import MAX_FILE_BYTES as MODEL_FILE_BYTES
 from .model_io import ModelLoadError, config_from_values, load_model
 from .normalization import MAX_FILE_BYTES as STATS_FILE_BYTES
 from .normalization import NormalizationError, load_stats
 from .residual import RESIDUALS
-from .rundir import MAX_RECORD_BYTES, read_json_file
 
 __all__ = ["PolicySpec", "TrainedPolicy", "baseline_policy", "load_trained_policy"]
 

@@ -31,18 +31,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from agents.rundir import (
-    MAX_RECORD_BYTES,
-    CompileWatch,
-    DefaultsHelpFormatter,
-    RunLock,
-    RunLockedError,
-    StopControl,
-    invoked_as,
-    output_directory,
-    read_json_file,
-    thread_count,
-)
+from baselines.cli import CompileWatch, DefaultsHelpFormatter, StopControl, invoked_as, output_directory, thread_count
+from baselines.rundir import MAX_RECORD_BYTES, RunLock, RunLockedError, read_json_file
 
 DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 400_000}  # agent steps (decisions): x --action-repeat control steps
 MAX_TRAIN_SEED = 100_000
@@ -425,7 +415,6 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     """The run in the locked directory `out`: fresh, restarted, or resumed from its checkpoint."""
     from agents.model_io import ModelLoadError
     from agents.normalization import NormalizationError
-    from agents.rundir import clean_temporary_files, recover_units
     from agents.training import (
         RUN_FILES,
         Trainer,
@@ -434,6 +423,7 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
         remove_run,
         write_json,
     )
+    from baselines.rundir import clean_temporary_files, recover_units
 
     for folder in (out, out / "checkpoints"):
         for line in recover_units(folder) + [f"removed {n}" for n in clean_temporary_files(folder)]:

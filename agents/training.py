@@ -14,7 +14,7 @@ The run directory (see `RUN_FILES`):
     checkpoints/     ckpt_<steps>.zip, ckpt_<steps>_vecnormalize.npz and state.json (the commit
                      point, written last) for --resume.
     best/            model.zip, vecnormalize.npz and meta.json of the best evaluation, written as one
-                     unit (`agents.rundir.write_unit`): a kill never pairs a model with another
+                     unit (`baselines.rundir.write_unit`): a kill never pairs a model with another
                      step's statistics.
     model.zip, vecnormalize.npz   the final policy and its statistics.
     eval.csv, learning_curve.png, result.json (written when the run ends), tensorboard/.
@@ -34,11 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.cli import StopControl
+from baselines.rundir import read_json_file
 from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import EVAL_SEED_BASE, TRAIN_SEED_BASE
 
 from .evaluation import evaluate_episodes
-from .rundir import StopControl, read_json_file
 from .warmstart import frozen_actor
 
 __all__ = [
@@ -393,7 +394,7 @@ class Trainer:
         score = metrics.get("iae_mission", metrics["iae"])
         if score < self.best_iae and metrics["failed"] <= self.rows[0]["failed"] + 1e-9:
             self.best_iae = score
-            from .rundir import write_unit
+            from baselines.rundir import write_unit
 
             def write(folder: Path) -> None:
                 (folder / "model.zip").write_bytes(model_bytes(self.model))

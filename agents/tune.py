@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import DefaultsHelpFormatter, StopControl, output_directory, quiet_interrupt
+from baselines.cli import DefaultsHelpFormatter, StopControl, output_directory, quiet_interrupt
 from uav_payload_env.io import atomic_write_text
 
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
@@ -195,10 +195,10 @@ def _objective(config: Config, control):
 
 def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bool:
     """Run up to n_trials trials on the study; True when a signal stopped them. SIGINT and SIGTERM
-    as in train.py (`agents.rundir.StopControl`): the first, while a trial trains, stops its
+    as in train.py (`baselines.cli.StopControl`): the first, while a trial trains, stops its
     training at the checkpoint and the trial is recorded as failed (TrialStopped); elsewhere, or
     the second, a KeyboardInterrupt (the running trial, if any, recorded as failed)."""
-    from agents.rundir import import_held
+    from baselines.cli import import_held
 
     import_held("numba", "torch", "torch._dynamo", "stable_baselines3", "optuna")  # not cut short by a Ctrl-C
     import optuna

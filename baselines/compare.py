@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from agents.rundir import quiet_interrupt
+from baselines.cli import quiet_interrupt
 from uav_payload_env.scenarios import BENCH_SEED_BASE, SCENARIOS
 
 from .policy import BaselinePolicy
@@ -59,7 +59,7 @@ def table(results: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agents.rundir import DefaultsHelpFormatter
+    from baselines.cli import DefaultsHelpFormatter
     from uav_payload_env.io import atomic_write_text
 
     from .policy import BASES

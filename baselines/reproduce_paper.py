@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import StopControl, output_directory, quiet_interrupt
+from baselines.cli import StopControl, invoked_as, output_directory, quiet_interrupt
 from uav_payload_env import __version__
 from uav_payload_env.bounds import MAX_MISSION_STEPS
 from uav_payload_env.io import atomic_write_text, prepare_output_dir
@@ -190,7 +190,7 @@ def plot_disturbances(path: Path, result: SimulationResult) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=__import__("agents.rundir").rundir.invoked_as(None, "baselines.reproduce_paper", "uav-reproduce"),
+        prog=invoked_as(None, "baselines.reproduce_paper", "uav-reproduce"),
         description="Reproduce Table 1 and Figures 2-3 of the paper (Reference vs Observed/DOBC).",
     )
     parser.add_argument("--out", required=True, type=output_directory, help="output directory (created if missing)")

@@ -69,11 +69,11 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from agents.rundir import import_held
+from .cli import import_held
 
 # numba (llvmlite's C++), numpy and gymnasium load here, before main: a Ctrl-C while they do waits
 # for them (a KeyboardInterrupt inside a native import can abort the process or leave a module
-# half-imported; agents.rundir.StopControl), then stops the tuner with one line.
+# half-imported; baselines.cli.StopControl), then stops the tuner with one line.
 try:
     import_held("numpy", "numba", "gymnasium", "uav_payload_env", "baselines.batched")
 except KeyboardInterrupt:
@@ -84,7 +84,7 @@ except KeyboardInterrupt:
 
 import numpy as np  # noqa: E402
 
-from agents.rundir import DefaultsHelpFormatter, output_directory, quiet_interrupt  # noqa: E402
+from baselines.cli import DefaultsHelpFormatter, invoked_as, output_directory, quiet_interrupt  # noqa: E402
 from uav_payload_env.io import atomic_write_bytes, atomic_write_text  # noqa: E402
 from uav_payload_env.scenarios import TUNE_SEED_BASE  # noqa: E402
 
@@ -980,7 +980,7 @@ def _smoke_value(parsed, flag: str, value):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=__import__("agents.rundir").rundir.invoked_as(None, "baselines.tune", "uav-tune"),
+        prog=invoked_as(None, "baselines.tune", "uav-tune"),
         description="Tune the gains of the Reference or DOBC controller with Optuna on the training task.",
         formatter_class=DefaultsHelpFormatter,
     )

@@ -15,7 +15,7 @@ import pytest
 
 from agents import benchmark
 from agents.evaluation import ci95, failure_interval, summarize
-from agents.rundir import RunLock
+from baselines.rundir import RunLock
 from uav_payload_env.scenarios import BENCH_SEED_BASE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -218,7 +218,7 @@ def test_a_policy_read_while_its_run_writes_it_is_one_consistent_pair(tmp_path):
     import threading
 
     from agents.policies import load_trained_policy
-    from agents.rundir import write_unit
+    from baselines.rundir import write_unit
 
     pairs = {}
     for tag, folder in (("a", "residual_dobc"), ("b", "residual_reference")):

@@ -54,7 +54,7 @@ def _refused(argv, capsys) -> str:
 def test_compile_watch_announces_the_first_compilation_and_times_every_one():
     import numba
 
-    from agents.rundir import CompileWatch
+    from baselines.cli import CompileWatch
 
     @numba.njit(cache=False)
     def twice(x):
@@ -84,7 +84,7 @@ def test_the_time_left_leaves_out_the_compilation(tmp_path, monkeypatch, capsys)
     import time
 
     import agents.evaluation
-    import agents.rundir
+    import baselines.cli
 
     class CompilingWatch:
         def __init__(self, print_line=None):
@@ -109,7 +109,7 @@ def test_the_time_left_leaves_out_the_compilation(tmp_path, monkeypatch, capsys)
         watches.append(CompilingWatch())
         return watches[-1]
 
-    monkeypatch.setattr(agents.rundir, "CompileWatch", watch)
+    monkeypatch.setattr(baselines.cli, "CompileWatch", watch)
     monkeypatch.setattr(agents.evaluation, "run_block", run_block)
     argv = ["--out", str(tmp_path / "b"), *SMALL, "--baselines", "Reference,DOBC,Reference-tuned", "--no-cache"]
     printed = _run(argv, capsys)

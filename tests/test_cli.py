@@ -1,4 +1,4 @@
-"""Shared behaviour of the command-line tools (agents.rundir's helpers and the checks every tool makes
+"""Shared behaviour of the command-line tools (baselines.cli's helpers and the checks every tool makes
 before its work): `--out ''` and a path below a file refused (not results written into the current
 directory, or an OSError traceback after the work), Ctrl-C in one line, thread counts numba would
 refuse refused before the run directory is made, a user's file kept by `baselines.compare`, and
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.rundir import quiet_interrupt
+from baselines.cli import quiet_interrupt
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
@@ -123,7 +123,7 @@ def test_the_commands_a_tool_prints_are_the_way_it_was_run(monkeypatch, argv0, e
     """The usage line and the resume command said `python train.py` under the installed package's
     `uav-train`, where there is no train.py to run."""
     from agents import train
-    from agents.rundir import invoked_as
+    from baselines.cli import invoked_as
 
     monkeypatch.setattr(sys, "argv", [argv0])
     assert invoked_as("train.py", "agents.train", "uav-train") == expected
@@ -137,7 +137,7 @@ def test_the_commands_a_tool_prints_are_the_way_it_was_run(monkeypatch, argv0, e
         ("uav-benchmark", "agents.benchmark"),
         ("uav-tune", "baselines.tune"),
         ("uav-reproduce", "baselines.reproduce_paper"),
-        ("uav-bench", "uav_payload_env.bench"),
+        ("uav-bench", "agents.bench"),
     ],
 )
 def test_every_console_script_names_itself_in_its_usage(console, module):
@@ -151,7 +151,7 @@ def test_every_console_script_names_itself_in_its_usage(console, module):
 
 
 def test_a_tool_without_a_script_falls_back_to_its_module(monkeypatch):
-    from agents.rundir import invoked_as
+    from baselines.cli import invoked_as
 
     monkeypatch.setattr(sys, "argv", ["/venv/bin/pytest"])
     assert invoked_as(None, "baselines.tune", "uav-tune") == "python -m baselines.tune"

@@ -46,7 +46,7 @@ QUICK = {
     "-m baselines.reproduce_paper --out results/paper": ["--duration", "0.5"],
     "-m baselines.tune --base dobc --out runs/tune/dobc": ["--smoke", "--no-progress"],
     "-m agents.tune --out runs/tune_ppo": ["--smoke", "--n-trials", "1"],
-    "-m uav_payload_env.bench --out results/bench.json": ["--quick"],
+    "-m agents.bench --out results/bench.json": ["--quick"],
     "-m pip wheel --no-deps -w dist .": [],
     '-c "import uav_payload_env.env as e; help(e.UAVPayloadEnv)"': [],
 }

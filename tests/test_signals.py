@@ -1,4 +1,4 @@
-"""What SIGINT and SIGTERM do to train.py (agents.rundir.StopControl), in every phase of a run.
+"""What SIGINT and SIGTERM do to train.py (baselines.cli.StopControl), in every phase of a run.
 
 CI on 2026-12-18 saw train.py die with SIGABRT (exit -6) instead of its clean exit 130 when a
 Ctrl-C landed inside `import torch`: the handler raised KeyboardInterrupt inside torch's import,
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.rundir import StopControl, import_held
+from baselines.cli import StopControl, import_held
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
@@ -49,7 +49,7 @@ def test_a_deferred_block_runs_to_its_end_then_raises(signum):
 
 _TWICE = """
 import os, signal, sys
-from agents.rundir import StopControl, import_held
+from baselines.cli import StopControl, import_held
 control = StopControl()
 with control.installed(), control.deferred():
     os.kill(os.getpid(), signal.SIGINT)
@@ -140,7 +140,7 @@ def test_sigint_during_an_import_of_a_native_library_ends_cleanly(tmp_path, modu
 
 _IGNORED = """
 import os, signal
-from agents.rundir import StopControl, import_held
+from baselines.cli import StopControl, import_held
 signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup or in a shell's background job
 control = StopControl()
 with control.installed(), control.deferred():
@@ -182,7 +182,7 @@ def test_import_held_without_a_signal_only_imports(tmp_path, monkeypatch):
 
 
 def test_sigint_while_benchmark_py_imports_torch_waits_for_the_import(tmp_path):
-    """benchmark.py ends a Ctrl-C in one line with exit 130 (agents.rundir.quiet_interrupt), and one
+    """benchmark.py ends a Ctrl-C in one line with exit 130 (baselines.cli.quiet_interrupt), and one
     that arrives inside torch's import only after the import (import_held)."""
     args = ["--episodes", "1", "--scenarios", "paper", "--out", str(tmp_path / "bench")]
     result = subprocess.run([sys.executable, str(HARNESS), "torch.nn.modules.module", "benchmark.py", *args],
@@ -190,6 +190,6 @@ def test_sigint_while_benchmark_py_imports_torch_waits_for_the_import(tmp_path):
     output = result.stdout + result.stderr
     assert "sending SIGINT while importing torch.nn.modules.module" in output, output[-3000:]
     assert result.returncode == 130 and "Traceback" not in output, output[-3000:]
-    assert "interrupted; the blocks finished so far are kept" in output
+    assert "interrupted; no block was computed: none was kept" in output
     lines = output.strip().splitlines()
     assert [line for line in lines if line.startswith("imported ")] == [f"imported {n}: True" for n in NATIVE]

@@ -1,4 +1,4 @@
-"""The speed benchmark (`python -m uav_payload_env.bench`) runs, writes its JSON, and meets the
+"""The speed benchmark (`python -m agents.bench`) runs, writes its JSON, and meets the
 speed targets of docs/performance.md as ratios to the NumPy reference measured in the same run.
 
 Margins, for a loaded 2-core host (a CI run and other tests beside this one): a ratio to NumPy
@@ -32,7 +32,7 @@ TARGET_FRACTION_OF_KERNEL = 0.85  # vector env N = 1024 within 15 % of the plant
 def bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     result = subprocess.run(
-        [sys.executable, "-m", "uav_payload_env.bench", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "agents.bench", "--quick", "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=600,
@@ -105,7 +105,7 @@ def test_ppo_in_the_default_configuration_keeps_its_measured_speed(bench):
 
 @pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
 def test_an_out_that_cannot_be_the_json_file_is_refused_before_any_timing(tmp_path, overwrite, capsys):
-    from uav_payload_env import bench as speed_bench
+    from agents import bench as speed_bench
 
     blocker = tmp_path / "file"
     blocker.write_text("x")

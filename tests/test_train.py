@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from agents import train
-from agents.rundir import RunLock, recover_units, write_unit
+from baselines.rundir import RunLock, recover_units, write_unit
 from uav_payload_env.scenarios import EVAL_SEED_BASE
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,7 @@
 The median is by the best checkpoint's mission IAE on the 64 held-out seeds (`best/meta.json`,
 the selection train.py made); ties are broken by the seed. The copy leaves out `checkpoints/`,
 `tensorboard/` (a run's resumable state, not its result) and `best/COMPLETE` (the marker of the
-unit write, `agents.rundir`) and refuses to replace an existing
+unit write, `baselines.rundir`) and refuses to replace an existing
 directory unless --overwrite is given.
 """
 

@@ -1,6 +1,6 @@
 """Speed benchmark: prints the figures and writes them as JSON.
 
-    python -m uav_payload_env.bench [--out bench.json] [--quick]
+    python -m agents.bench [--out bench.json] [--quick]
 
 Medians over repeated timings, on this machine:
 - RK5 steps/s: the NumPy reference (`simulation.plant_step`) against the compiled kernel;
@@ -18,9 +18,8 @@ Every `*steps_per_s` figure has a `*steps_per_s_ratio_to_numpy` beside it: the f
 NumPy reference's RK5 steps/s measured in the same run, so runs under different load compare
 (tests/test_speed_bench.py asserts the targets on these ratios).
 
-The figures that need the packages built on this one (the DOBC policy of `baselines`, PPO through
-`agents`) are measured in `agents.bench_training`; this module imports it only inside the
-functions that run the benchmark.
+The figures of the controllers and of PPO are measured in `agents.bench_training`, imported only
+inside the functions that run the benchmark.
 """
 
 from __future__ import annotations
@@ -34,9 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rundir import quiet_interrupt
-
-from .bench_rk5 import median_seconds
+from baselines.cli import DefaultsHelpFormatter, invoked_as, quiet_interrupt
+from uav_payload_env.bench_rk5 import median_seconds
 
 VECTOR_SIZES = (1, 16, 256, 1024, 4096)
 QUICK_VECTOR_SIZES = (1, 16, 1024)  # 1024: the size of the speed targets (tests/test_speed_bench.py)
@@ -47,8 +45,6 @@ def bench_env(steps: int, repeats: int) -> dict:
     import gymnasium as gym
 
     import uav_payload_env  # noqa: F401
-
-    # The DOBC figure needs the baselines, which build on this package: imported when measured.
     from agents.bench_training import dobc_steps_per_s
 
     env = gym.make("UAVPayload-v0")
@@ -189,10 +185,11 @@ def add_ratios_to_numpy(figures: dict, reference: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agents.rundir import DefaultsHelpFormatter
-
-    parser = argparse.ArgumentParser(prog=__import__("agents.rundir").rundir.invoked_as(None, "uav_payload_env.bench", "uav-bench"), description=__doc__.split("\n")[0],
-                                     formatter_class=DefaultsHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog=invoked_as(None, "agents.bench", "uav-bench"),
+        description=__doc__.split("\n")[0],
+        formatter_class=DefaultsHelpFormatter,
+    )
     parser.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (for tests)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
