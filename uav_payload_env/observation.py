@@ -28,12 +28,17 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "AGENT_VIEW_DEFAULT",
+    "AGENT_VIEW_EXTRAS",
     "OBS_BOUND",
     "OBS_DIM",
     "OBS_FIELDS",
     "OBS_SCALE",
     "PREVIEW_TIMES",
+    "agent_view",
+    "agent_view_dim",
     "build_observation",
+    "check_agent_view",
     "fill_preview",
     "observation_to_state",
 ]
@@ -132,3 +137,69 @@ def observation_to_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     reference[..., 1, :] = raw[..., 3:6] + state[..., 8:11]
     reference[..., 2, :] = raw[..., 16:19]
     return state, reference, raw[..., 25:29].copy()
+
+
+# The agent's view (`agent_view`): the observation without the absolute position, which no task
+# needs and which ties a policy to where it was trained (a policy that saw only hover positions
+# fails the paper mission's 8 m flight), with optional entries appended.
+AGENT_VIEW_EXTRAS: dict[str, int] = {"rotation": 9, "body_rates": 3, "body_velocity": 3}
+AGENT_VIEW_DEFAULT = ("rotation", "body_rates")
+_KEPT = np.r_[0:19, 22:OBS_DIM]  # every entry but the position (19-21)
+
+
+def agent_view_dim(extras=AGENT_VIEW_DEFAULT, history: int = 0) -> int:
+    """Entries of `agent_view`'s output: 33 + the extras' + 4 per action of history."""
+    return len(_KEPT) + sum(AGENT_VIEW_EXTRAS[name] for name in check_agent_view(extras)) + 4 * int(history)
+
+
+def check_agent_view(extras) -> tuple[str, ...]:
+    """The extras as a tuple in `AGENT_VIEW_EXTRAS` order, or ValueError naming an unknown one."""
+    names = (extras,) if isinstance(extras, str) else tuple(extras)
+    unknown = [name for name in names if name not in AGENT_VIEW_EXTRAS]
+    if unknown:
+        raise ValueError(f"unknown agent-view extras {unknown}; available: {list(AGENT_VIEW_EXTRAS)}")
+    return tuple(name for name in AGENT_VIEW_EXTRAS if name in names)
+
+
+def agent_view(obs: np.ndarray, extras=AGENT_VIEW_DEFAULT, history: np.ndarray | None = None) -> np.ndarray:
+    """What a policy without a controller sees: `obs` (..., 36) less the absolute position, then
+    the extras, then the action history.
+
+    Extras, computed from the observation's attitude, rates and velocity:
+    - `rotation`: R = T_phi T_theta T_psi (inertial to body, Eq. 2), row-major, 9 entries; its
+      third column is gravity's direction in the body frame;
+    - `body_rates`: omega = W(phi, theta) (phi_dot, theta_dot, psi_dot) [rad/s] / 5 (the Euler
+      rates' scale);
+    - `body_velocity`: R r_dot [m/s] / 2 (the velocity's scale).
+
+    Args:
+        obs: observations, shape (..., 36).
+        extras: names of `AGENT_VIEW_EXTRAS`.
+        history: the earlier actions, (..., 4 k) (most recent first), or None.
+
+    Returns:
+        float32 array (..., `agent_view_dim(extras, k)`).
+    """
+    obs = np.asarray(obs)
+    names = check_agent_view(extras)
+    parts = [obs[..., _KEPT].astype(np.float32)]
+    raw = obs.astype(np.float64) * OBS_SCALE
+    phi, theta, psi = raw[..., 6], raw[..., 7], raw[..., 8]
+    sf, cf, st, ct, sp, cp = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi)
+    rotation = np.stack(
+        [ct * cp, sp * ct, -st, sf * st * cp - sp * cf, sf * st * sp + cf * cp, sf * ct,
+         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct], axis=-1,
+    )  # fmt: skip
+    if "rotation" in names:
+        parts.append(rotation.astype(np.float32))
+    if "body_rates" in names:
+        phid, thetad, psid = raw[..., 9], raw[..., 10], raw[..., 11]
+        omega = np.stack([phid - st * psid, cf * thetad + sf * ct * psid, -sf * thetad + cf * ct * psid], axis=-1)
+        parts.append((omega / OBS_FIELDS["attitude_rates"][2]).astype(np.float32))
+    if "body_velocity" in names:
+        velocity = raw[..., 22:25]
+        body = np.einsum("...ij,...j->...i", rotation.reshape(rotation.shape[:-1] + (3, 3)), velocity)
+        parts.append((body / OBS_FIELDS["velocity"][2]).astype(np.float32))
+    if history is not None:
+        parts.append(np.asarray(history, dtype=np.float32))
+    return np.clip(np.concatenate(parts, axis=-1), -OBS_BOUND, OBS_BOUND)

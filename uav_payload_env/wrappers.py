@@ -1,4 +1,5 @@
-"""Wrappers: episode tracking metrics (Eqs. 33-35) written as flat `info` keys."""
+"""Wrappers: episode tracking metrics (Eqs. 33-35) written as flat `info` keys, and the agent's
+view of the observation (`AgentView`)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,9 @@ import gymnasium as gym
 import numpy as np
 
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
+from .observation import AGENT_VIEW_DEFAULT, OBS_BOUND, agent_view, agent_view_dim, check_agent_view
 
-__all__ = ["EPISODE_METRIC_KEYS", "TrackingMetrics"]
+__all__ = ["EPISODE_METRIC_KEYS", "AgentView", "TrackingMetrics"]
 
 _ONE_ROW = np.ones(1, dtype=bool)
 
@@ -70,3 +72,43 @@ class TrackingMetrics(gym.Wrapper):
             info.update({key: float(result[key][0]) for key in EPISODE_METRIC_KEYS})
             info["termination_message"] = str(info.get("termination_reason", ""))
         return obs, reward, terminated, truncated, info
+
+
+class AgentView(gym.Wrapper):
+    """The observation a policy without a controller learns from (`observation.agent_view`): the
+    environment's observation less the absolute position, with the rotation matrix, body rates
+    or body-frame velocity appended, then the `history` actions before the last one (which the
+    observation holds), most recent first, the hover action before the episode's first steps. The native vector env's SB3 adapter offers
+    the same view (`agents.tasks.AgentViewVecEnv`), entry for entry.
+
+    Args:
+        env: a `UAVPayloadEnv` (or a wrapper of one).
+        extras: names of `observation.AGENT_VIEW_EXTRAS`.
+        history: earlier actions in the view, 0-32 (the observation holds the last one already).
+    """
+
+    def __init__(self, env: gym.Env, extras=AGENT_VIEW_DEFAULT, history: int = 0) -> None:
+        super().__init__(env)
+        self.extras = check_agent_view(extras)
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or not 0 <= history <= 32:
+            raise ValueError(f"history must be an integer in [0, 32], got {history!r}")
+        self.history = int(history)
+        dim = agent_view_dim(self.extras, self.history)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (dim,), np.float32)
+        self._hover = np.asarray(self.env.unwrapped.hover_action, dtype=np.float32)
+        self._actions = np.tile(self._hover, self.history + 1)  # the last one first, then the history
+
+    def _view(self, obs):
+        return agent_view(obs, self.extras, self._actions[4:] if self.history else None)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._actions = np.tile(self._hover, self.history + 1)
+        return self._view(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.history:
+            clipped = np.clip(np.asarray(action, dtype=np.float32).reshape(4), -1.0, 1.0)
+            self._actions = np.concatenate([clipped, self._actions[:-4]])
+        return self._view(obs), reward, terminated, truncated, info
