@@ -25,11 +25,10 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from baselines.policy import BaselinePolicy
-from uav_payload_env.env import OBS_SCALE_ARRAY
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
 from uav_payload_env.vector_env import UAVPayloadVectorEnv, _all_finite
 
-from .held_step import RESIDUAL_CODES, command_rows, held_step_batch
+from .held_step import RESIDUAL_CODES, AgentStep, command_rows, held_step_batch, held_step_buffers
 from .residual import (
     ObservationExtras,
     ResidualInterface,
@@ -142,8 +141,9 @@ class SB3VectorEnv(VecEnv):
             self.residual_scale = _per_channel("residual_scale", residual_scale)
             self.interface = ResidualInterface.make(residual, venv.limits, residual_scale, setpoint_scale, accel_scale)
             self.step_size = self.interface.scale if residual == "torque" else None
-            self.extras = ObservationExtras(self.base, venv.limits, venv.ctrl_dt, include_d_hat, include_base_action,
-                                            include_d_hat_rate)  # fmt: skip
+            self.extras = ObservationExtras(
+                self.base, venv.limits, venv.ctrl_dt, include_d_hat, include_base_action, include_d_hat_rate
+            )
             obs_space = observation_space_with(obs_space, self.extras.size)
             action_space = gym.spaces.Box(-1.0, 1.0, (self.interface.action_dim,), np.float32)
         super().__init__(venv.num_envs, obs_space, action_space)
@@ -252,52 +252,30 @@ class SB3VectorEnv(VecEnv):
             raise ValueError(f"actions must be finite; rows {bad.tolist()} are not")
         penalty, step_penalty = self._penalties()
         buf = self._fused_buffers
-        if buf is None or buf["block"].shape[1] != k * venv.n_substeps:
-            buf = self._fused_buffers = {
-                "block": np.zeros((n, k * venv.n_substeps, 3)),
-                "clipped": np.zeros((n, actions.shape[1])),
-                "effort": np.zeros(n),
-                "terms": np.zeros((n, 4)),
-                "end_step": np.zeros(n, dtype=np.int64),
-                "terminated": np.zeros(n, dtype=bool),
-                "truncated": np.zeros(n, dtype=bool),
-                "ended": np.zeros(n, dtype=bool),
-                "bad": np.zeros(n, dtype=bool),
-                "D_prev": np.zeros((n, 6)),
-                "D_prev2": np.zeros((n, 6)),
-                "summary": np.zeros(3, dtype=np.int64),
-            }
-        venv.sample_wind_block(k * venv.n_substeps, buf["block"])
-        winds = venv.fused_wind_arrays(k * venv.n_substeps)
+        if buf is None or buf.block.shape[1] != k * venv.n_substeps:
+            buf = held_step_buffers(n, actions.shape[1], k * venv.n_substeps, self._returns, self._lengths)
+            self._fused_buffers = buf
+        venv.sample_wind_block(k * venv.n_substeps, buf.block)
+        wind = venv.fused_wind_arrays(k * venv.n_substeps)
         obs = np.empty((n, 36), dtype=np.float32)
         total = np.zeros(n)
-        rec = venv._recorder
-        max_steps = 0 if venv.max_episode_steps is None else int(venv.max_episode_steps)
         if self._held_threads is None or self._held_threads_mode != venv.thread_mode:
             self._held_threads = venv.thread_choice()  # its own timings: a held step is k env steps and more
             self._held_threads_mode = venv.thread_mode
-        clipped = buf["clipped"]
+        agent = AgentStep(k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, actions, penalty)
+        env = venv.kernel_arrays()
         arrays = self.base.kernel_arrays()
+        # Plain tuples, as the compiled step takes them at its cheapest (`uav_payload_env.kernels`).
+        bundles = (agent, venv.kernel_settings(), env, venv.episode_recorder.kernel_arrays(), wind, arrays, buf)
         with self._held_threads.timed():
-            code = held_step_batch(
-                k, RESIDUAL_CODES[self.interface.kind], self.interface.scale, actions, clipped, penalty,
-                max_steps, venv.states, venv.last_inputs, venv.last_actions, venv._W, buf["block"], venv.winds,
-                venv._invariant, venv._P, venv.sim_dt, venv.n_substeps, venv.max_tilt, venv.max_swing,
-                venv._ctrl_step, venv._sim_step, venv._shared_grid, venv._preview_steps, venv.ctrl_dt,
-                venv._durations, venv.references, venv.hover_action, venv.config.weights_array,
-                venv.config.bounds_array, OBS_SCALE_ARRAY, obs, venv.disturbances, buf["terms"], venv._reasons,
-                venv._errors, venv._status, buf["effort"], rec.t0, rec.last_t, rec.last_norm, rec.count, rec.sums,
-                rec.max_norm, rec.max_swing, rec.effort, venv._limits_array, arrays, *winds,
-                total, self._returns, self._lengths, buf["end_step"], buf["terminated"], buf["truncated"],
-                buf["ended"], buf["D_prev"], buf["D_prev2"], buf["bad"], buf["summary"],
-            )  # fmt: skip
+            code = held_step_batch(*(tuple(bundle) for bundle in bundles), obs, total)
         if code != 0:  # the kernel's own check (the one above passed): nothing was stepped
             raise RuntimeError(f"held_step_batch refused the actions (code {code})")
-        n_bad, n_ended, last_end = (int(v) for v in buf["summary"])
+        n_bad, n_ended, last_end = (int(v) for v in buf.summary)
         if n_bad:
-            self._failed = f"the baseline's command is not finite in rows {np.flatnonzero(buf['bad']).tolist()}"
+            self._failed = f"the baseline's command is not finite in rows {np.flatnonzero(buf.bad).tolist()}"
             raise ValueError(f"{self._failed}; the agent step stopped part-way (call reset() before stepping again)")
-        terminated, truncated, ended = buf["terminated"], buf["truncated"], buf["ended"].copy()
+        terminated, truncated, ended = buf.terminated, buf.truncated, buf.ended.copy()
         info_list = [{} for _ in range(n)]
         U_cmd = arrays.U
         if n_ended:
@@ -306,14 +284,14 @@ class SB3VectorEnv(VecEnv):
             for i in rows:
                 terminal = obs[i].copy()
                 if self.extras.size:
-                    if buf["end_step"][i] == 0:  # the agent's last observation's extras
+                    if buf.end_step[i] == 0:  # the agent's last observation's extras
                         terminal = np.concatenate([terminal, self._last_obs[i, terminal.shape[0] :]])
                     else:  # those of the observation one control step before the end
-                        terminal = self._terminal_extras(terminal, buf["D_prev"][i], buf["D_prev2"][i])
+                        terminal = self._terminal_extras(terminal, buf.D_prev[i], buf.D_prev2[i])
                 info = {key: float(final[key][i]) for key in EPISODE_METRIC_KEYS}
                 info["terminal_observation"] = terminal
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                info["termination_code"] = int(venv._reasons[i])
+                info["termination_code"] = int(env.reasons[i])
                 info["episode"] = {
                     "r": float(self._returns[i]),
                     "l": int(self._lengths[i]),
@@ -329,13 +307,13 @@ class SB3VectorEnv(VecEnv):
             # last, or the last row's end when every row ended), computed and ignored on its new
             # first observation.
             last = last_end if n_ended == n else k - 1
-            early = np.flatnonzero(ended & (buf["end_step"] < last))
+            early = np.flatnonzero(ended & (buf.end_step < last))
             if early.size:
-                command_rows(early, RESIDUAL_CODES[self.interface.kind], self.interface.scale, clipped, arrays)
+                command_rows(early, agent.residual_kind, agent.residual_scale, buf.residuals, arrays)
                 self.base.restart_rows(obs, early)  # the general path restarts them last
                 venv.held_rows_observed(early)
         self._u_base = U_cmd.copy()
-        new_obs = self.extras.append_fused(obs, arrays.D, buf["D_prev"], ended)
+        new_obs = self.extras.append_fused(obs, arrays.D, buf.D_prev, ended)
         self._last_obs = new_obs
         self._fresh_rows = ended.copy()
         if step_penalty is not None:

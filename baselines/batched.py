@@ -25,7 +25,13 @@ from uav_payload_env.state import N_DIST, N_INPUT, N_STATE
 from uav_payload_env.vector_env import AUTO_THREADS_MIN_ENVS
 
 from .gains import PAPER_L, ControllerGains
-from .kernels.control_law import N_GAIN_ENTRIES, control_law_kernel, control_law_rows, gains_as_array
+from .kernels.control_law import (
+    N_GAIN_ENTRIES,
+    ControlLawArrays,
+    control_law_kernel,
+    control_law_rows,
+    gains_as_array,
+)
 from .kernels.observer import (
     ObserverArrays,
     observer_estimates,
@@ -151,7 +157,7 @@ def control_law_batch(
                 f"({n}, 3), got {getattr(att, 'dtype', type(att))} {np.shape(att)}"
             )
     U = np.empty((n, N_INPUT))
-    _run_rows(control_law_rows, control_law_kernel, n, X, R, D_hat, P, k, lim, yaw, U, att)
+    _run_rows(control_law_rows, control_law_kernel, n, ControlLawArrays(X, D_hat, P, k, lim, yaw, U, att), R)
     return U
 
 
@@ -276,7 +282,8 @@ class BatchedObserver:
         if not np.all(np.isfinite(dt[m]) & (dt[m] > 0)):
             raise ValueError(f"dt must be positive and finite in the updated rows, got {dt[m]}")
         D = np.empty((n, N_DIST))
-        _run_rows(observer_update_rows, observer_update_kernel, n, self.kernel_arrays(), X_new, U_applied, dt, m, D)
+        observer = tuple(self.kernel_arrays())  # the members, as the kernels take them at their cheapest
+        _run_rows(observer_update_rows, observer_update_kernel, n, observer, X_new, U_applied, dt, m, D)
         return D
 
 

@@ -4,10 +4,11 @@ own `sample`, which the vector env's single-env equality rests on."""
 import gymnasium as gym
 import numpy as np
 import pytest
+from kernel_adapters import wind_substeps_row_arrays as wind_substeps_row
 
 import uav_payload_env  # noqa: F401
 from uav_payload_env.wind.batched import BatchedWindSampler
-from uav_payload_env.wind.fused import PART_DRYDEN, PART_GUST, PART_STEADY, FusedWind, wind_substeps_row
+from uav_payload_env.wind.fused import PART_DRYDEN, PART_GUST, PART_STEADY, FusedWind
 from uav_payload_env.wind.models import make_wind
 
 _GUSTS = {"type": "discrete_gust", "n_gusts": 3, "onset_range": [0.0, 0.05], "duration_range": [0.02, 0.1]}

@@ -29,13 +29,14 @@ flown.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = [
     "EPISODE_METRIC_KEYS",
     "METRIC_NAMES",
+    "RecorderArrays",
     "EpisodeRecorder",
     "MetricAccumulator",
     "iae",
@@ -247,6 +248,19 @@ def tracking_metrics(t: Any, e: Any) -> dict[str, float]:
     }
 
 
+class RecorderArrays(NamedTuple):
+    """An `EpisodeRecorder`'s running arrays, for a compiled step that adds its samples."""
+
+    t0: np.ndarray  # (n,) each record's first sample time [s]
+    last_t: np.ndarray  # (n,) the last sample time [s]
+    last_norm: np.ndarray  # (n,) the last ||e|| [m]
+    count: np.ndarray  # (n,) int64 samples since `start`
+    sums: np.ndarray  # (n, 3) IAE, ISE, ITAE so far
+    max_norm: np.ndarray  # (n,) [m]
+    max_swing: np.ndarray  # (n,) [rad]
+    effort: np.ndarray  # (n,) the sum of the effort increments
+
+
 class EpisodeRecorder:
     """Streaming episode metrics of N independent records (one per environment), sample by sample.
 
@@ -273,6 +287,12 @@ class EpisodeRecorder:
         self.max_norm = np.zeros(self.n)
         self.max_swing = np.zeros(self.n)
         self.effort = np.zeros(self.n)
+
+    def kernel_arrays(self) -> RecorderArrays:
+        """The running arrays themselves (a compiled step advances them in place)."""
+        return RecorderArrays(
+            self.t0, self.last_t, self.last_norm, self.count, self.sums, self.max_norm, self.max_swing, self.effort
+        )
 
     def start(self, mask: np.ndarray, t: np.ndarray, error_norms: np.ndarray, swing: np.ndarray) -> None:
         """Start the rows in `mask` with their first sample.

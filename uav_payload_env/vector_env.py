@@ -2,49 +2,10 @@
 
     envs = gym.make_vec("UAVPayload-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
-In the common case (every environment on the shared reference grid with the preview inside it,
-none held by `step(..., active=...)`) the whole step is one compiled call,
-`kernels.vector_step.vector_step_batch`: the wind (held for the time-invariant ones, constant
-and random-constant; computed inside the call for gusts, Dryden turbulence and their sums with
-a steady wind, `wind.fused`), the RK5
-plant, the reference and preview, observation, drag, termination, reward terms, the
-episode-metric sample, the rewards, flags and info arrays, with the arrays updated in place. The
-environments that reset in the step are skipped by the call and reset in Python after it; a wind
-structure `wind.fused` does not know is sampled for all its rows at once just before the call
-(`wind.batched`). Other steps take the general path: the plant in
-`uav_payload_env.kernels.dynamics.step_batch` and the observation, drag, termination and reward
-in `kernels.env_step.post_step_batch`, with NumPy around them (any trajectory, any wind model).
-Both paths give the same bits (tests/test_vector_env.py). Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (same random
+Environment i behaves exactly as a `UAVPayloadEnv` reset with seed `seed + i` (the same random
 draws in the same order: domain randomization, initial noise, wind), so a vector env and N single
-envs with the same seeds give the same trajectories (tests/test_vector_env.py).
-
-Threads: the kernels split the environments over numba threads. `num_threads="adaptive"` (the
-default) times the compiled calls and runs them on one thread or on all of numba's, whichever has
-been faster on this machine under its current load (`thread_choice.ThreadChooser`, probing the
-other count now and then); "auto" chooses by the batch size alone (`select_num_threads`), an
-integer fixes the count. The episodes are the same bits whatever it is (each environment is
-integrated by one thread alone).
-
-Autoreset: gymnasium's default NEXT_STEP mode (the step after an episode ended resets that
-environment, ignoring its action, and returns reward 0), or SAME_STEP (reset at once; the last
-observation and info of the ended episode are in `infos["final_obs"]` and `infos["final_info"]`).
-
-Each step's `infos` hold arrays over the environments (with the `_key` masks of gymnasium's vector
-convention): `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `position_error`,
-`termination_reason` (object array of `TerminationReason`), `termination_code` (index into
-`REASON_CODES`), `reward_terms` (a dict of (N,) arrays by `REWARD_TERMS`, with their masks), and,
-in the step that ends an episode (in NEXT_STEP mode; in SAME_STEP they are in `final_info`), the episode metrics
-`iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`, `control_effort`, `episode_time`,
-`failed`, `iae_mission` and `termination_message` (the keys of `TrackingMetrics`, same
-definitions). These are the keys and shapes that `gym.make_vec(..., vectorization_mode="sync")` gives (with
-`wrappers=[TrackingMetrics]` for the episode metrics), with these differences: `final_obs` is an
-(N, 36) float32 array, zero in the rows whose `_final_obs` is False, where sync gives an object
-array with None there; `termination_message` is a string array where sync gives an object array
-of strings; and after `reset(options={"reset_mask": ...})` the rows not reset hold their current
-values (masks as sync's), where sync gives zeros.
-
-Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as gymnasium's
-sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.
+envs with the same seeds give the same trajectories (tests/test_vector_env.py). The class
+docstring gives the step's two paths, the threads, the autoreset modes and the infos.
 """
 
 from __future__ import annotations
@@ -71,14 +32,14 @@ from .env import (
 )
 from .kernels.dynamics import step_batch
 from .kernels.env_step import REASON_CODES, REWARD_TERMS, post_step_batch
-from .kernels.vector_step import vector_step_batch
+from .kernels.vector_step import StepSettings, VectorState, vector_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
 from .registration import mission_steps
 from .thread_choice import FixedThreads, ThreadChooser
 from .wind.batched import BatchedWindSampler
 from .wind.drag import disturbance_forces
-from .wind.fused import empty_wind_arrays
+from .wind.fused import FusedWindArrays, empty_wind_arrays
 
 __all__ = ["AUTO_THREADS_MIN_ENVS", "REASON_CODES", "UAVPayloadVectorEnv", "select_num_threads"]
 
@@ -188,9 +149,47 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             it the same); "never": never truncate.
         autoreset_mode: "next_step" (default) or "same_step".
         num_threads: numba threads stepping the environments: "adaptive" (default: measured, see
-            the module docstring), "auto" (`select_num_threads`) or an integer in
+            Threads below), "auto" (`select_num_threads`) or an integer in
             [1, NUMBA_NUM_THREADS]; the episodes do not depend on it. Also through
             `gym.make_vec(..., vectorization_mode="vector_entry_point", num_threads=...)`.
+
+    Stepping: in the common case (every environment on the shared reference grid with the preview
+    inside it, none held by `step(..., active=...)`) the whole step is one compiled call
+    (`kernels.vector_step.vector_step_batch`) on this env's arrays (`kernel_arrays()`,
+    `kernel_settings()`): the wind (held for the time-invariant ones; gusts, Dryden turbulence and
+    their sums with a steady wind sampled inside the call, `wind.fused`; another structure sampled
+    for all its rows just before, `wind.batched`), the RK5 plant, reference and preview,
+    observation, drag, termination, reward terms, the episode-metric sample and the info arrays.
+    The environments that reset in the step are skipped by the call and reset after it. Other
+    steps take the general path: `kernels.dynamics.step_batch` and `kernels.env_step.post_step_batch`
+    with NumPy around them (any trajectory, any wind model). Both paths give the same bits
+    (tests/test_vector_env.py).
+
+    Threads: the kernels split the environments over numba threads. "adaptive" times the compiled
+    calls and runs them on one thread or on all of numba's, whichever has been faster under the
+    machine's current load (`thread_choice.ThreadChooser`, probing the other count now and then);
+    "auto" chooses by the batch size alone (`select_num_threads`); an integer fixes the count.
+    Each environment is integrated by one thread alone, so the episodes are the same bits.
+
+    Autoreset: gymnasium's default NEXT_STEP mode (the step after an episode ended resets that
+    environment, ignoring its action, and returns reward 0), or SAME_STEP (reset at once; the last
+    observation and info of the ended episode are in `infos["final_obs"]` and `infos["final_info"]`).
+
+    Infos: arrays over the environments, with the `_key` masks of gymnasium's vector convention:
+    `time`, `state`, `reference`, `disturbance`, `wind`, `input`, `position_error`,
+    `termination_reason` (object array of `TerminationReason`), `termination_code` (index into
+    `REASON_CODES`), `reward_terms` (a dict of (N,) arrays by `REWARD_TERMS`, with their masks),
+    and in the step that ends an episode (in SAME_STEP mode: in `final_info`) the episode metrics
+    of `TrackingMetrics` (`iae`, `ise`, `itae`, `rmse`, `max_error`, `max_swing_deg`,
+    `control_effort`, `episode_time`, `failed`, `iae_mission`) and `termination_message`. These
+    are the keys and shapes of `gym.make_vec(..., vectorization_mode="sync")` (with
+    `wrappers=[TrackingMetrics]`), but: `final_obs` is an (N, 36) float32 array, zero in the rows whose `_final_obs` is False
+    (sync: an object array with None there); `termination_message` is a string array (sync: an
+    object array of strings); after `reset(options={"reset_mask": ...})` the rows not reset hold
+    their current values (sync: zeros).
+
+    Rendering: `render_mode="rgb_array"` makes `render()` return a tuple of N frames (as
+    gymnasium's sync vector env), at `metadata["render_fps"]` = 1 / ctrl_dt.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 100}
@@ -258,7 +257,6 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         # The time-varying rows whose wind the compiled steps sample (`wind.fused`).
         self._fused = np.zeros(n, dtype=bool)
         self._no_wind_arrays = empty_wind_arrays(n)
-        self._not_fused = np.zeros(n, dtype=bool)
         self._ctrl_step = np.zeros(n, dtype=np.int64)
         self._sim_step = np.zeros(n, dtype=np.int64)
         self._grids: list[np.ndarray] = [np.zeros((0, 3, 3))] * n
@@ -283,6 +281,59 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._status = np.zeros(n, dtype=np.int8)
         self._reasons = np.zeros(n, dtype=np.int64)
         self._errors = np.zeros(n)
+        self._kernel_arrays = VectorState(
+            states=self.states,
+            inputs=self.last_inputs,
+            actions=self.last_actions,
+            substep_winds=self._W,
+            winds=self.winds,
+            invariant=self._invariant,
+            fused=self._fused,
+            params=self._P,
+            ctrl_step=self._ctrl_step,
+            sim_step=self._sim_step,
+            durations=self._durations,
+            references=self.references,
+            disturbances=self.disturbances,
+            reasons=self._reasons,
+            errors=self._errors,
+            status=self._status,
+        )
+        self._kernel_settings: StepSettings | None = None
+        # What the compiled step is handed: plain tuples (`uav_payload_env.kernels`).
+        self._kernel_members = (tuple(self._kernel_arrays), tuple(self._recorder.kernel_arrays()))
+
+    def kernel_arrays(self) -> VectorState:
+        """The per-environment arrays a compiled step reads and advances in place
+        (`kernels.vector_step`, `agents.held_step`)."""
+        return self._kernel_arrays
+
+    def kernel_settings(self) -> StepSettings:
+        """What every environment of a compiled step shares: the limits, steps, bounds, reward
+        weights, reference grid and time limit of this env."""
+        max_steps = 0 if self.max_episode_steps is None else int(self.max_episode_steps)
+        if self._kernel_settings is None or self._kernel_settings.max_steps != max_steps:
+            self._kernel_settings = StepSettings(
+                limits=self._limits_array,
+                sim_dt=self.sim_dt,
+                n_substeps=self.n_substeps,
+                max_tilt=self.max_tilt,
+                max_swing=self.max_swing,
+                grid=self._shared_grid,
+                preview_steps=self._preview_steps,
+                ctrl_dt=self.ctrl_dt,
+                hover_action=self.hover_action,
+                weights=self.config.weights_array,
+                bounds=self.config.bounds_array,
+                obs_scale=OBS_SCALE_ARRAY,
+                max_steps=max_steps,
+            )
+        return self._kernel_settings
+
+    @property
+    def episode_recorder(self) -> EpisodeRecorder:
+        """The streaming episode metrics of the environments (one record per row)."""
+        return self._recorder
 
     @property
     def num_threads(self) -> int:
@@ -308,6 +359,11 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         # common one, and the chooser compares calls of one kind.
         self._threads = self.thread_choice()
         self._threads_general = self.thread_choice()
+
+    @property
+    def thread_switches(self) -> int:
+        """How often "adaptive" has changed the thread count of the common step (0 for a fixed count)."""
+        return self._threads.switches
 
     @property
     def thread_mode(self) -> int | str:
@@ -570,10 +626,22 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         n = rows.size
         dist, reasons, errors = np.empty((n, 6)), np.empty(n, dtype=np.int64), np.empty(n)
         post_step_batch(
-            self.states[rows], self.references[rows], self.last_actions[rows], self.hover_action, self.winds[rows],
-            self._P[rows], self.config.weights_array, self.config.bounds_array, np.zeros(n, dtype=np.int8),
-            OBS_SCALE_ARRAY, np.empty((n, OBS_DIM), dtype=np.float32), dist, np.empty((n, 4)), reasons, errors,
-        )  # fmt: skip
+            self.states[rows],
+            self.references[rows],
+            self.last_actions[rows],
+            self.hover_action,
+            self.winds[rows],
+            self._P[rows],
+            self.config.weights_array,
+            self.config.bounds_array,
+            np.zeros(n, dtype=np.int8),
+            OBS_SCALE_ARRAY,
+            np.empty((n, OBS_DIM), dtype=np.float32),
+            dist,
+            np.empty((n, 4)),
+            reasons,
+            errors,
+        )
         self.disturbances[rows], self._reasons[rows], self._errors[rows] = dist, reasons, errors
 
     def held_step_possible(self, n_steps: int) -> bool:
@@ -611,16 +679,16 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self.winds[rows] = block[:, self.n_substeps - 1, None, :]
         return rows
 
-    def fused_wind_arrays(self, n_steps: int) -> tuple:
-        """The wind arguments of the compiled steps (`vector_step_batch`'s fused ... cursor) for
-        the next n_steps simulation steps: the rows of `self._fused` are sampled inside the
-        compiled call, from the batch's own arrays (their Dryden noise drawn here first)."""
+    def fused_wind_arrays(self, n_steps: int) -> FusedWindArrays:
+        """The wind arrays of the compiled steps for the next n_steps simulation steps: the rows
+        of `kernel_arrays().fused` are sampled inside the compiled call, from the batch's own
+        arrays (their Dryden noise drawn here first)."""
         fused = self._wind_sampler.fused
         rows = self._rows()["fused"]
-        if fused is None or not rows.size:  # no row to sample (and none marked, whatever _fused says)
-            return (self._not_fused, *self._no_wind_arrays)
+        if fused is None or not rows.size:  # no row to sample (then none is marked fused)
+            return self._no_wind_arrays
         fused.prepare(rows, n_steps)
-        return (self._fused, *fused.arrays())
+        return fused.arrays()
 
     def _common_case(self, resetting: np.ndarray, any_resetting: bool) -> bool:
         """Whether this step can run as one `vector_step_batch` call (with no environment held):
@@ -643,10 +711,8 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             self._sample_time_varying(~resetting & ~self._fused)
         else:
             self._sample_time_varying(None)
-        obs = np.empty((n, OBS_DIM), dtype=np.float32)
-        terms = np.empty((n, 4))
-        effort = np.empty(n)
-        out = {
+        obs, terms, effort = np.empty((n, OBS_DIM), dtype=np.float32), np.empty((n, 4)), np.empty(n)
+        infos = {  # StepOutputs after obs, terms and effort
             "time": np.empty(n),
             "state": np.empty_like(self.states),
             "reference": np.empty_like(self.references),
@@ -659,18 +725,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
             "terminated": np.empty(n, dtype=bool),
             "truncated": np.empty(n, dtype=bool),
         }
-        max_steps = 0 if self.max_episode_steps is None else int(self.max_episode_steps)
-        rec = self._recorder
+        out = (obs, terms, effort, *infos.values())  # the members of a StepOutputs
+        settings = tuple(self.kernel_settings())
+        state, recorder = self._kernel_members
         vector_step_batch(
-            actions, self._limits_array, self.states, self.last_inputs, self.last_actions, self._W, self.winds, self._invariant, self._P,
-            self.sim_dt, self.n_substeps, self.max_tilt, self.max_swing, self._ctrl_step, self._sim_step,
-            self._shared_grid, self._preview_steps, self.ctrl_dt, self._durations, self.references,
-            self.hover_action, self.config.weights_array, self.config.bounds_array, OBS_SCALE_ARRAY, obs,
-            self.disturbances, terms, self._reasons, self._errors, self._status, effort, rec.t0, rec.last_t,
-            rec.last_norm, rec.count, rec.sums, rec.max_norm, rec.max_swing, rec.effort, resetting,
-            *self.fused_wind_arrays(self.n_substeps), max_steps, *out.values(),
-        )  # fmt: skip
-        return obs, terms, out
+            actions, resetting, settings, state, recorder, tuple(self.fused_wind_arrays(self.n_substeps)), out
+        )
+        return obs, terms, infos
 
     def _advance_general(
         self, a: np.ndarray, u: np.ndarray, effort: np.ndarray, active: np.ndarray
@@ -681,9 +742,17 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
         self._sample_time_varying(active)
         step_batch(
-            self.states, u, W, self._P, self.sim_dt, self.n_substeps, self._X_next, self._status,
-            self.max_tilt, self.max_swing,
-        )  # fmt: skip
+            self.states,
+            u,
+            W,
+            self._P,
+            self.sim_dt,
+            self.n_substeps,
+            self._X_next,
+            self._status,
+            self.max_tilt,
+            self.max_swing,
+        )
         X = self.states
         X[active] = self._X_next[active]
         self._sim_step[active] += self.n_substeps
@@ -698,10 +767,22 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         terms = np.zeros((self.num_envs, 4))
         status = np.where(active, self._status, 0).astype(np.int8)
         post_step_batch(
-            X, self.references, self.last_actions, self.hover_action, self.winds, self._P, self.config.weights_array,
-            self.config.bounds_array, status, OBS_SCALE_ARRAY, obs, self.disturbances, terms, self._reasons,
+            X,
+            self.references,
+            self.last_actions,
+            self.hover_action,
+            self.winds,
+            self._P,
+            self.config.weights_array,
+            self.config.bounds_array,
+            status,
+            OBS_SCALE_ARRAY,
+            obs,
+            self.disturbances,
+            terms,
+            self._reasons,
             self._errors,
-        )  # fmt: skip
+        )
         self._observe(np.flatnonzero(active), obs)
         self._recorder.add(active, self._ctrl_step * self.ctrl_dt, self._errors, self._swings(), effort)
         return obs, terms

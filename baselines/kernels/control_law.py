@@ -21,6 +21,7 @@ from ..gains import ControllerGains
 
 __all__ = [
     "N_GAIN_ENTRIES",
+    "ControlLawArrays",
     "ControlLawScratch",
     "clip",
     "control_law_kernel",
@@ -60,6 +61,19 @@ def gains_as_array(gains: ControllerGains) -> np.ndarray:
         ],
         dtype=np.float64,
     )
+
+
+class ControlLawArrays(NamedTuple):
+    """N rows of the control law: what `control_law_rows` reads for each row, and what it writes."""
+
+    X: np.ndarray  # (N, 16) states
+    D: np.ndarray  # (N, 6) disturbance estimates (d_v, d_p) [N]
+    params: np.ndarray  # (1 or N, N_PARAMS) `UAVParams.as_array()`: shared or per row
+    gains: np.ndarray  # (25,) `gains_as_array`
+    limits: np.ndarray  # `ActuatorLimits.as_array()`
+    yaw: np.ndarray  # (1 or N,) psi_d [rad]
+    U: np.ndarray  # (N, 4) receives the commands [N, N m]
+    attitude: np.ndarray  # (N, 3) receives (phi_d, theta_d, psi_d) [rad]
 
 
 class ControlLawScratch(NamedTuple):
@@ -214,24 +228,23 @@ def control_law_row(x, ref, d_hat, p, k, lim, yaw_reference, scratch, u, att):
 
 
 @numba.njit(cache=True, nogil=True)
-def control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, first, stop):
-    """Rows first..stop-1 of U (N, 4) and att (N, 3); P is (1, 9) or (N, 9), yaw is (1,) or (N,).
-
-    The scratch arrays are allocated once for the block of rows.
-    """
+def control_law_rows(law, R, first, stop):
+    """Rows first..stop-1 of law (a `ControlLawArrays`, or the plain tuple of its members) tracking
+    the references R (N, 3, 3), with the scratch arrays allocated once for the block."""
+    X, D, P, k, lim, yaw, U, att = law
     scratch = control_law_scratch()
     for i in range(first, stop):
         p = P[i if P.shape[0] > 1 else 0]
         psi_d = yaw[i if yaw.shape[0] > 1 else 0]
-        control_law_row(X[i], R[i], D_hat[i], p, k, lim, psi_d, scratch, U[i], att[i])
+        control_law_row(X[i], R[i], D[i], p, k, lim, psi_d, scratch, U[i], att[i])
 
 
 @numba.njit(parallel=True, cache=True)
-def control_law_kernel(X, R, D_hat, P, k, lim, yaw, U, att, n_chunks):
-    """`control_law_rows` over n_chunks blocks of rows, one per thread.
+def control_law_kernel(law, R, n_chunks):
+    """`control_law_rows` over n_chunks blocks of rows, one per thread (law a `ControlLawArrays`).
 
     n_chunks: numba.get_num_threads() inside a kernel would keep it from being cached.
     """
-    n = X.shape[0]
+    n = R.shape[0]
     for c in numba.prange(n_chunks):
-        control_law_rows(X, R, D_hat, P, k, lim, yaw, U, att, c * n // n_chunks, (c + 1) * n // n_chunks)
+        control_law_rows(law, R, c * n // n_chunks, (c + 1) * n // n_chunks)

@@ -30,11 +30,7 @@ __all__ = [
 
 
 class ObserverArrays(NamedTuple):
-    """N observers' state and model, as `BatchedObserver.kernel_arrays()` gives them.
-
-    The kernels read these by name, so `policy.PolicyArrays`, which carries the same fields, goes
-    to them as it is.
-    """
+    """N observers' state and model, as `BatchedObserver.kernel_arrays()` gives them."""
 
     z: np.ndarray  # (N, 6) internal states, updated
     x_last: np.ndarray  # (N, 16) last state samples, updated
@@ -129,8 +125,7 @@ def observer_update_row(i, dt_i, active_i, observer, X_new, U, D, scratch):
     """The observer update of row i (Eqs. 17-18 over one sample period dt_i [s]) if active_i; D[i]
     gets the row's estimate either way.
 
-    observer: an `ObserverArrays` (or a bundle with its fields); its z and x_last rows are updated
-    when active_i. X_new (N, 16) the new samples, U (N, 4) the inputs held since the last ones,
+    observer: an `ObserverArrays`; its z and x_last rows are updated when active_i. X_new (N, 16) the new samples, U (N, 4) the inputs held since the last ones,
     D (N, 6) the estimates [N]; scratch an `ObserverScratch`. Between the samples the state is
     x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
     """
@@ -183,7 +178,9 @@ def observer_update_row(i, dt_i, active_i, observer, X_new, U, D, scratch):
 @numba.njit(cache=True, nogil=True)
 def observer_update_rows(observer, X_new, U, dt, active, D, first, stop):
     """`observer_update_row` for rows first..stop-1 (dt (N,) [s], active (N,) bool), with the
-    scratch arrays allocated once for the block."""
+    scratch arrays allocated once for the block; observer an `ObserverArrays` or the plain tuple
+    of its members."""
+    observer = ObserverArrays(*observer)
     scratch = observer_scratch()
     for i in range(first, stop):
         observer_update_row(i, dt[i], active[i], observer, X_new, U, D, scratch)

@@ -6,7 +6,9 @@ row's observer; `policy_act_rows` runs the control law and maps the commands to 
 work on the arrays of the policy, its controller and its observer, gathered in one
 `PolicyArrays` (`BaselinePolicy.kernel_arrays()`), so this and the classes' own methods agree.
 The `_row` forms are for a caller that steps rows one by one (`agents.held_step`); the rows are
-independent, so calling them row by row gives the bits of one pass.
+independent, so calling them row by row gives the bits of one pass. They take the parts of a
+`PolicyArrays` they read (`split_policy_arrays`): numba increfs every array of a tuple argument
+at each call, so a row's call passes no more arrays than it needs.
 """
 
 from __future__ import annotations
@@ -20,14 +22,15 @@ from uav_payload_env.actuators import LIMIT_THRUST_MAX, LIMIT_THRUST_MIN, LIMIT_
 from uav_payload_env.observation import OBS_DIM
 from uav_payload_env.state import N_DIST, N_INPUT, N_STATE
 
-from .control_law import clip, control_law_row, control_law_rows
-from .observer import observer_reset_row, observer_scratch, observer_update_row
+from .control_law import ControlLawArrays, clip, control_law_row, control_law_rows
+from .observer import ObserverArrays, observer_reset_row, observer_scratch, observer_update_row
 
 __all__ = [
     "MODE_DOBC",
     "MODE_ORACLE",
     "MODE_REFERENCE",
     "PolicyArrays",
+    "PolicyState",
     "input_to_action_row",
     "policy_act_rows",
     "policy_command_row",
@@ -35,6 +38,7 @@ __all__ = [
     "policy_observe_rows",
     "policy_observe_selected",
     "policy_predict_rows",
+    "split_policy_arrays",
 ]
 
 # Where the control law's disturbance comes from: none, the observer, or the caller.
@@ -42,11 +46,8 @@ MODE_REFERENCE, MODE_DOBC, MODE_ORACLE = 0, 1, 2
 
 
 class PolicyArrays(NamedTuple):
-    """Everything a compiled step needs to run a `BaselinePolicy` on N rows, updated in place.
-
-    The observer's fields carry the names of `observer.ObserverArrays`, so the observer kernels
-    take this bundle as it is.
-    """
+    """Everything a compiled step needs to run a `BaselinePolicy` on N rows, updated in place:
+    the fields of `PolicyState`, `observer.ObserverArrays` and `control_law.ControlLawArrays`."""
 
     mode: int  # MODE_REFERENCE, MODE_DOBC or MODE_ORACLE
     ctrl_dt: float  # the policy's control period [s]
@@ -57,7 +58,7 @@ class PolicyArrays(NamedTuple):
     controller_u: np.ndarray  # (N, 4) the controller's last command [N, N m]
     needs_init: np.ndarray  # (N,) bool: the observer starts from the next sample
     hover_thrust: float  # [N]
-    z: np.ndarray  # the observer's (`observer.ObserverArrays`) from here to dp5_c
+    z: np.ndarray  # the observer's, from here to dp5_c
     x_last: np.ndarray
     F: np.ndarray
     G_x: np.ndarray
@@ -83,28 +84,92 @@ class PolicyArrays(NamedTuple):
     attitude: np.ndarray  # (N, 3) the attitude references of the last command [rad]
 
 
+class PolicyState(NamedTuple):
+    """What `policy_observe_row` reads and writes for each row besides the observer (the fields of
+    `PolicyArrays` of the same names)."""
+
+    mode: int
+    ctrl_dt: float
+    policy_fresh: np.ndarray
+    times: np.ndarray
+    controller_fresh: np.ndarray
+    controller_t: np.ndarray
+    controller_u: np.ndarray
+    needs_init: np.ndarray
+    hover_thrust: float
+    obs_scale: np.ndarray
+    limits: np.ndarray
+    X: np.ndarray
+    R: np.ndarray
+    D: np.ndarray
+    applied: np.ndarray
+    advance: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def split_policy_arrays(pol):
+    """The `PolicyState`, `observer.ObserverArrays` and `control_law.ControlLawArrays` of pol (a
+    `PolicyArrays` or the plain tuple of its members)."""
+    pol = PolicyArrays(*pol)
+    state = PolicyState(
+        pol.mode,
+        pol.ctrl_dt,
+        pol.policy_fresh,
+        pol.times,
+        pol.controller_fresh,
+        pol.controller_t,
+        pol.controller_u,
+        pol.needs_init,
+        pol.hover_thrust,
+        pol.obs_scale,
+        pol.limits,
+        pol.X,
+        pol.R,
+        pol.D,
+        pol.applied,
+        pol.advance,
+    )
+    observer = ObserverArrays(
+        pol.z,
+        pol.x_last,
+        pol.F,
+        pol.G_x,
+        pol.G_u,
+        pol.L,
+        pol.u_hover,
+        pol.sim_dt,
+        pol.max_estimate,
+        pol.dp5_a,
+        pol.dp5_b,
+        pol.dp5_c,
+    )
+    law = ControlLawArrays(pol.X, pol.D, pol.params, pol.gains, pol.limits, pol.yaw, pol.U, pol.attitude)
+    return state, observer, law
+
+
 @numba.njit(cache=True, nogil=True)
-def policy_observe_row(i, obs, start, pol, raw, scratch):
+def policy_observe_row(i, obs, start, state, observer, raw, scratch):
     """`policy_observe_rows` for row i alone, from its observation obs (>= 36,) and its episode
-    start flag; raw (36,) and scratch (`observer.ObserverScratch`) are scratch."""
-    z, x_last, L, limits = pol.z, pol.x_last, pol.L, pol.limits
+    start flag; state a `PolicyState`, observer an `observer.ObserverArrays`, raw (36,) and
+    scratch (`observer.ObserverScratch`) scratch."""
+    z, x_last, L, limits = observer.z, observer.x_last, observer.L, state.limits
     if start:
-        pol.controller_fresh[i] = True
-        pol.controller_u[i, 0] = pol.hover_thrust
+        state.controller_fresh[i] = True
+        state.controller_u[i, 0] = state.hover_thrust
         for j in range(1, N_INPUT):
-            pol.controller_u[i, j] = 0.0
-        if pol.mode == MODE_DOBC:
+            state.controller_u[i, j] = 0.0
+        if state.mode == MODE_DOBC:
             for j in range(N_STATE):
                 raw[j] = 0.0
             observer_reset_row(i, raw[:N_STATE], raw[:N_DIST], z, x_last, L)
-            pol.needs_init[i] = True
-        pol.times[i] = 0.0
-        pol.policy_fresh[i] = True
+            state.needs_init[i] = True
+        state.times[i] = 0.0
+        state.policy_fresh[i] = True
     span = limits[LIMIT_THRUST_MAX] - limits[LIMIT_THRUST_MIN]
     for j in range(OBS_DIM):
-        raw[j] = np.float64(obs[j]) * pol.obs_scale[j]
-    x = pol.X[i]
-    R = pol.R
+        raw[j] = np.float64(obs[j]) * state.obs_scale[j]
+    x = state.X[i]
+    R = state.R
     for j in range(3):
         x[j] = raw[19 + j]
         x[3 + j] = raw[6 + j]
@@ -115,39 +180,39 @@ def policy_observe_row(i, obs, start, pol, raw, scratch):
         R[i, 2, j] = raw[16 + j]
     x[6], x[7] = raw[12], raw[13]
     x[14], x[15] = raw[14], raw[15]
-    applied = pol.applied
+    applied = state.applied
     a0 = clip(raw[25], -1.0, 1.0)
     applied[i, 0] = -(limits[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
     for j in range(3):
         applied[i, 1 + j] = clip(raw[26 + j], -1.0, 1.0) * limits[LIMIT_TORQUE_MAX + j]
-    if not pol.policy_fresh[i]:
-        pol.times[i] += pol.ctrl_dt
-    pol.advance[i] = not pol.controller_fresh[i]
-    if pol.mode == MODE_DOBC:
-        if pol.controller_fresh[i] and pol.needs_init[i]:
+    if not state.policy_fresh[i]:
+        state.times[i] += state.ctrl_dt
+    state.advance[i] = not state.controller_fresh[i]
+    if state.mode == MODE_DOBC:
+        if state.controller_fresh[i] and state.needs_init[i]:
             for j in range(N_DIST):
                 raw[j] = 0.0
             observer_reset_row(i, x, raw[:N_DIST], z, x_last, L)
-            pol.needs_init[i] = False
-        dt_i = pol.times[i] - pol.controller_t[i] if pol.advance[i] else 1.0
-        observer_update_row(i, dt_i, pol.advance[i], pol, pol.X, applied, pol.D, scratch)
-    elif pol.mode == MODE_REFERENCE:
+            state.needs_init[i] = False
+        dt_i = state.times[i] - state.controller_t[i] if state.advance[i] else 1.0
+        observer_update_row(i, dt_i, state.advance[i], observer, state.X, applied, state.D, scratch)
+    elif state.mode == MODE_REFERENCE:
         for r in range(N_DIST):
-            pol.D[i, r] = 0.0
-    pol.controller_t[i] = pol.times[i]
-    pol.controller_fresh[i] = False
-    pol.policy_fresh[i] = False
+            state.D[i, r] = 0.0
+    state.controller_t[i] = state.times[i]
+    state.controller_fresh[i] = False
+    state.policy_fresh[i] = False
 
 
 @numba.njit(cache=True, nogil=True)
 def policy_observe_selected(rows, obs, starts, pol):
     """`policy_observe_rows` for the row indices `rows` only (obs and starts have all N rows);
     the other rows are left as they are."""
-    pol = PolicyArrays(*pol)
+    state, observer, _ = split_policy_arrays(pol)
     raw = np.empty(OBS_DIM)
     scratch = observer_scratch()
     for i in rows:
-        policy_observe_row(i, obs[i], starts[i], pol, raw, scratch)
+        policy_observe_row(i, obs[i], starts[i], state, observer, raw, scratch)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -158,8 +223,8 @@ def policy_observe_rows(obs, starts, pol):
     the control law in pol.D: 0 (MODE_REFERENCE), the observer's estimate (MODE_DOBC), or
     untouched (MODE_ORACLE: the caller's).
 
-    pol: a `PolicyArrays`, or the plain tuple of its members, as Python hands it (here and in
-    `policy_observe_selected` and `policy_act_rows`; `uav_payload_env.kernels` says why).
+    pol: a `PolicyArrays`, or the plain tuple of its members, as Python hands it (here and in the
+    other functions that take pol; `uav_payload_env.kernels` says why).
     """
     policy_observe_selected(np.arange(obs.shape[0]), obs, starts, pol)
 
@@ -178,16 +243,30 @@ def input_to_action_row(u, lim, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def policy_command_row(i, ref, pol, law_scratch):
-    """The control law of `policy_act_rows` for row i alone, tracking the references ref (3, 3),
-    into pol.U[i], pol.attitude[i] and pol.controller_u[i] (the action:
-    `input_to_action_row(pol.U[i], ...)`); law_scratch a `control_law.ControlLawScratch`."""
-    P, yaw, U = pol.params, pol.yaw, pol.U
+def policy_command_row(i, ref, law, controller_u, law_scratch):
+    """The control law of `policy_act_rows` for row i alone, tracking the references ref (3, 3):
+    law (a `control_law.ControlLawArrays`) receives law.U[i] and law.attitude[i], controller_u
+    (N, 4) the same command (the action: `input_to_action_row(law.U[i], ...)`); law_scratch a
+    `control_law.ControlLawScratch`."""
+    P, yaw, U = law.params, law.yaw, law.U
     p = P[i if P.shape[0] > 1 else 0]
     psi_d = yaw[i if yaw.shape[0] > 1 else 0]
-    control_law_row(pol.X[i], ref, pol.D[i], p, pol.gains, pol.limits, psi_d, law_scratch, U[i], pol.attitude[i])
+    control_law_row(law.X[i], ref, law.D[i], p, law.gains, law.limits, psi_d, law_scratch, U[i], law.attitude[i])
     for j in range(N_INPUT):
-        pol.controller_u[i, j] = U[i, j]
+        controller_u[i, j] = U[i, j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _act_rows(state, law, R, U, actions):
+    """The control law for every row of law tracking R, into U and the controller's last output,
+    and U as actions."""
+    n = law.X.shape[0]
+    law = ControlLawArrays(law.X, law.D, law.params, law.gains, law.limits, law.yaw, U, law.attitude)
+    control_law_rows(law, R, 0, n)
+    for i in range(n):
+        for j in range(N_INPUT):
+            state.controller_u[i, j] = U[i, j]
+        input_to_action_row(U[i], law.limits, actions[i])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -195,19 +274,17 @@ def policy_act_rows(pol, R, U, actions):
     """The control law for every row, tracking R (N, 3, 3): the commands into U (N, 4) and the
     controller's last output, the attitude references into pol.attitude, and U as normalized
     actions (float32 (N, 4), `uav_payload_env.actuators.input_to_action`)."""
-    pol = PolicyArrays(*pol)
-    n = pol.X.shape[0]
-    control_law_rows(pol.X, R, pol.D, pol.params, pol.gains, pol.limits, pol.yaw, U, pol.attitude, 0, n)
-    for i in range(n):
-        for j in range(N_INPUT):
-            pol.controller_u[i, j] = U[i, j]
-        input_to_action_row(U[i], pol.limits, actions[i])
+    state, _, law = split_policy_arrays(pol)
+    _act_rows(state, law, R, U, actions)
 
 
 @numba.njit(cache=True, nogil=True)
 def policy_predict_rows(obs, starts, pol, U, actions):
     """`policy_observe_rows` then `policy_act_rows` for the observed references, in one call
     (`BaselinePolicy.predict`): U (N, 4) and actions (N, 4) float32 receive the commands."""
-    pol = PolicyArrays(*pol)
-    policy_observe_selected(np.arange(obs.shape[0]), obs, starts, pol)
-    policy_act_rows(pol, pol.R, U, actions)
+    state, observer, law = split_policy_arrays(pol)
+    raw = np.empty(OBS_DIM)
+    scratch = observer_scratch()
+    for i in range(obs.shape[0]):
+        policy_observe_row(i, obs[i], starts[i], state, observer, raw, scratch)
+    _act_rows(state, law, state.R, U, actions)

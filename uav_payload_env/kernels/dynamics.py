@@ -48,6 +48,7 @@ from ..params import (
 from ..state import N_Q, N_STATE
 
 __all__ = [
+    "BATCH_CHUNKS",
     "STATUS_NON_FINITE",
     "STATUS_OK",
     "STATUS_SWING",
@@ -56,6 +57,7 @@ __all__ = [
     "CompiledPlant",
     "accelerations_into",
     "drag_into",
+    "integrate_substeps",
     "rk5_plant_step",
     "step_batch",
     "step_single",
@@ -86,7 +88,7 @@ _STAGE_STATE, _DRAG, _CANDIDATE = 6, 7, 8
 # step_batch splits the environments into at most this many contiguous chunks, one work array each.
 # A constant, not numba.get_num_threads(): that is a ctypes call, which would keep step_batch out of
 # the on-disk cache; prange hands the chunks to the threads.
-_BATCH_CHUNKS = 64
+BATCH_CHUNKS = 64
 
 
 @numba.njit(**_JIT, inline="always")
@@ -268,7 +270,7 @@ def _substep_status(x, max_tilt, max_swing):
 
 
 @numba.njit(**_JIT)
-def _integrate(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing):
+def integrate_substeps(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing):
     """n_substeps RK5 steps from x into out; stops before the first substep state that is not
     finite or has an entry beyond STATE_BOUND (status 1), tilts past max_tilt (status 2) or swings
     past max_swing (status 3) [rad]."""
@@ -310,7 +312,7 @@ def step_single(x, u, winds, p, h, n_substeps, work, out, max_tilt=math.inf, max
         raise ValueError("step_single: winds must have shape (n_substeps, 2, 3)")
     if work.shape[0] != WORK_SHAPE[0] or work.shape[1] != WORK_SHAPE[1]:
         raise ValueError("step_single: work must have shape WORK_SHAPE")
-    return _integrate(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing)
+    return integrate_substeps(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_swing)
 
 
 @numba.njit(parallel=True, **_JIT)
@@ -341,13 +343,15 @@ def step_batch(X, U, W, P, h, n_substeps, out, status, max_tilt=math.inf, max_sw
     if status.shape[0] != n:
         raise ValueError("step_batch: status must have shape (N,)")
     if n == 1:  # no thread launch: a parallel region costs ~3 us, and ms when a core is busy
-        status[0] = _integrate(X[0], U[0], W[0], P[0], h, n_substeps, np.empty(WORK_SHAPE), out[0], max_tilt, max_swing)
+        status[0] = integrate_substeps(
+            X[0], U[0], W[0], P[0], h, n_substeps, np.empty(WORK_SHAPE), out[0], max_tilt, max_swing
+        )
         return
-    n_chunks = min(n, _BATCH_CHUNKS)
+    n_chunks = min(n, BATCH_CHUNKS)
     for c in numba.prange(n_chunks):
         work = np.empty(WORK_SHAPE)
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            status[i] = _integrate(X[i], U[i], W[i], P[i], h, n_substeps, work, out[i], max_tilt, max_swing)
+            status[i] = integrate_substeps(X[i], U[i], W[i], P[i], h, n_substeps, work, out[i], max_tilt, max_swing)
 
 
 class CompiledPlant:

@@ -1,21 +1,17 @@
-"""The batched winds as plain arrays, sampled inside the compiled steps (`kernels.vector_step`).
+"""The batched winds as arrays, sampled inside the compiled steps (`kernels.vector_step`).
 
-A `FusedWind` views the `WindBatch` of a `BatchedWindSampler` whose structure is one of the
-batchable scenarios: a steady wind (constant or random-constant), discrete gusts, Dryden
-turbulence, or a `SumWind` of at most one of each, in any order. It hands the compiled step the
-batch's own arrays (no copies, so the batch and the compiled code advance the same Dryden states
-and noise cursors), and `wind_substeps_row` computes, for one row and one control step, the winds
-that `BatchedWindSampler.sample` would give: the same arithmetic in the same order (the sum's
-parts added left to right, each part as its batch computes it), so the same bits.
-tests/test_wind_fused.py checks that, and tests/test_vector_env.py checks the whole step against
-the single env. (A steady wind alone is time-invariant: the vector env holds it over the
-substeps and never samples it here; it is computed here as a part of a sum.)
-
-The Dryden noise is drawn in Python (`prepare`, before a compiled call) from each row's generator
-a block at a time, as the batch draws it for its own `sample`.
+A `FusedWind` views the `WindBatch` of a `BatchedWindSampler` whose structure it knows: a steady
+wind, discrete gusts, Dryden turbulence, or a `SumWind` of at most one of each, in any order. It
+hands the compiled step the batch's own arrays (`FusedWindArrays`: no copies, so both advance the
+same Dryden states and noise cursors), and `wind_substeps_row` computes one row's winds for one
+control step with the arithmetic of `BatchedWindSampler.sample`, so the same bits
+(tests/test_wind_fused.py). The Dryden noise is drawn in Python (`FusedWind.prepare`) from each
+row's generator a block at a time, as the batch draws it.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -25,31 +21,73 @@ from .gust import GustBatch, gust_wind_at
 from .steady import SteadyWindBatch
 from .sum import SumBatch
 
-__all__ = ["PART_DRYDEN", "PART_GUST", "PART_STEADY", "FusedWind", "empty_wind_arrays", "wind_substeps_row"]
+__all__ = [
+    "PART_DRYDEN",
+    "PART_GUST",
+    "PART_STEADY",
+    "FusedWind",
+    "FusedWindArrays",
+    "WindScratch",
+    "empty_wind_arrays",
+    "wind_scratch",
+    "wind_substeps_row",
+]
 
 PART_STEADY, PART_GUST, PART_DRYDEN = 0, 1, 2
 _KINDS = {SteadyWindBatch: PART_STEADY, GustBatch: PART_GUST, DrydenBatch: PART_DRYDEN}
-N_WIND_ARRAYS = 14
 
 
-def empty_wind_arrays(n: int) -> tuple:
-    """The arrays `wind_substeps_row` takes, for N rows none of which it samples (no parts):
-    the argument types of a fused wind, so the compiled step has one signature."""
-    return (
-        np.zeros(0, dtype=np.int64),  # order of the parts
-        np.zeros((1, 3)),  # steady velocity
-        np.zeros((1, 0)),  # gust amplitudes
-        np.zeros((1, 0)),  # onsets
-        np.ones((1, 0)),  # durations
-        np.zeros((1, 0, 3)),  # directions
-        0.0,  # gust dt
-        np.zeros((1, 5)),  # Dryden states
-        np.zeros((5, 5)),  # Phi_d
-        np.zeros((5, 5)),  # noise factor
-        np.zeros((3, 5)),  # output matrix
-        np.zeros((1, 3)),  # mean wind
-        np.zeros((1, 1, 5)),  # noise
-        np.zeros(1, dtype=np.int64),  # cursors
+class FusedWindArrays(NamedTuple):
+    """The arrays of a batch's parts that `wind_substeps_row` reads and advances (N rows)."""
+
+    order: np.ndarray  # (n_parts,) int64: PART_* codes in the order of the sum
+    steady_velocity: np.ndarray  # (N, 3) [m/s] (`SteadyWindBatch`)
+    gust_amplitudes: np.ndarray  # (N, G) [m/s] (`GustBatch`)
+    gust_onsets: np.ndarray  # (N, G) [s]
+    gust_durations: np.ndarray  # (N, G) [s]
+    gust_directions: np.ndarray  # (N, G, 3)
+    gust_dt: float  # [s]
+    dryden_state: np.ndarray  # (N, 5) filter states, advanced (`DrydenBatch`)
+    dryden_transition: np.ndarray  # (5, 5) Phi_d
+    dryden_noise_factor: np.ndarray  # (5, 5)
+    dryden_output: np.ndarray  # (3, 5) axes @ C
+    dryden_mean: np.ndarray  # (N, 3) mean winds [m/s]
+    dryden_noise: np.ndarray  # (N, block, 5) the drawn noise
+    dryden_cursor: np.ndarray  # (N,) int64: each row's next noise entry, advanced
+
+
+class WindScratch(NamedTuple):
+    """Scratch arrays of `wind_substeps_row` (`wind_scratch`)."""
+
+    part: np.ndarray  # (1, n_substeps, 3) one part's winds
+    new: np.ndarray  # (5,) the next Dryden state
+    total: np.ndarray  # (n_substeps, 3) the sum so far
+
+
+@numba.njit(cache=True, nogil=True)
+def wind_scratch(n_substeps):
+    """A new `WindScratch` for control steps of n_substeps."""
+    return WindScratch(np.empty((1, n_substeps, 3)), np.empty(5), np.empty((n_substeps, 3)))
+
+
+def empty_wind_arrays(n: int) -> FusedWindArrays:
+    """The arrays of a fused wind with no parts, for N rows none of which it samples: the types of
+    a fused wind's, so the compiled step has one signature."""
+    return FusedWindArrays(
+        order=np.zeros(0, dtype=np.int64),
+        steady_velocity=np.zeros((1, 3)),
+        gust_amplitudes=np.zeros((1, 0)),
+        gust_onsets=np.zeros((1, 0)),
+        gust_durations=np.ones((1, 0)),
+        gust_directions=np.zeros((1, 0, 3)),
+        gust_dt=0.0,
+        dryden_state=np.zeros((1, 5)),
+        dryden_transition=np.zeros((5, 5)),
+        dryden_noise_factor=np.zeros((5, 5)),
+        dryden_output=np.zeros((3, 5)),
+        dryden_mean=np.zeros((1, 3)),
+        dryden_noise=np.zeros((1, 1, 5)),
+        dryden_cursor=np.zeros(1, dtype=np.int64),
     )
 
 
@@ -60,7 +98,7 @@ class FusedWind:
     def __init__(self, parts: dict) -> None:
         self._parts = parts  # kind -> batch
         self._order = np.array(list(parts), dtype=np.int64)
-        self._arrays: tuple | None = None
+        self._arrays: FusedWindArrays | None = None
 
     @classmethod
     def of(cls, batch) -> FusedWind | None:
@@ -79,34 +117,45 @@ class FusedWind:
             for i in _rows_short_of(rows, dryden.cursor, n_steps, dryden.noise.shape[1]):
                 dryden.refill(int(i), n_steps)
 
-    def arrays(self) -> tuple:
-        """The `N_WIND_ARRAYS` arguments of `wind_substeps_row` (the batch's arrays themselves,
-        which its loads update in place; call after `prepare`, which may grow the noise array).
-        Kept between calls while they are the batch's current arrays."""
+    def arrays(self) -> FusedWindArrays:
+        """The batch's arrays themselves, which its loads update in place (call after `prepare`,
+        which may grow the noise array). Kept between calls while they are the batch's current
+        arrays."""
         dryden = self._parts.get(PART_DRYDEN)
         gust = self._parts.get(PART_GUST)
         kept = self._arrays
         if (
             kept is not None
-            and (dryden is None or kept[12] is dryden.noise)  # the noise block grows by a new array
-            and (gust is None or kept[6] == gust.dt)  # set by the first load
+            and (dryden is None or kept.dryden_noise is dryden.noise)  # the noise block grows by a new array
+            and (gust is None or kept.gust_dt == gust.dt)  # set by the first load
         ):
             return kept
-        empty = empty_wind_arrays(1)
+        arrays = empty_wind_arrays(1)._replace(order=self._order)
         steady = self._parts.get(PART_STEADY)
-        out = [self._order, empty[1] if steady is None else steady.velocity]
-        if gust is None:
-            out += empty[2:7]
-        else:
-            out += [gust.amplitudes, gust.onsets, gust.durations, gust.directions, float(gust.dt)]
-        if dryden is None or dryden.filter is None:
-            out += empty[7:]
-        else:
-            out += [dryden.state, *dryden.filter, dryden.mean_wind, dryden.noise, dryden.cursor]
-        if dryden is not None and dryden.filter is None:  # no row loaded yet: not kept
-            return tuple(out)
-        self._arrays = tuple(out)
-        return self._arrays
+        if steady is not None:
+            arrays = arrays._replace(steady_velocity=steady.velocity)
+        if gust is not None:
+            arrays = arrays._replace(
+                gust_amplitudes=gust.amplitudes,
+                gust_onsets=gust.onsets,
+                gust_durations=gust.durations,
+                gust_directions=gust.directions,
+                gust_dt=float(gust.dt),
+            )
+        if dryden is not None and dryden.filter is not None:
+            transition, noise_factor, output = dryden.filter
+            arrays = arrays._replace(
+                dryden_state=dryden.state,
+                dryden_transition=transition,
+                dryden_noise_factor=noise_factor,
+                dryden_output=output,
+                dryden_mean=dryden.mean_wind,
+                dryden_noise=dryden.noise,
+                dryden_cursor=dryden.cursor,
+            )
+        if dryden is None or dryden.filter is not None:  # kept once every part is loaded
+            self._arrays = arrays
+        return arrays
 
 
 @numba.njit(cache=True, nogil=True)
@@ -126,19 +175,19 @@ def _rows_short_of(rows, cursor, n_steps, block):
 
 
 @numba.njit(cache=True, nogil=True)
-def wind_substeps_row(i, step, n_substeps, W, winds, order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi,
-                      noise_factor, C, d_mean, noise, cursor, part, new, total):  # fmt: skip
+def wind_substeps_row(i, step, n_substeps, W, winds, wind, scratch):
     """The substep winds of row i for the control step that starts at simulation step `step`, as
     the vector env fills them from `BatchedWindSampler.sample(..., step + 1, n_substeps)`:
     W[i, 0] = winds[i] (the wind at the start), W[i, s] the wind at step + s (both points) for
     s < n_substeps, and winds[i] the wind at step + n_substeps; the row's Dryden state and noise
-    cursor advanced n_substeps steps. part (1, n_substeps, 3), new (5,) and total
-    (n_substeps, 3) are scratch.
+    cursor in `wind` (a `FusedWindArrays`) advanced n_substeps steps; scratch a `WindScratch`.
 
     Part by part over the substeps (the batches' own loops), each added to the running sum in
     the order of the parts: the sum's additions in `SumBatch.sample`'s order. One part's loop at
     a time also keeps the arrays of the other parts out of the inner loops (a loop with all of
     them in it ran 4x slower, for the reference counts of its array arguments)."""
+    order, steady, g_amp, g_on, g_dur, g_dir, g_dt, d_state, Phi, noise_factor, C, d_mean, noise, cursor = wind
+    part, new, total = scratch
     for k in range(order.shape[0]):
         kind = order[k]
         if kind == PART_STEADY:
