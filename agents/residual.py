@@ -1,30 +1,10 @@
 """Residual actions: a learned correction on top of a baseline controller, at three levels.
 
-`RESIDUALS` (``train.py --residual``):
-
-- ``"torque"`` (the input level, 4 action entries): u = sat(u_base(obs) + s a), s =
-  `residual_scale` x the half-range of each input (default 0.1: +-2.4 N of thrust, +-0.2 N m of
-  roll/pitch, +-0.05 N m of yaw). The sum, not only the residual, is saturated.
-- ``"setpoint"`` (the outer loop, 6 entries): the baseline tracks the reference position shifted by
-  `setpoint_scale` a[0:3] [m] and the reference velocity shifted by `setpoint_scale` a[3:6] [m/s];
-  its own law (with its observer's current estimate) turns that into u.
-- ``"accel"`` (the outer loop's feedforward, 3 entries): the reference acceleration the baseline's
-  exact linearization tracks is shifted by `accel_scale` a [m/s^2], a force of m a on the UAV that
-  the law places with the attitude and thrust it would use for a disturbance.
-
-a is clipped to [-1, 1]. With a = 0 every interface reproduces the baseline's episode bit for bit
-(`tests/test_residual.py`). The outer-loop residuals need the baseline's command to depend on the
-action, so the baseline is split in two (`baselines.policy.BaselinePolicy.observe` / `act`): its
-observer is advanced when the observation arrives (so an estimate appended to the observation is
-the current step's), its command is computed when the action arrives.
-
-`action_repeat` k > 1 holds each residual for k control steps (the agent acts at 1/k of the control
-rate; the baseline still runs at every control step); the agent's reward is the sum over the k
-steps. An episode that ends inside the k steps ends there; the agent's next decision for that
-environment is on the new episode's first observation.
-
-The baseline's observer learns the input actually applied (base plus residual) from the
-environment's `last_action` observation entry, so a residual is not mistaken for a disturbance.
+`RESIDUALS` names the interfaces (``train.py --residual``; `ResidualInterface` says where each
+enters the baseline), `ResidualWrapper` makes a residual-learning env of one environment, and
+`ObservationExtras` appends the baseline's values to the agent's observation (the vector adapter
+is `agents.vec_env.SB3VectorEnv`). With a = 0 every interface reproduces the baseline's episode
+bit for bit (tests/test_residual.py).
 """
 
 from __future__ import annotations
@@ -82,6 +62,22 @@ def _positive(name: str, value, shape: int, upper: float | None = None) -> np.nd
 @dataclass(frozen=True)
 class ResidualInterface:
     """Where the residual enters the baseline, and the size of one action unit.
+
+    - ``"torque"`` (the input level, 4 action entries): u = sat(u_base(obs) + s a), s =
+      `residual_scale` x the half-range of each input (default 0.1: +-2.4 N of thrust, +-0.2 N m
+      of roll/pitch, +-0.05 N m of yaw). The sum, not only the residual, is saturated.
+    - ``"setpoint"`` (the outer loop, 6 entries): the baseline tracks the reference position
+      shifted by `setpoint_scale` a[0:3] [m] and the reference velocity shifted by
+      `setpoint_scale` a[3:6] [m/s]; its own law (with its observer's current estimate) turns that
+      into u.
+    - ``"accel"`` (the outer loop's feedforward, 3 entries): the reference acceleration the
+      baseline's exact linearization tracks is shifted by `accel_scale` a [m/s^2], a force of m a
+      on the UAV that the law places with the attitude and thrust it would use for a disturbance.
+
+    a is clipped to [-1, 1]. The outer-loop residuals need the baseline's command to depend on the
+    action, so the baseline is split in two (`baselines.policy.BaselinePolicy.observe` / `act`):
+    its observer is advanced when the observation arrives (so an estimate appended to the
+    observation is the current step's), its command is computed when the action arrives.
 
     Build it with `ResidualInterface.make`; `scale` is in the physical units of the channel:
     N and N m (torque), m and m/s (setpoint), m/s^2 (accel).
@@ -175,8 +171,9 @@ class ObservationExtras:
     """The baseline's values appended to the agent's observation, for n rows (shared by the
     single-env wrapper and the vector adapter so both give the same layout)."""
 
-    def __init__(self, base: BaselinePolicy, limits, ctrl_dt: float, include_d_hat, include_base_action,
-                 include_d_hat_rate) -> None:  # fmt: skip
+    def __init__(
+        self, base: BaselinePolicy, limits, ctrl_dt: float, include_d_hat, include_base_action, include_d_hat_rate
+    ) -> None:
         self.base = base
         self.limits = limits
         self.ctrl_dt = float(ctrl_dt)
@@ -220,8 +217,16 @@ class ObservationExtras:
             if self.include_d_hat_rate and self._previous is not None and self._previous.shape == d_hat.shape:
                 previous = self._previous
             out = np.empty((obs.shape[0], obs.shape[1] + self.size), dtype=np.float32)
-            _extras_into(np.ascontiguousarray(obs), d_hat, np.ascontiguousarray(previous, dtype=np.float64),
-                         starts, self.ctrl_dt, self.include_d_hat, self.include_d_hat_rate, out)  # fmt: skip
+            _extras_into(
+                np.ascontiguousarray(obs),
+                d_hat,
+                np.ascontiguousarray(previous, dtype=np.float64),
+                starts,
+                self.ctrl_dt,
+                self.include_d_hat,
+                self.include_d_hat_rate,
+                out,
+            )
             if self.include_d_hat_rate:
                 self._previous = d_hat
             return out
@@ -253,6 +258,13 @@ def check_action_repeat(action_repeat) -> int:
 class ResidualWrapper(gym.Wrapper):
     """Turn a baseline (a base name of `baselines.policy.BASES` or a `BaselinePolicy`) into a
     residual-learning env with one environment (`agents.vec_env.SB3VectorEnv` is the batched one).
+
+    `action_repeat` k > 1 holds each residual for k control steps (the agent acts at 1/k of the
+    control rate; the baseline still runs at every control step); the agent's reward is the sum
+    over the k steps. An episode that ends inside the k steps ends there; the agent's next
+    decision for that environment is on the new episode's first observation. The baseline's
+    observer learns the input actually applied (base plus residual) from the environment's
+    `last_action` observation entry, so a residual is not mistaken for a disturbance.
 
     Args:
         env: a UAVPayloadEnv (possibly wrapped: TimeLimit, TrackingMetrics, ...).
@@ -290,8 +302,9 @@ class ResidualWrapper(gym.Wrapper):
         self.step_size = self.interface.scale if residual == "torque" else None
         self.action_repeat = check_action_repeat(action_repeat)
         ctrl_dt = getattr(env.unwrapped, "ctrl_dt", self.base.ctrl_dt)
-        self.extras = ObservationExtras(self.base, self.limits, ctrl_dt, include_d_hat, include_base_action,
-                                        include_d_hat_rate)  # fmt: skip
+        self.extras = ObservationExtras(
+            self.base, self.limits, ctrl_dt, include_d_hat, include_base_action, include_d_hat_rate
+        )
         self.observation_space = observation_space_with(env.observation_space, self.extras.size)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.interface.action_dim,), np.float32)
 

@@ -1,32 +1,11 @@
-"""Tracking controllers of Section 3: partial feedback linearization with tanh-saturated PD.
+"""Tracking controllers of Section 3 for one environment: partial feedback linearization with
+tanh-saturated PD (Eqs. 20-30), without (`ReferenceController`) and with (`DOBCController`) the
+disturbance observer of Section 2.4.
 
-Both controllers follow Eqs. 20-30:
-
-1. Active coordinates q_a = (z, phi, theta, psi) are feedback-linearized (Eqs. 22-24): the inputs
-   are computed from the full nonlinear model so that q_a_ddot = eta_a, with
-   eta_a = q_a_ddot_d + K_P1 tanh(K_P2 e_a) + K_D1 tanh(K_D2 e_a_dot)   (Eq. 25).
-   Because M(q) has no coupling between the attitude block and the rest, this splits into
-   - attitude: (U2, U3, U4) = M_rot(q) eta_rot + h_rot(q, q_dot), exact;
-   - thrust: the five equations of x, y, z, alpha, beta are solved for (x_ddot, y_ddot,
-     alpha_ddot, beta_ddot, U1) with z_ddot = eta_z, which is Eq. 22 with the Schur complement of
-     the passive block written as one 5 x 5 solve.
-2. Passive x and y (Eqs. 26-28): eta_p = x_ddot_d + K_P3 tanh(K_P4 e_p) + K_D3 tanh(K_D4 e_p_dot),
-   virtual inputs u_x = (m eta_x - d_x) / U1, u_y = (m eta_y - d_y) / U1, attitude references
-   phi_d = asin(u_x s_psi - u_y c_psi), theta_d = asin((u_x c_psi + u_y s_psi) / c_phi_d).
-   The reference acceleration feed-forward in eta_p is our addition (Eq. 28 has none).
-
-`ReferenceController` uses d = 0 everywhere (the paper's "Reference" case); `DOBCController`
-("Observed") feeds the observer's d_hat into Eqs. 26-27 (d_x = d_hat_v,i + d_hat_p,i: the
-payload's drag reaches the UAV through the rod in steady state) and into the feedback
-linearization of the active channels (E(q) d_hat in the generalized forces).
-
-Guard rails: U1 is saturated away from zero before it divides (Eqs. 26-27), the arcsin arguments
-are clipped to the sine of the tilt limit (Eqs. 29-30), and the commands are saturated at the
-actuator limits. Gains and their justification: docs/paper_notes.md, Section 3.
-
-The law is computed by the compiled kernel `baselines.kernels.control_law`; the classes here are the
-one-environment views of `BatchedReferenceController` and `BatchedDOBCController`. The readable
-NumPy version of Eqs. 20-30 the kernel is tested against is tests/reference_controllers.py.
+The law is computed by the compiled kernel `baselines.kernels.control_law`; the classes here are
+the one-environment views of `BatchedReferenceController` and `BatchedDOBCController`. The
+readable NumPy version of Eqs. 20-30 the kernel is tested against is tests/reference_controllers.py.
+Gains and their justification: docs/paper_notes.md, Section 3.
 """
 
 from __future__ import annotations
@@ -44,7 +23,26 @@ __all__ = ["ActuatorLimits", "ControllerGains", "DOBCController", "ReferenceCont
 
 
 class ReferenceController:
-    """The paper's "Reference" controller: Section 3 without disturbance compensation.
+    """The paper's "Reference" controller: Section 3 without disturbance compensation (d = 0).
+
+    The law (Eqs. 20-30):
+
+    1. Active coordinates q_a = (z, phi, theta, psi) are feedback-linearized (Eqs. 22-24): the
+       inputs are computed from the full nonlinear model so that q_a_ddot = eta_a, with
+       eta_a = q_a_ddot_d + K_P1 tanh(K_P2 e_a) + K_D1 tanh(K_D2 e_a_dot)   (Eq. 25).
+       Because M(q) has no coupling between the attitude block and the rest, this splits into
+       - attitude: (U2, U3, U4) = M_rot(q) eta_rot + h_rot(q, q_dot), exact;
+       - thrust: the five equations of x, y, z, alpha, beta are solved for (x_ddot, y_ddot,
+         alpha_ddot, beta_ddot, U1) with z_ddot = eta_z, which is Eq. 22 with the Schur
+         complement of the passive block written as one 5 x 5 solve.
+    2. Passive x and y (Eqs. 26-28): eta_p = x_ddot_d + K_P3 tanh(K_P4 e_p) + K_D3 tanh(K_D4 e_p_dot),
+       virtual inputs u_x = (m eta_x - d_x) / U1, u_y = (m eta_y - d_y) / U1, attitude references
+       phi_d = asin(u_x s_psi - u_y c_psi), theta_d = asin((u_x c_psi + u_y s_psi) / c_phi_d).
+       The reference acceleration feed-forward in eta_p is our addition (Eq. 28 has none).
+
+    Guard rails: U1 is saturated away from zero before it divides (Eqs. 26-27), the arcsin
+    arguments are clipped to the sine of the tilt limit (Eqs. 29-30), and the commands are
+    saturated at the actuator limits.
 
     Call it as ``u = controller(t, x, reference)`` with x the 16-state (Eq. 14) and reference the
     (3, 3) array (position, velocity, acceleration) of r_d(t); u = (U1, U2, U3, U4) in N and N m.
@@ -124,11 +122,13 @@ class ReferenceController:
 class DOBCController(ReferenceController):
     """The paper's "Observed" case: Section 3 with the disturbance observer of Section 2.4.
 
-    The observer is advanced at every call from the previous sample to x under the input applied in
-    between (the controller's own last output unless `applied_input` says otherwise) and its
-    estimate enters Eqs. 26-27 and the active-channel linearization. Without an x0 at `reset`
-    (or before any reset) the observer starts from the first sample. A `BatchedDOBCController`
-    with one environment (`batched`).
+    The observer's d_hat enters Eqs. 26-27 (d_x = d_hat_v,i + d_hat_p,i: the payload's drag
+    reaches the UAV through the rod in steady state) and the feedback linearization of the active
+    channels (E(q) d_hat in the generalized forces). The observer is advanced at every call from
+    the previous sample to x under the input applied in between (the controller's own last output
+    unless `applied_input` says otherwise). Without an x0 at `reset` (or before any reset) the
+    observer starts from the first sample. A `BatchedDOBCController` with one environment
+    (`batched`).
 
     Args:
         observer: a `DisturbanceObserver`; default: the paper's gain (Eq. 32) on the nominal model.

@@ -91,13 +91,15 @@ def _from_spec(cls, spec, names: list[str], argument: str, what: str):
 
 
 def _limits(spec) -> ActuatorLimits:
-    return _from_spec(ActuatorLimits, spec, [f.name for f in dataclasses.fields(ActuatorLimits)], "limits",
-                      "actuator limits")  # fmt: skip
+    return _from_spec(
+        ActuatorLimits, spec, [f.name for f in dataclasses.fields(ActuatorLimits)], "limits", "actuator limits"
+    )
 
 
 def _reward_weights(spec) -> RewardWeights:
-    return _from_spec(RewardWeights, spec, ["tracking", "swing", "effort", "termination"], "reward_weights",
-                      "reward weights")  # fmt: skip
+    return _from_spec(
+        RewardWeights, spec, ["tracking", "swing", "effort", "termination"], "reward_weights", "reward weights"
+    )
 
 
 def resolve_params(spec, base: UAVParams) -> UAVParams:
@@ -233,9 +235,14 @@ class EnvConfig:
         Raises:
             ValueError: naming the argument, for any invalid one.
         """
-        for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt), ("initial_noise", initial_noise),
-                            ("max_tilt", max_tilt), ("max_swing", max_swing),
-                            ("max_position_error", max_position_error)):  # fmt: skip
+        for name, value in (
+            ("ctrl_dt", ctrl_dt),
+            ("sim_dt", sim_dt),
+            ("initial_noise", initial_noise),
+            ("max_tilt", max_tilt),
+            ("max_swing", max_swing),
+            ("max_position_error", max_position_error),
+        ):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise ValueError(f"{name} must be a real number, got {value!r}")
         for name, value in (("ctrl_dt", ctrl_dt), ("sim_dt", sim_dt)):

@@ -175,9 +175,19 @@ def dryden_step(state, Phi_d, noise_factor, output_matrix, mean_wind, xi, wind_o
     """
     # Views with a leading axis (any layout: a strided state is updated in place too).
     dryden_step_at(
-        state[None, :], 0, Phi_d, noise_factor, output_matrix, mean_wind[None, :], xi[None, None, :], 0,
-        wind_out[None, None, :], 0, 0, np.empty(state.shape[0]),
-    )  # fmt: skip
+        state[None, :],
+        0,
+        Phi_d,
+        noise_factor,
+        output_matrix,
+        mean_wind[None, :],
+        xi[None, None, :],
+        0,
+        wind_out[None, None, :],
+        0,
+        0,
+        np.empty(state.shape[0]),
+    )
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -378,9 +388,14 @@ class DrydenTurbulence:
             )
         wind = np.empty(3)
         dryden_step(
-            self.state, self.Phi_d, self.noise_factor, self.output_matrix, self.mean_wind,
-            self.noise_rng.standard_normal(5), wind,
-        )  # fmt: skip
+            self.state,
+            self.Phi_d,
+            self.noise_factor,
+            self.output_matrix,
+            self.mean_wind,
+            self.noise_rng.standard_normal(5),
+            wind,
+        )
         self._step += 1
         return np.tile(wind, (n_points, 1))
 

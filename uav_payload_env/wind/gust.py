@@ -52,7 +52,7 @@ def _gust_wind_into(t, amplitudes, onsets, durations, directions, out):
     """`gust_wind_at` for one model: amplitudes, onsets, durations (G,), directions (G, 3), out (3,)."""
     gust_wind_at(
         t, amplitudes[None, :], onsets[None, :], durations[None, :], directions[None, :, :], 0, out[None, None, :], 0, 0
-    )  # fmt: skip
+    )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -197,7 +197,13 @@ class GustBatch:
     def sample(self, rows: np.ndarray, first_step: np.ndarray, n_steps: int) -> np.ndarray:
         out = np.empty((rows.size, n_steps, 3))
         _gust_block(
-            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(first_step, dtype=np.int64), self.dt,
-            self.amplitudes, self.onsets, self.durations, self.directions, out,
-        )  # fmt: skip
+            np.ascontiguousarray(rows, dtype=np.int64),
+            np.ascontiguousarray(first_step, dtype=np.int64),
+            self.dt,
+            self.amplitudes,
+            self.onsets,
+            self.durations,
+            self.directions,
+            out,
+        )
         return out
