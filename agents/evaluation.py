@@ -73,16 +73,13 @@ def evaluate_episodes(venv, policy, seeds, max_steps: int | None = None, on_step
     if len(seeds) != n:
         raise ValueError(f"need {n} seeds, got {len(seeds)}")
     act = as_action_function(policy, venv.action_space.shape[0])
-    if seeds == list(range(seeds[0], seeds[0] + n)):
-        venv.seed(seeds[0])  # SB3's VecEnv.seed: environment i resets with seed + i
-    else:
-        venv._seeds = seeds  # the per-environment seeds SB3's VecEnv applies at the next reset
+    _assign_seeds(venv, seeds)
     obs = venv.reset()
     if on_step is not None:
         on_step(venv, None)
     finished = np.zeros(n, dtype=bool)
     results: list[dict | None] = [None] * n
-    limit = max_steps or 10 * (venv.venv.max_episode_steps or 10_000)
+    limit = max_steps or 10 * _episode_steps(venv)
     for _ in range(limit):
         obs, _, dones, infos = venv.step(act(obs))
         if on_step is not None:
@@ -98,6 +95,34 @@ def evaluate_episodes(venv, policy, seeds, max_steps: int | None = None, on_step
         if finished.all():
             return results
     raise RuntimeError(f"evaluation did not finish within {limit} steps")
+
+
+def _adapters(venv) -> list:
+    """The SB3 adapters (`agents.vec_env.SB3VectorEnv`) under `venv`, in row order: through
+    VecEnvWrappers (VecNormalize, the agent's view) and the parts of a mixture."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    parts = getattr(venv, "parts", None)
+    return [a for part in parts for a in _adapters(part)] if parts is not None else [venv]
+
+
+def _assign_seeds(venv, seeds: list[int]) -> None:
+    """Environment i of `venv` resets with seeds[i] at its next reset (SB3's VecEnv seeds)."""
+    start = 0
+    for adapter in _adapters(venv):
+        own = seeds[start : start + adapter.num_envs]
+        start += adapter.num_envs
+        if own == list(range(own[0], own[0] + len(own))):
+            adapter.seed(own[0])  # SB3's VecEnv.seed: environment i resets with seed + i
+        else:
+            adapter._seeds = own  # the per-environment seeds SB3's VecEnv applies at the next reset
+
+
+def _episode_steps(venv) -> int:
+    """The longest time limit of the vector envs under `venv` [control steps]."""
+    return max(adapter.venv.max_episode_steps or 10_000 for adapter in _adapters(venv))
 
 
 def run_block(
@@ -123,10 +148,14 @@ def run_block(
     from .vec_env import make_sb3_vec_env
 
     scene = SCENARIOS[scenario]
-    env_kwargs = {**scene.kwargs, "num_threads": num_threads}
+    env_kwargs = {**scene.kwargs, **spec.env_kwargs, "num_threads": num_threads}
     if max_steps is not None:
         env_kwargs["max_episode_steps"] = max_steps
     venv = make_sb3_vec_env(scene.env_id, len(seeds), base=spec.base, env_kwargs=env_kwargs, **spec.residual)
+    if spec.view is not None:  # a policy without a base: the view of the observation it learnt from
+        from .tasks import AgentViewVecEnv
+
+        venv = AgentViewVecEnv(venv, spec.view["extras"], spec.view["history"])
     expected = getattr(spec.act, "mean", None)
     if expected is not None and expected.shape != venv.observation_space.shape:
         raise ModelLoadError(
@@ -142,7 +171,7 @@ def run_block(
         if dones is not None and dones[0]:
             open_episode[0] = False
             return
-        inner = env.venv
+        inner = _adapters(env)[0].venv
         t = 0.0 if dones is None else float(inner._ctrl_step[0] * inner.ctrl_dt)
         samples.append((t, inner.states[0].copy(), inner.references[0, 0].copy()))
 

@@ -42,6 +42,10 @@ class PolicySpec:
             observations and give the actions of `base` with `residual`, or it is refused at once: a
             train.py run directory is loaded with `load_trained_policy(run_dir)`, which reads its
             residual settings and normalization statistics, none of which a bare model holds.
+        env_kwargs: environment options the policy was trained with (`action_mode`, `reward`), applied
+            on top of every scenario's.
+        view: for a policy without a base, the agent's view of the observation it learnt from
+            ({"extras": [...], "history": k}, `uav_payload_env.wrappers.AgentView`), or None.
         source: where the policy comes from (for the run record).
         digest: SHA-256 of the exact bytes the policy was loaded from (record, model, statistics),
             for result fingerprints; None for a baseline.
@@ -56,6 +60,8 @@ class PolicySpec:
     act: object = None
     source: str = "baseline"
     digest: str | None = None
+    env_kwargs: dict = field(default_factory=dict)
+    view: dict | None = None
 
     def __post_init__(self) -> None:
         model_obs = getattr(getattr(self.act, "observation_space", None), "shape", None)
@@ -67,6 +73,10 @@ class PolicySpec:
 
         flags = {k: bool(self.residual.get(k, False)) for k in _RESIDUAL_FLAGS}
         obs = (OBS_DIM + extra_size(**flags),) if self.base else (OBS_DIM,)
+        if self.view is not None and not self.base:
+            from uav_payload_env.observation import agent_view_dim
+
+            obs = (agent_view_dim(self.view["extras"], self.view["history"]),)
         actions = (RESIDUALS.get(self.residual.get("residual", "torque"), 4),) if self.base else (4,)
         model_actions = getattr(getattr(self.act, "action_space", None), "shape", None)
         if tuple(model_obs) != obs or (model_actions is not None and tuple(model_actions) != actions):
@@ -240,7 +250,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
             for copy, original in copies.items():
                 message = message.replace(copy, original)
             raise type(exc)(message) from None
-    label = name or (f"residual-{args['base']}" if base else "ppo-scratch")
+    label = name or (f"residual-{args['base']}" if base else f"{algo}-scratch")
     return PolicySpec(
         name=label,
         base=base,
@@ -248,7 +258,48 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         act=TrainedPolicy(model, stats),
         source=str(model_path),
         digest=digest,
+        env_kwargs=_check_env_options(record.get("env_options", {}), config_path),
+        view=_check_view(record.get("agent_view"), base, config_path),
     )
+
+
+_ENV_OPTIONS = {"action_mode": ("inputs", "rates"), "reward": ("tracking", "bounded")}
+
+
+def _check_env_options(options, config_path: Path) -> dict:
+    """A run record's `env_options` (the environment options it trained with), checked."""
+    if not isinstance(options, dict):
+        raise ModelLoadError(f"{config_path}: env_options must be a mapping, got {type(options).__name__}")
+    for key, value in options.items():
+        if key not in _ENV_OPTIONS:
+            raise ModelLoadError(f"{config_path}: env_options has unknown key {key!r}")
+        if value not in _ENV_OPTIONS[key]:
+            raise ModelLoadError(f"{config_path}: env_options.{key} must be one of {_ENV_OPTIONS[key]}, got {value!r}")
+    return dict(options)
+
+
+def _check_view(view, base, config_path: Path) -> dict | None:
+    """A run record's `agent_view` ({"extras": [...], "history": k}, only without a base), checked."""
+    from uav_payload_env.observation import AGENT_VIEW_EXTRAS
+
+    if view is None:
+        return None
+    if base is not None or not isinstance(view, dict) or set(view) != {"extras", "history"}:
+        raise ModelLoadError(
+            f"{config_path}: agent_view must be {{extras, history}} of a run without a base, got {view!r}"
+        )
+    extras, history = view["extras"], view["history"]
+    if (
+        not isinstance(extras, list)
+        or any(e not in AGENT_VIEW_EXTRAS for e in extras)
+        or len(set(extras)) != len(extras)
+    ):
+        raise ModelLoadError(
+            f"{config_path}: agent_view.extras must be names of {list(AGENT_VIEW_EXTRAS)}, got {extras!r}"
+        )
+    if isinstance(history, bool) or not isinstance(history, int) or not 0 <= history <= 32:
+        raise ModelLoadError(f"{config_path}: agent_view.history must be an integer in [0, 32], got {history!r}")
+    return {"extras": list(extras), "history": history}
 
 
 def _identity(path: Path):

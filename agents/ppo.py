@@ -42,8 +42,11 @@ class PPOConfig:
 
     @classmethod
     def from_scratch(cls) -> PPOConfig:
-        """Settings for a policy that commands the UAV directly (no baseline to stay close to)."""
-        return cls(batch_size=2048, learning_rate=3e-4, gamma=0.99, target_kl=0.05, log_std_init=-0.5)
+        """A policy that commands the UAV directly, with nothing to stay close to: 96 environments
+        (32 of each part of the all-tasks mixture), short rollouts, exploration of 0.61 action
+        units (docs/training.md, "PPO from scratch")."""
+        return cls(n_envs=96, n_steps=128, batch_size=2048, learning_rate=3e-4, gamma=0.99, target_kl=None,
+                   log_std_init=-0.5)  # fmt: skip
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -34,7 +34,14 @@ from pathlib import Path
 from baselines.cli import CompileWatch, DefaultsHelpFormatter, StopControl, invoked_as, output_directory, thread_count
 from baselines.rundir import MAX_RECORD_BYTES, RunLock, RunLockedError, read_json_file
 
-DEFAULT_TIMESTEPS = {"sac": 300_000, "ppo": 400_000}  # agent steps (decisions): x --action-repeat control steps
+# Agent steps (decisions: x --action-repeat control steps) by algorithm, for a residual and for
+# a policy from scratch (--base none).
+DEFAULT_TIMESTEPS = {
+    ("ppo", False): 400_000,
+    ("sac", False): 300_000,
+    ("ppo", True): 10_000_000,
+    ("sac", True): 1_000_000,
+}
 MAX_TRAIN_SEED = 100_000
 BASES = ("dobc", "reference", "dobc-tuned", "reference-tuned", "none")  # baselines.policy.BASES, less the oracle
 OBS_EXTRAS = ("none", "dhat", "base", "both", "dhat-rate")
@@ -50,10 +57,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--base", choices=BASES, default="dobc-tuned", help="baseline under the residual")
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
-    p.add_argument("--env", default="UAVPayloadRandomized-v0", help="registered environment id to train on")
+    p.add_argument("--env", default=None,
+                   help="registered environment id, or a mixture of them (agents.tasks.TASKS: all-tasks), to train on "
+                        "(default: UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
+    p.add_argument("--action-mode", choices=("inputs", "rates"), default=None,
+                   help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs) "
+                        "or collective thrust and body rates through the environment's rate loop (rates; default)")  # fmt: skip
+    p.add_argument("--reward", choices=("tracking", "bounded"), default=None,
+                   help="the environment's reward: tracking (its weighted costs and termination penalty; default "
+                        "for a residual) or bounded (1 - tanh of the position error less small costs, no "
+                        "termination penalty; default for --base none)")  # fmt: skip
+    p.add_argument("--agent-view", default=None,
+                   help="--base none: the extras of the agent's observation (uav_payload_env.wrappers.AgentView, "
+                        "comma-separated: rotation, body_rates, body_velocity; 'none': no extras; default: "
+                        "rotation,body_rates); the absolute position is left out")  # fmt: skip
+    p.add_argument(
+        "--action-history",
+        type=int,
+        default=None,
+        help="--base none: earlier actions in the agent's observation, 0-32 (default 0)",
+    )
     p.add_argument("--timesteps", type=int, default=None,
                    help="total agent steps (decisions; each is --action-repeat control steps), rounded up to whole "
-                        "rollouts (default: 400,000 for ppo, 300,000 for sac)")  # fmt: skip
+                        "rollouts (default: 400,000 for ppo, 300,000 for sac; from scratch 10M and 1M)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
     p.add_argument("--out", type=output_directory, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
@@ -90,12 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-steps", type=int, default=None, help="rollout length per environment (default: config)")
     p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size (default: config)")
     p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64 (default: config)")
-    p.add_argument("--eval-freq", type=int, default=50_000,
-                   help="evaluate every this many steps (rounded to whole checkpoint chunks)")  # fmt: skip
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help="evaluate every this many steps (rounded to whole checkpoint chunks; default 50,000, "
+                        "1,000,000 for --base none)")  # fmt: skip
     p.add_argument("--eval-episodes", type=int, default=64,
                    help="held-out evaluation episodes (seeds 1,000,000 + i, the same at every evaluation)")  # fmt: skip
-    p.add_argument("--checkpoint-freq", type=int, default=50_000,
-                   help="checkpoint every this many steps (rounded to whole rollouts)")  # fmt: skip
+    p.add_argument("--checkpoint-freq", type=int, default=None,
+                   help="checkpoint every this many steps (rounded to whole rollouts; default 50,000, 1,000,000 for "
+                        "--base none: SB3 restarts the episodes at every chunk, which must hold several of them)")  # fmt: skip
     p.add_argument(
         "--max-episode-steps",
         type=int,
@@ -130,8 +158,8 @@ def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[st
 
 def apply_smoke(args) -> None:
     args.timesteps = 512 if args.timesteps is None else args.timesteps  # an explicit 0 is refused, not replaced
-    args.eval_freq = min(args.eval_freq, 512)
-    args.checkpoint_freq = min(args.checkpoint_freq, 256)
+    args.eval_freq = 512 if args.eval_freq is None else min(args.eval_freq, 512)
+    args.checkpoint_freq = 256 if args.checkpoint_freq is None else min(args.checkpoint_freq, 256)
     args.eval_episodes = min(args.eval_episodes, 2)
     args.max_episode_steps = 100 if args.max_episode_steps is None else args.max_episode_steps
     args.bc_steps = min(args.bc_steps, 256)
@@ -162,12 +190,46 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
     import gymnasium as gym
 
     import uav_payload_env
+    from agents.tasks import TASKS
 
-    if args.env not in uav_payload_env.ENV_IDS:
+    scratch = args.base == "none"
+    if args.env is None:
+        args.env = "all-tasks" if scratch else "UAVPayloadRandomized-v0"
+    available = ", ".join([*sorted(TASKS), *sorted(uav_payload_env.ENV_IDS)])
+    if args.env not in uav_payload_env.ENV_IDS and args.env not in TASKS:
         if args.env in gym.registry:
             parser.error(f"--env {args.env!r} is a Gymnasium environment but not one of this project's; "
-                         f"available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")  # fmt: skip
-        parser.error(f"--env {args.env!r} is not registered; available: {', '.join(sorted(uav_payload_env.ENV_IDS))}")
+                         f"available: {available}")  # fmt: skip
+        parser.error(f"--env {args.env!r} is neither a registered id nor a mixture; available: {available}")
+    parts = _task_size(args.env)
+    if args.smoke:
+        args.eval_episodes = max(args.eval_episodes, parts)
+    for name in ("n_envs", "eval_episodes"):
+        value = getattr(args, name)
+        if value is not None and value < parts:
+            parser.error(f"--{name.replace('_', '-')} {value} is fewer than the {parts} parts of --env {args.env}")
+    for name, value in (("action_mode", args.action_mode), ("agent_view", args.agent_view),
+                        ("action_history", args.action_history)):  # fmt: skip
+        if value not in (None, "inputs") and not scratch:  # a resumed residual's record holds "inputs"
+            parser.error(f"--{name.replace('_', '-')} is for a policy without a controller (--base none); a "
+                         "residual acts through its base and sees the observation with its extras")  # fmt: skip
+    if args.action_mode is None:
+        args.action_mode = "rates" if scratch else "inputs"
+    if args.reward is None:
+        args.reward = "bounded" if scratch else "tracking"
+    if scratch:
+        from uav_payload_env.observation import AGENT_VIEW_DEFAULT, check_agent_view
+
+        extras = AGENT_VIEW_DEFAULT if args.agent_view is None else args.agent_view
+        if isinstance(extras, str):
+            extras = () if extras.strip() == "none" else tuple(e.strip() for e in extras.split(",") if e.strip())
+        try:
+            args.agent_view = ",".join(check_agent_view(extras)) or "none"
+        except ValueError as exc:
+            parser.error(f"--agent-view: {exc}")
+        args.action_history = 0 if args.action_history is None else args.action_history
+        if not 0 <= args.action_history <= 32:
+            parser.error(f"--action-history must be in [0, 32], got {args.action_history}")
     if args.residual is None:
         args.residual = "torque" if args.base == "none" or args.warm_start == "pd" else "setpoint"
     if args.action_repeat is None:
@@ -256,6 +318,13 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--batch-size must be at least 2 for PPO, got {config.batch_size}")
 
 
+def _task_size(env: str | None) -> int:
+    """The parts of a training task (1 for a registered id)."""
+    from agents.tasks import TASKS
+
+    return len(TASKS[env]) if env in TASKS else 1
+
+
 def algo_config(args):
     """The algorithm's hyperparameters: its defaults, with the command line's overrides."""
     from agents.ppo import PPOConfig
@@ -271,6 +340,8 @@ def algo_config(args):
         config.n_envs, config.n_steps, config.batch_size, config.n_epochs = 2, 64, 64, 2
     if args.smoke and args.algo == "sac":
         config.n_envs, config.batch_size, config.learning_starts, config.buffer_size = 2, 32, 64, 10_000
+    if args.smoke:  # a row of every part of a mixture
+        config.n_envs = max(config.n_envs, _task_size(args.env))
     for name in ("n_envs", "n_steps", "batch_size", "learning_rate", "log_std_init", "gamma", "gae_lambda",
                  "n_epochs", "target_kl"):  # fmt: skip
         if getattr(args, name) is not None:
@@ -332,7 +403,7 @@ def restore_args(parser, args, explicit: set[str], record: dict):
 
 
 def run_record(args, config, trainer, command: str) -> dict:
-    from agents.training import versions
+    from agents.training import agent_view_of, env_options_of, versions
 
     return {
         "command": command,
@@ -340,6 +411,8 @@ def run_record(args, config, trainer, command: str) -> dict:
         "algo": args.algo,
         "hyperparameters": config.to_dict(),
         "residual": trainer.residual_kwargs(),
+        "env_options": env_options_of(args),
+        "agent_view": agent_view_of(args),
         "schedule": trainer.schedule.to_dict(),
         "seeds": {
             "torch_and_sb3_construction": args.seed,
@@ -393,8 +466,12 @@ def main(argv: list[str] | None = None) -> int:
 def _fresh_args(args):
     if args.smoke:
         apply_smoke(args)
+    scratch = args.base == "none"
     if args.timesteps is None:
-        args.timesteps = DEFAULT_TIMESTEPS[args.algo]
+        args.timesteps = DEFAULT_TIMESTEPS[args.algo, scratch]
+    for name in ("eval_freq", "checkpoint_freq"):
+        if getattr(args, name) is None:
+            setattr(args, name, 1_000_000 if scratch else 50_000)
     return args
 
 

@@ -246,6 +246,25 @@ def zero_mean_action(model) -> None:
         layer.bias.zero_()
 
 
+def env_options_of(args) -> dict:
+    """The environment options of a run that are not the environment's defaults (action mode,
+    reward), as `gymnasium.make` keyword arguments; empty for the residual runs' records."""
+    options = {}
+    if getattr(args, "action_mode", "inputs") != "inputs":
+        options["action_mode"] = args.action_mode
+    if getattr(args, "reward", "tracking") != "tracking":
+        options["reward"] = args.reward
+    return options
+
+
+def agent_view_of(args) -> dict | None:
+    """The agent's view of a run without a base ({"extras": [...], "history": k}), else None."""
+    if args.base != "none" or getattr(args, "agent_view", None) is None:
+        return None
+    extras = [] if args.agent_view == "none" else args.agent_view.split(",")
+    return {"extras": extras, "history": int(getattr(args, "action_history", 0) or 0)}
+
+
 def residual_kwargs_of(args) -> dict:
     """The keyword arguments of `agents.vec_env.SB3VectorEnv` for train.py's arguments."""
     if args.base == "none":
@@ -273,6 +292,24 @@ def residual_kwargs_of(args) -> dict:
         if getattr(args, name, 0.0):
             kwargs[name] = getattr(args, name)
     return kwargs
+
+
+def log_episode(logger, info: dict) -> None:
+    """One ended training episode into the run's logger (TensorBoard), by name, averaged until the
+    next dump: its reward terms (`episode_reward/<term>`, the sums over the episode), its cause of
+    termination (`termination/<reason>`, 1 or 0; `none`: it ran to its time limit), success
+    (`episode/is_success`) and metrics (`episode/<metric>`)."""
+    from uav_payload_env.kernels.env_step import REASON_CODES
+
+    code = info.get("termination_code")
+    if isinstance(code, int) and 0 <= code < len(REASON_CODES):
+        for index, reason in enumerate(REASON_CODES):
+            logger.record_mean(f"termination/{reason.lower()}", float(index == code))
+    for term, value in (info.get("episode_reward_terms") or {}).items():
+        logger.record_mean(f"episode_reward/{term}", float(value))
+    for key in ("is_success", "iae", "iae_mission", "max_swing_deg", "control_effort", "failed"):
+        if key in info:
+            logger.record_mean(f"episode/{key}", float(info[key]))
 
 
 class Trainer:
@@ -307,16 +344,20 @@ class Trainer:
         return residual_kwargs_of(self.args)
 
     def make_envs(self, n_envs: int, seed: int | None):
-        from .vec_env import make_sb3_vec_env
+        """The run's environments: its task (a registered id or a mixture, `agents.tasks`) with its
+        environment options, and for a policy without a base the agent's view of the observation."""
+        from .tasks import AgentViewVecEnv, make_task_env
 
         args = self.args
-        env_kwargs = {"num_threads": getattr(args, "env_threads", "adaptive")}
+        env_kwargs = {"num_threads": getattr(args, "env_threads", "adaptive"), **env_options_of(args)}
         if args.max_episode_steps is not None:
             env_kwargs["max_episode_steps"] = args.max_episode_steps
         if getattr(args, "termination_penalty", None) is not None:
             env_kwargs["reward_weights"] = {"termination": args.termination_penalty}
         base = None if args.base == "none" else args.base
-        return make_sb3_vec_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
+        venv = make_task_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
+        view = agent_view_of(args)
+        return venv if view is None else AgentViewVecEnv(venv, view["extras"], view["history"])
 
     def build(self, state: dict | None) -> None:
         """Environments and model: fresh, or restored from the checkpoint `state`."""
@@ -482,6 +523,7 @@ class Trainer:
                     episode = info.get("episode") if isinstance(info, dict) else None
                     if episode is not None:
                         trainer._train_returns.append(float(episode["r"]))
+                        log_episode(self.logger, info)
                 if trainer.progress is not None and self.n_calls % 64 == 0:
                     trainer.progress.n = int(self.model.num_timesteps)
                     trainer.progress.refresh()

@@ -235,7 +235,7 @@ def test_corrupt_checkpoint_records_give_one_line_errors(smoke_run, tmp_path, ca
     [
         (["--timesteps", "0"], "--timesteps must be positive"),
         (["--seed", "-1"], "--seed must be in"),
-        (["--env", "Nope-v0"], "is not registered"),
+        (["--env", "Nope-v0"], "is neither a registered id nor a mixture"),
         (["--env", "CartPole-v1"], "is a Gymnasium environment but not one of this project's"),
         (["--residual-scale", "2"], "--residual-scale"),
         (["--net-arch", "a,b"], "--net-arch"),

@@ -4,7 +4,10 @@
     env = gymnasium.make_vec(SCENARIOS["gusts"].env_id, num_envs=20, **SCENARIOS["gusts"].kwargs)
 
 Each scenario is a registered id (`uav_payload_env.registration.ENV_IDS`) with keyword arguments
-for `gymnasium.make`; durations come from the registered time limits. Seed ranges (disjoint):
+for `gymnasium.make`; durations come from the registered time limits. Every registered id is a
+scenario as registered (`paper`, `hover`, `figure_eight`, `turbulence`, `training_distribution`),
+and four more vary the paper's mission (stronger wind, gusts, an off-nominal payload) and the
+figure-eight (turbulence). Seed ranges (disjoint):
 training environments draw their seeds from [TRAIN_SEED_BASE, 2**32), train.py's model selection
 uses EVAL_SEED_BASE + i, the benchmark BENCH_SEED_BASE + i, and the gain tuner TUNE_SEED_BASE + i.
 """
@@ -53,9 +56,7 @@ SCENARIOS: MappingProxyType[str, Scenario] = MappingProxyType(
             "paper mission and wind plus two 1-cosine gusts of 2-4 m/s",
         ),
         "turbulence": Scenario(
-            "UAVPayload-v0",
-            {"wind": "paper_plus_dryden"},
-            "paper mission, paper mean wind plus light Dryden turbulence",
+            "UAVPayloadTurbulence-v0", {}, "paper mission, paper mean wind plus light Dryden turbulence"
         ),
         "payload_off_nominal": Scenario(
             "UAVPayload-v0",
@@ -67,6 +68,10 @@ SCENARIOS: MappingProxyType[str, Scenario] = MappingProxyType(
             {"wind": "paper_plus_dryden"},
             "figure-eight tracking in the paper's wind plus light Dryden turbulence",
         ),
+        "hover": Scenario(
+            "UAVPayloadHover-v0", {}, "hold position in a random constant wind of 0-8 m/s plus a 1-cosine gust"
+        ),
+        "figure_eight": Scenario("UAVPayloadFigureEight-v0", {}, "figure-eight tracking in the paper's wind"),
         "training_distribution": Scenario(
             "UAVPayloadRandomized-v0",
             {},
