@@ -246,7 +246,7 @@ class EpisodeSet:
         self.steps = int(self.env.max_episode_steps)
 
     def run(self, policy: BaselinePolicy, report=None, n_reports: int = N_REPORTS) -> dict:
-        """Fly every episode once with the policy alone (zero residual).
+        """Fly every episode once with the policy.
 
         Args:
             policy: the controller.
@@ -258,30 +258,26 @@ class EpisodeSet:
             Means over the episodes of "return" and METRIC_KEYS, "failures" (count),
             "failure_rate", "episodes", and "episode_returns" (list).
         """
-        from agents.vec_env import SB3VectorEnv
-
         n = self.n_episodes
-        venv = SB3VectorEnv(self.env, base=policy)
-        venv.seed(self.seed_base)
-        venv.reset()
-        zeros = np.zeros((n, 4), dtype=np.float32)
-        running = np.zeros(n)
+        obs, _ = self.env.reset(seed=[self.seed_base + i for i in range(n)])
+        starts = np.ones(n, dtype=bool)
+        returns = np.zeros(n)  # each episode's return so far; its final return once it ended
         finished = np.zeros(n, dtype=bool)
         records: list[dict | None] = [None] * n
         marks = {round(self.steps * (j + 1) / n_reports): j for j in range(n_reports - 1)}
         for step in range(1, 10 * self.steps + 1):
-            _, rewards, dones, infos = venv.step(zeros)
-            running[~finished] += rewards[~finished]
-            for i in np.flatnonzero(dones & ~finished):
-                info = infos[i]
-                records[i] = {key: float(info[key]) for key in (*METRIC_KEYS, "failed")}
-                records[i]["return"] = float(info["episode"]["r"])
-                running[i] = records[i]["return"]
+            actions, _ = policy.predict(obs, episode_start=starts)
+            obs, rewards, terminated, truncated, infos = self.env.step(actions)
+            returns[~finished] += rewards[~finished]
+            starts = terminated | truncated  # NEXT_STEP autoreset: those rows start anew at the next step
+            for i in np.flatnonzero(starts & ~finished):
+                records[i] = {key: float(infos[key][i]) for key in (*METRIC_KEYS, "failed")}
+                records[i]["return"] = float(returns[i])
                 finished[i] = True
             if finished.all():
                 break
             if report is not None and step in marks:
-                report(float(np.mean(running)), marks[step], partial=self._summary(records))
+                report(float(np.mean(returns)), marks[step], partial=self._summary(records))
         else:
             raise RuntimeError(f"episodes did not end within {10 * self.steps} steps")
         return self._summary(records)
