@@ -16,12 +16,13 @@ Searched (`SEARCH_SPACE`): learning rate, gamma, GAE lambda, minibatch size, epo
 length, initial log std, target KL and the agent's rate (--action-repeat). The residual interface,
 its scale, the observation extras and the base are fixed per study (options of this command).
 
-Storage: as `baselines.tune`: a journal file DIR/study.journal by default (the same command again
-resumes the study and adds --n-trials trials), `--storage URL` for many processes or machines,
-`--n-workers K` local processes. Outputs in DIR: trials.csv and best.json (the best trial's
-train.py options, and the command that retrains it). Ctrl-C or SIGTERM: the first stops the running
-trial's training at its checkpoint (the trial is recorded as failed) and writes the outputs (exit
-130), a second stops at once.
+Storage and faults: as `baselines.tune` (`baselines.study`): a journal file DIR/study.journal by
+default (the same command again resumes the study and adds --n-trials trials), `--storage URL` for
+many processes or machines, `--n-workers K` local processes; a trial whose worker died is failed
+and retried once (its training starts again from its first step, in the retry's own directory).
+Outputs in DIR: trials.csv and best.json (the best trial's train.py options, and the command that
+retrains it). Ctrl-C or SIGTERM: the first stops the running trial's training at its checkpoint
+(the trial is recorded as failed) and writes the outputs (exit 130), a second stops at once.
 """
 
 from __future__ import annotations
@@ -33,14 +34,14 @@ import json
 import math
 import os
 import shlex
+import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from baselines.cli import DefaultsHelpFormatter, StopControl, output_directory, quiet_interrupt
+from baselines.study import STORAGE_RETRY_S, output_file, retry_seconds
 from uav_payload_env.io import atomic_write_text
 
 __all__ = ["SEARCH_SPACE", "main", "suggest"]
@@ -105,6 +106,7 @@ class Config:
     seed: int
     out: str
     smoke: bool
+    storage_retry_s: float = STORAGE_RETRY_S
 
 
 def _fixed_options(config: Config) -> list[str]:
@@ -125,14 +127,17 @@ def _study_config(config: Config) -> dict:
     return {**{k: getattr(config, k) for k in keep}, "search_space": SEARCH_SPACE}
 
 
-def open_study(config: Config, seed: int | None = None):
-    """Create or load the study; refuse one made with other fixed settings or another space."""
+def open_study(config: Config, seed: int | None = None, reached: bool = True):
+    """Create or load the study; refuse one made with other fixed settings or another space. `reached`:
+    the storage answered this command before (a lost connection is retried, `baselines.study`)."""
     import optuna
 
-    from baselines.tune import check_study_config, create_or_load_study
+    from baselines.study import check_study_config, create_or_load_study
 
     study = create_or_load_study(
         config.storage,
+        retry_s=config.storage_retry_s,
+        reached=reached,
         study_name=config.study_name,
         sampler=optuna.samplers.TPESampler(seed=config.seed if seed is None else seed, n_startup_trials=5),
         pruner=optuna.pruners.MedianPruner(n_startup_trials=4, n_warmup_steps=1),
@@ -197,31 +202,51 @@ def run_worker(config: Config, index: int, n_trials: int, n_existing: int) -> bo
     """Run up to n_trials trials on the study; True when a signal stopped them. SIGINT and SIGTERM
     as in train.py (`baselines.cli.StopControl`): the first, while a trial trains, stops its
     training at the checkpoint and the trial is recorded as failed (TrialStopped); elsewhere, or
-    the second, a KeyboardInterrupt (the running trial, if any, recorded as failed)."""
+    the second, a KeyboardInterrupt (the running trial, if any, recorded as failed). Then the
+    retries of trials whose worker is gone (`baselines.study.finish_trials`: a retried trial trains
+    from its first step in its own directory). StorageUnavailable when the storage stops answering."""
     from baselines.cli import import_held
 
     import_held("numba", "torch", "torch._dynamo", "stable_baselines3", "optuna")  # not cut short by a Ctrl-C
     import optuna
     import torch
 
-    from baselines.tune import quiet_interrupted_trials
+    from baselines.study import (
+        fail_orphaned_trials,
+        finish_trials,
+        owned,
+        quiet_interrupted_trials,
+        unavailable_storage_in,
+        worker_seed,
+    )
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     quiet_interrupted_trials(TrialStopped)
     torch.set_num_threads(1)
-    seed = int(np.random.SeedSequence([config.seed, index, n_existing]).generate_state(1)[0])
     control = _CountingStopControl()
     with control.installed():  # a worker's SIGINT is ignored and stays so: its parent sends SIGTERM
-        study = open_study(config, seed=seed)
-        if n_trials > 0:
-            try:
-                study.optimize(_objective(config, control), n_trials=n_trials)
-            except TrialStopped:
-                return True
-            except KeyboardInterrupt:
-                if control.signals > 1:  # the second: at once, no outputs
-                    raise
-                return True  # the first, outside learn() (building a trial, between trials): a stop
+        study = open_study(config, seed=worker_seed(config.seed, index, n_existing))
+        objective = owned(_objective(config, control), config.storage)
+
+        def optimize(n: int) -> None:
+            reap = lambda study, trial: fail_orphaned_trials(study, config.storage)  # noqa: E731
+            study.optimize(objective, n_trials=n, callbacks=[reap])
+
+        try:
+            if n_trials > 0:
+                optimize(n_trials)
+            finish_trials(study, config.storage, optimize, wait=False)
+        except TrialStopped:
+            return True
+        except KeyboardInterrupt:
+            if control.signals > 1:  # the second: at once, no outputs
+                raise
+            return True  # the first, outside learn() (building a trial, between trials): a stop
+        except Exception as exc:
+            lost = unavailable_storage_in(exc)  # Optuna may raise another error while it handles it
+            if lost is not None:
+                raise lost from None
+            raise
     return False
 
 
@@ -242,7 +267,7 @@ class _CountingStopControl(StopControl):
 
 
 def _spawned_worker(config: Config, index: int, n_trials: int, n_existing: int) -> None:
-    from baselines.tune import worker_main
+    from baselines.study import worker_main
 
     worker_main(run_worker, config, index, n_trials, n_existing)
 
@@ -261,7 +286,8 @@ def write_outputs(config: Config, study) -> Path:
     writer = csv.DictWriter(text, fieldnames=names)
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write_text(out / "trials.csv", text.getvalue())
+    with output_file(out / "trials.csv"):
+        atomic_write_text(out / "trials.csv", text.getvalue())
     complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     path = out / "best.json"
     if complete:  # each file whole or as it was (a signal may come while they are written)
@@ -278,7 +304,8 @@ def write_outputs(config: Config, study) -> Path:
             "study": _study_config(config),
             "counts": {s.name: sum(t.state == s for t in study.trials) for s in optuna.trial.TrialState},
         }
-        atomic_write_text(path, json.dumps(record, indent=2) + "\n")
+        with output_file(path):
+            atomic_write_text(path, json.dumps(record, indent=2) + "\n")
     return path
 
 
@@ -313,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--study-name", default=None, help="default: ppo-<base>-<residual>")
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
+    p.add_argument("--storage-retry-s", type=retry_seconds, default=STORAGE_RETRY_S,
+                   help="with --storage URL: how long a lost database connection is retried before the command "
+                        "stops (writing the outputs of the trials it has read)")  # fmt: skip
     p.add_argument("--smoke", action="store_true",
                    help="tiny trials for the tests (--n-trials still applies): at most 256 steps, 2 evaluation episodes of "
                         "60 steps; every trial runs 2 envs, --n-steps 64, --batch-size 64 and --n-epochs 2, whatever "
@@ -367,10 +397,10 @@ def main(argv: list[str] | None = None) -> int:
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, max_episode_steps=args.max_episode_steps,
         storage=args.storage or f"journal:{args.out / 'study.journal'}",
         study_name=args.study_name or f"ppo-{args.base}-{args.residual}", seed=args.seed, out=str(args.out),
-        smoke=args.smoke,
+        smoke=args.smoke, storage_retry_s=args.storage_retry_s,
     )  # fmt: skip
     _check_trial_options(config)  # before the study records these settings
-    from baselines.tune import check_output_dir
+    from baselines.study import EXIT_OUTPUT_ERROR, OutputError, check_output_dir, say
 
     # The trials' run directories are named by their number in the study: another study's trial
     # 0 would retrain and replace this one's (train.py --overwrite), so one directory, one study.
@@ -379,6 +409,9 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         return _run_study(args, config, claim)
+    except OutputError as exc:
+        say(str(exc))
+        return EXIT_OUTPUT_ERROR
     except KeyboardInterrupt:
         print(f"\ninterrupted: the study {config.study_name!r} keeps its trials; the outputs in {args.out} may "
               "not all be updated (each file is whole, old or new): the same command with --n-trials 0 writes "
@@ -387,47 +420,93 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run_study(args, config: Config, claim: dict) -> int:
-    from baselines.tune import TuneStop, record_output_dir, run_processes
+    import optuna
 
+    from baselines.study import (
+        EXIT_OUTPUT_ERROR,
+        EXIT_STORAGE_UNAVAILABLE,
+        OutputError,
+        StorageUnavailable,
+        TuneStop,
+        counts,
+        fail_orphaned_trials,
+        hide_password,
+        record_output_dir,
+        run_processes,
+        say,
+        snapshot,
+        without_waiting,
+    )
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     started = time.time()
-    study = open_study(config)
+    study = open_study(config, reached=False)  # a storage that does not answer now is named at once
     record_output_dir(args.out, claim)
+    fail_orphaned_trials(study, config.storage)  # the trials of an earlier command's dead workers: retried
     n_existing = len(study.trials)
     if n_existing == 0:
         study.enqueue_trial(DEFAULTS, skip_if_exists=True)
     shares = [args.n_trials // args.n_workers + (i < args.n_trials % args.n_workers) for i in range(args.n_workers)]
     stop = TuneStop()
-    if args.n_workers == 1:
-        stopped = run_worker(config, 0, shares[0], n_existing)  # its own handler while trials run
-    else:
-        with stop.installed():  # forwards signals to the workers
-            arguments = [(config, i, shares[i], n_existing) for i in range(args.n_workers)]
-            if not run_processes(_spawned_worker, arguments, stop=stop):
-                return 1
-        stopped = stop.requested
+    lost, died, stopped = None, False, False
+
+    def reap() -> None:  # the parent's look while its workers run: dead workers' trials failed at once
+        try:
+            with without_waiting(config.storage):
+                fail_orphaned_trials(study, config.storage)
+        except StorageUnavailable:
+            pass  # the workers wait for it
+
+    try:
+        if args.n_workers == 1:
+            stopped = run_worker(config, 0, shares[0], n_existing)  # its own handler while trials run
+        else:
+            with stop.installed():  # forwards signals to the workers
+                arguments = [(config, i, shares[i], n_existing) for i in range(args.n_workers)]
+                codes = run_processes(_spawned_worker, arguments, stop=stop, on_exit=reap, poll=reap)
+            if EXIT_STORAGE_UNAVAILABLE in codes:
+                raise StorageUnavailable(f"the study storage {hide_password(config.storage)} has not answered for "
+                                         f"{config.storage_retry_s:.0f} s (--storage-retry-s)")  # fmt: skip
+            stopped = stop.requested
+            died = any(code not in ((0, 130, -signal.SIGTERM) if stopped else (0,)) for code in codes)
+    except StorageUnavailable as exc:
+        lost = str(exc)
     stop.trials_over = True  # a signal while the outputs are written: KeyboardInterrupt at once
     with stop.installed():
-        study = open_study(config)
-        path = write_outputs(config, study)
-    counts = {s: n for s, n in ((s.name, sum(t.state == s for t in study.trials)) for s in _states()) if n}
+        if lost is None:
+            try:
+                study = open_study(config)
+            except StorageUnavailable as exc:
+                lost = str(exc)
+        if lost is not None:
+            study = snapshot(config.storage, config.study_name)
+        try:
+            path = write_outputs(config, study)
+        except OutputError as exc:
+            say(f"{exc}; the study {config.study_name!r} keeps its trials {counts(study)}, and the outputs written "
+                "before are whole (each file old or new): make room, then the same command with --n-trials 0 "
+                "writes them")  # fmt: skip
+            return EXIT_OUTPUT_ERROR
     written = f" -> {path}" if path.exists() else " (no complete trial: no best.json)"
-    print(f"study {config.study_name!r}: trials {counts}, wall {time.time() - started:.1f} s{written}")
+    print(f"study {config.study_name!r}: trials {counts(study)}, wall {time.time() - started:.1f} s{written}")
     if path.exists():
         best = json.loads(path.read_text())
         print(
             f"best trial {best['trial']}: IAE / baseline {best['value_iae_over_baseline']:.4f}; retrain: {best['retrain']}"
         )
+    if lost is not None:
+        say(f"{lost}: stopped; the outputs are those of the {len(study.trials)} trials it listed last; the same "
+            "command resumes the study once the storage answers")  # fmt: skip
+        return EXIT_STORAGE_UNAVAILABLE
     if stopped:
         print("stopped by a signal: the stopped trial is recorded as failed; the outputs are those of the "
               "complete trials; the same command adds trials")  # fmt: skip
         return 130
+    if died:
+        say("a worker ended early (above): the outputs are those of the study's finished trials; the same "
+            "command adds trials")  # fmt: skip
+        return 1
     return 0
-
-
-def _states():
-    import optuna
-
-    return list(optuna.trial.TrialState)
 
 
 main = quiet_interrupt(main, "the study keeps the trials it recorded")

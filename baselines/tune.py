@@ -17,8 +17,9 @@ reward a learned policy optimizes), mean over a fixed set of episodes of `UAVPay
 with seeds TUNE_SEED_BASE + i (3,000,000 + i, `uav_payload_env.scenarios`: disjoint from the
 training environments' seeds >= 2**31, train.py's evaluation seeds 1,000,000 + i and the
 benchmark's 2,000,000 + i); the record's held-out check uses VALIDATION_SEED_BASE + i. All
-episodes of a trial run in one native vector env with the batched controller (one compiled call per control step). IAE,
-ISE, ITAE, RMSE, swing, effort and failures are stored as trial user attributes.
+episodes of a trial run in one native vector env with the batched controller (per control step one
+compiled call for the controllers, one for the environments). IAE, ISE, ITAE, RMSE, swing, effort
+and failures are stored as trial user attributes.
 
 Two constraints, not part of the value. (1) No failed episode: the termination penalty (100) is
 smaller than the tracking cost of the rest of a mission (about 20 per second of flight at 0.2 m
@@ -37,8 +38,11 @@ pruner stops trials below the median of the earlier ones at the same point.
 Storage: by default a journal file DIR/study.journal (no server); the same command again resumes
 the study and adds --n-trials trials. `--storage URL` (an Optuna RDB URL, e.g. PostgreSQL) lets
 any number of processes on any number of machines work on one study; `--n-workers K` starts K
-local processes, which share this command's --n-trials. Ctrl-C or SIGTERM: the first stops the
-study after its running trial and writes the outputs (exit 130), a second stops at once (`TuneStop`).
+local processes, which share this command's --n-trials. The study machinery (storage, workers,
+signals, the faults a study survives) is `baselines.study`'s: a trial whose worker died is failed
+and retried once, a lost database connection is retried for --storage-retry-s. Ctrl-C or
+SIGTERM: the first stops the study after its running trial and writes the outputs (exit 130), a
+second stops at once (`baselines.study.TuneStop`).
 
 Outputs in DIR: <base>.json (the gains file, `baselines.gains`), <base>_study.png (objective
 over trials; IAE against control effort with the chosen trial marked), trials.csv, and
@@ -49,21 +53,16 @@ files are copies: baselines/tuned/<base>.json and <base>_study.png (docs/tuning.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import io
 import json
-import logging
 import math
-import multiprocessing
 import os
 import platform
-import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -91,6 +90,35 @@ from uav_payload_env.scenarios import TUNE_SEED_BASE  # noqa: E402
 from .controllers import ControllerGains  # noqa: E402
 from .gains import ObserverDesign, TunedGains  # noqa: E402
 from .policy import BaselinePolicy  # noqa: E402
+from .study import (  # noqa: E402
+    EXIT_OUTPUT_ERROR,
+    EXIT_STORAGE_UNAVAILABLE,
+    OWNER_ATTR,
+    STORAGE_RETRY_S,
+    OutputError,
+    StorageUnavailable,
+    TuneStop,
+    check_output_dir,
+    check_study_config,
+    counts,
+    create_or_load_study,
+    fail_orphaned_trials,
+    finish_trials,
+    hide_password,
+    output_file,
+    owned,
+    quiet_interrupted_trials,
+    record_output_dir,
+    retry_seconds,
+    run_processes,
+    say,
+    snapshot,
+    study_names,
+    unavailable_storage_in,
+    without_waiting,
+    worker_main,
+    worker_seed,
+)
 
 __all__ = [
     "SEARCH_SPACE",
@@ -98,11 +126,9 @@ __all__ = [
     "TUNE_SEED_BASE",
     "VALIDATION_SEED_BASE",
     "EpisodeSet",
-    "TuneStop",
     "choose_best",
     "default_params",
     "main",
-    "open_storage",
     "params_to_gains",
     "params_to_observer",
     "violations",
@@ -312,33 +338,7 @@ class Config:
     out: str
     progress: bool
     pruner: str = "median"
-
-
-def open_storage(url: str):
-    """The Optuna storage of a URL: "journal:<file>" (JournalFileBackend) or an RDB URL."""
-    import optuna
-
-    if url.startswith("journal:"):
-        from optuna.storages.journal import JournalFileBackend
-
-        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:") :]))
-    if url.startswith("postgresql://"):
-        # SQLAlchemy >= 2.1 reads a plain postgresql:// as psycopg 3; the tune extra installs psycopg2.
-        try:
-            import psycopg  # noqa: F401
-        except ImportError:
-            url = "postgresql+psycopg2://" + url[len("postgresql://") :]
-    # A worker that dies: after the grace period its trial is failed and retried once. Optuna
-    # >= 4.9 renamed the callback; both names are experimental features (warnings silenced).
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):
-            retry = {"heartbeat_stale_trial_callback": optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1)}
-        else:
-            retry = {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)}
-        return optuna.storages.RDBStorage(
-            url, engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=30, grace_period=120, **retry
-        )
+    storage_retry_s: float = STORAGE_RETRY_S
 
 
 def _constraints(trial) -> list[float]:
@@ -381,125 +381,29 @@ def _study_config(config: Config) -> dict:
     }
 
 
-def create_or_load_study(storage: str, **kwargs):
-    """`optuna.create_study(load_if_exists=True)` on the storage of a URL; SystemExit naming the
-    storage (its password hidden) when it cannot be opened or read: a corrupt journal line, a
-    server that does not answer, an unknown URL scheme."""
-    import optuna
-
-    return _in_storage(storage, lambda: optuna.create_study(storage=open_storage(storage), load_if_exists=True,
-                                                            **kwargs))  # fmt: skip
-
-
-def study_names(storage: str) -> list[str]:
-    """The names of the studies a storage holds (SystemExit as `create_or_load_study`)."""
-    import optuna
-
-    return _in_storage(storage, lambda: [s.study_name for s in optuna.get_all_study_summaries(open_storage(storage))])
-
-
-def _in_storage(storage: str, call):
-    try:
-        return call()
-    except Exception as exc:  # optuna's and SQLAlchemy's errors have no common base (RecursionError included)
-        text = str(exc).strip().splitlines()
-        raise SystemExit(
-            f"cannot open the study storage {_hide_password(storage)}: {type(exc).__name__}: "
-            f"{_hide_password(text[0])[:300] if text else ''}"
-        ) from None
-
-
-STUDY_RECORD = "tuner.json"  # which study a tuner's output directory holds the outputs of
-
-
-def _storage_key(storage: str) -> str:
-    """The storage as the record compares it: a journal file by its resolved path (a relative
-    --out from another directory, `a/../a` or a link name the same file), a URL without password."""
-    if storage.startswith("journal:"):
-        return "journal:" + str(Path(storage[len("journal:") :]).resolve())
-    return _hide_password(storage)
-
-
-def check_output_dir(out: Path, tool: str, study_name: str, storage: str, outputs: tuple[str, ...]) -> dict:
-    """Whether `out` can hold this study's outputs; SystemExit naming why not: it holds another
-    study's outputs (its tuner.json names that study), or a user's files among `outputs` and no
-    record of a study. A directory of an earlier version (a study journal, no record) is taken
-    when its journal holds no other study. Returns the record to write (`record_output_dir`) once
-    the study is open: a command that fails before (a storage that does not open, a --plot-only
-    study that does not exist) leaves no record that would refuse the corrected command."""
-    record = out / STUDY_RECORD
-    this = {"tool": tool, "study_name": study_name, "storage": _storage_key(storage)}
-    if record.exists():
-        try:
-            held = json.loads(record.read_bytes()[: 2**16].decode("utf-8")) if record.is_file() else None
-        except (OSError, UnicodeDecodeError, ValueError):
-            held = None
-        if not isinstance(held, dict) or not {"tool", "study_name", "storage"} <= set(held):
-            raise SystemExit(f"{record} is not a tuner's record of its study; choose another --out")
-        if {k: held[k] for k in this} != this:
-            raise SystemExit(
-                f"{out} holds the outputs of study {held['study_name']!r} ({held['tool']}, storage "
-                f"{held['storage']}), which this command's study {study_name!r} ({tool}, storage "
-                f"{this['storage']}) would replace; choose another --out"
-            )
-        return this
-    journal = out / "study.journal"
-    earlier = storage == f"journal:{journal}" and journal.exists()
-    if earlier:
-        names = study_names(storage)
-        if any(name != study_name for name in names):
-            raise SystemExit(f"{journal} holds the studies {names}, and {out} has no record of which one its "
-                             f"outputs are; choose another --out for study {study_name!r}")  # fmt: skip
-    else:
-        held = [name for name in outputs if (out / name).exists()]
-        if held:
-            raise SystemExit(f"{out} holds no study (no {STUDY_RECORD}) but holds {', '.join(held)}, which the "
-                             "tuner would replace; choose another --out")  # fmt: skip
-    return this
-
-
-def record_output_dir(out: Path, record: dict) -> None:
-    """Write the record `check_output_dir` returned (after the study opened), if not there yet."""
-    path = out / STUDY_RECORD
-    if not path.exists():
-        atomic_write_text(path, json.dumps(record, indent=2) + "\n")
-
-
 def load_existing_study(config: Config):
     """The study of config (--plot-only), never a new one: SystemExit when the storage has none of
     that name (a typo would otherwise create an empty study in a shared database)."""
-    names = study_names(config.storage)
+    names = study_names(config.storage, config.storage_retry_s)
     if config.study_name not in names:
-        raise SystemExit(f"--plot-only: the storage {_hide_password(config.storage)} holds no study "
+        raise SystemExit(f"--plot-only: the storage {hide_password(config.storage)} holds no study "
                          f"{config.study_name!r} (it holds {names})")  # fmt: skip
     return open_study(config)
 
 
-def open_study(config: Config, seed: int | None = None):
-    """Create or load the study; refuse one made for another base, episode set or space."""
+def open_study(config: Config, seed: int | None = None, reached: bool = True):
+    """Create or load the study; refuse one made for another base, episode set or space. `reached`:
+    the storage answered this command before (a lost connection is retried, `baselines.study`)."""
     study = create_or_load_study(
         config.storage,
+        retry_s=config.storage_retry_s,
+        reached=reached,
         study_name=config.study_name,
         sampler=_sampler(config.sampler, config.seed if seed is None else seed),
         pruner=_pruner(config.pruner),
         direction="maximize",
     )
     return check_study_config(study, _study_config(config), config.study_name, config.storage)
-
-
-def check_study_config(study, config: dict, name: str, storage: str):
-    """Record `config` on a new study; refuse a study made with another, naming what differs."""
-    wanted = json.loads(json.dumps(config))
-    found = study.user_attrs.get("config")
-    if found is None:
-        study.set_user_attr("config", wanted)
-    elif found != wanted:
-        changed = sorted(k for k in wanted if found.get(k) != wanted[k])
-        raise SystemExit(
-            f"study {name!r} in {_hide_password(storage)} was made with other settings ({', '.join(changed)}); "
-            "use another --study-name or --out"
-        )
-    return study
 
 
 def _default_swing(study, config: Config, episodes: EpisodeSet) -> float:
@@ -550,11 +454,20 @@ def _store(trial, result: dict, started: float, swing_limit: float) -> None:
         trial.set_constraint("swing_excess_deg", excess)
 
 
-def _swing_limit(trials) -> float:
-    """Trial 0's (the default's) mean max swing + SWING_MARGIN_DEG [deg]; inf if not known."""
+def default_trial(trials):
+    """The complete trial of the default gains: trial 0, or its retry when trial 0's worker died
+    (`baselines.study.fail_orphaned_trials`); None if there is none yet."""
     for t in trials:
-        if t.number == 0 and t.state.name == "COMPLETE" and "max_swing_deg" in t.user_attrs:
-            return t.user_attrs["max_swing_deg"] + SWING_MARGIN_DEG
+        if t.state.name == "COMPLETE" and (t.number == 0 or t.system_attrs.get("retry_history", [None])[0] == 0):
+            return t
+    return None
+
+
+def _swing_limit(trials) -> float:
+    """The default's (trial 0's) mean max swing + SWING_MARGIN_DEG [deg]; inf if not known."""
+    default = default_trial(trials)
+    if default is not None and "max_swing_deg" in default.user_attrs:
+        return default.user_attrs["max_swing_deg"] + SWING_MARGIN_DEG
     return math.inf
 
 
@@ -578,98 +491,13 @@ def choose_best(study):
     return min(complete, key=lambda t: (*violations(t, limit), -t.value, t.number))
 
 
-class TuneStop:
-    """SIGINT and SIGTERM in a tuner (`installed()` makes `handle` their handler).
-
-    While trials run, the first signal asks the study to stop after its running trial
-    (`callback`, an Optuna callback; `agents.tune` stops a trial's training at its checkpoint
-    instead), so every trial it records is whole and the outputs are written from them; a second
-    signal raises KeyboardInterrupt at once. Once the trials are over (`trials_over`, while the
-    outputs are written) a signal raises KeyboardInterrupt at once. A parent of worker processes
-    (`run_processes`) forwards every signal to its live workers as SIGTERM and never raises while
-    one runs: the workers, which ignore SIGINT, stop their trials and exit, and the parent writes
-    the outputs after them.
-    """
-
-    def __init__(self, quiet: bool = False) -> None:
-        self.requested = False
-        self.trials_over = False
-        self.quiet = quiet  # workers: the parent prints the one message
-        self.children: list = []  # live worker processes (run_processes)
-
-    def handle(self, signum: int, frame: object) -> None:
-        alive = [proc for proc in self.children if proc.is_alive()]
-        for proc in alive:
-            with contextlib.suppress(OSError):  # it may have exited since
-                os.kill(proc.pid, signal.SIGTERM)
-        if alive:
-            if not self.requested and not self.quiet:
-                os.write(2, b"\nstopping the workers after their running trials (again: at once)\n")
-            self.requested = True
-            return
-        if self.requested or self.trials_over:
-            raise KeyboardInterrupt
-        self.requested = True
-        if not self.quiet:
-            os.write(2, b"\nstopping after the running trial (Ctrl-C again: at once)\n")
-
-    def callback(self, study, trial) -> None:
-        if self.requested:
-            study.stop()
-
-    @contextlib.contextmanager
-    def installed(self, signums: tuple = (signal.SIGINT, signal.SIGTERM)):
-        """`handle` as the handler of `signums` for the block, on the main thread (elsewhere no
-        handler can be set: the block runs with the handlers it has). A signal the process ignores
-        (SIG_IGN: `nohup`, a worker's SIGINT) stays ignored."""
-        if threading.current_thread() is not threading.main_thread():
-            yield self
-            return
-        chosen = [s for s in signums if signal.getsignal(s) != signal.SIG_IGN]
-        previous = {s: signal.signal(s, self.handle) for s in chosen}
-        try:
-            yield self
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-
-
-class _DropInterruptedTrialLog(logging.Filter):
-    """Optuna logs a trial that a KeyboardInterrupt (or `exceptions`) ended as failed, with the
-    exception's traceback; the tuners print one line of their own for it instead."""
-
-    def __init__(self, exceptions: tuple = ()) -> None:
-        super().__init__()
-        self.exceptions = (KeyboardInterrupt, *exceptions)
-        self.dropped: set[str] = set()  # "Trial N" of the records dropped
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        message = record.getMessage()
-        trial = " ".join(message.split()[:2])  # "Trial 7"
-        if record.exc_info and isinstance(record.exc_info[1], self.exceptions):
-            self.dropped.add(trial)
-            return False
-        # Optuna's second line of the same failure, "Trial N failed with value None.", has no exc_info.
-        return not (trial in self.dropped and " failed with value " in message)
-
-
-def quiet_interrupted_trials(*exceptions: type[BaseException]) -> None:
-    """Drop Optuna's failed-trial log record (with its traceback) for trials a signal ended."""
-    logger = logging.getLogger("optuna.study._optimize")
-    logger.filters = [f for f in logger.filters if not isinstance(f, _DropInterruptedTrialLog)]
-    logger.addFilter(_DropInterruptedTrialLog(exceptions))
-
-
-def _worker_seed(seed: int, index: int, n_existing: int) -> int:
-    # Distinct streams for each worker and each resumed run, so no two draw the same points.
-    return int(np.random.SeedSequence([seed, index, n_existing]).generate_state(1)[0])
-
-
 def run_worker(
     config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int, stop: TuneStop | None = None
 ) -> dict:
     """One worker process: run up to n_trials trials on the shared study until the deadline, or
-    until `stop` is requested (after the running trial)."""
+    until `stop` is requested (after the running trial); then the retries of trials whose worker is
+    gone, and wait for the other workers' running trials (`baselines.study.finish_trials`).
+    StorageUnavailable when the storage stops answering (`baselines.study.open_storage`)."""
     import numba
     import optuna
 
@@ -679,8 +507,23 @@ def run_worker(
     warnings.filterwarnings("ignore", message="Constraints have been set, but CmaEsSampler")
     worker = f"{socket.gethostname()}-{os.getpid()}"
     episodes = EpisodeSet(config.episodes, TUNE_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
-    study = open_study(config, seed=_worker_seed(config.seed, index, n_existing))
+    study = open_study(config, seed=worker_seed(config.seed, index, n_existing))
+    objective = owned(_objective(config, episodes, worker), config.storage)
     mine: list[int] = []
+
+    def reap(study, trial) -> None:  # after each trial: the trials of workers that are gone
+        fail_orphaned_trials(study, config.storage)
+
+    def optimize(n: int, timeout: float | None = None) -> None:
+        study.optimize(
+            objective,
+            n_trials=n,
+            timeout=timeout,
+            catch=(ValueError, FloatingPointError),
+            callbacks=[lambda s, t: mine.append(t.number), reap, stop.callback],
+            show_progress_bar=config.progress and index == 0,
+        )
+
     timeout = None if deadline is None else max(0.0, deadline - time.time())
     # One numba thread per worker: a trial's kernels are short (32 rows), and on a busy machine a
     # thread pool waiting at every step's barrier made one trial 6 s instead of 1.3 s; parallelism
@@ -689,78 +532,24 @@ def run_worker(
     numba.set_num_threads(1)
     try:
         if n_trials > 0 and (timeout is None or timeout > 0) and not stop.requested:
-            study.optimize(
-                _objective(config, episodes, worker),
-                n_trials=n_trials,
-                timeout=timeout,
-                catch=(ValueError, FloatingPointError),
-                callbacks=[lambda s, t: mine.append(t.number), stop.callback],
-                show_progress_bar=config.progress and index == 0,
-            )
+            optimize(n_trials, timeout)
+        finish_trials(study, config.storage, None if stop.requested else optimize, wait=True)
+    except Exception as exc:
+        lost = unavailable_storage_in(exc)  # Optuna may raise another error while it handles it
+        if lost is not None:
+            raise lost from None
+        raise
     finally:
         numba.set_num_threads(threads)
-    _wait_for_running_trials(study)
     best = choose_best(study)
     summary = {"worker": worker, "index": index, "trials": mine, "best_trial": None if best is None else best.number}
-    folder = Path(config.out) / "workers"
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / f"{worker}.json").write_text(json.dumps(summary) + "\n")
+    path = Path(config.out) / "workers" / f"{worker}.json"
+    try:
+        with output_file(path):
+            atomic_write_text(path, json.dumps(summary) + "\n")
+    except OutputError as exc:  # a record of the worker's, not an output of the study: said, not fatal
+        say(str(exc))
     return summary
-
-
-def _wait_for_running_trials(study, limit_s: float = 300.0, poll_s: float = 0.25) -> None:
-    """Wait until no trial of the shared study is running (other workers' last trials), so that
-    every worker reports the best trial of the finished study, not of the moment it stopped. A
-    worker that died leaves its trial running until Optuna's heartbeat fails it (2 min): bounded."""
-    import optuna
-
-    end = time.time() + limit_s
-    while time.time() < end:
-        running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-        if not running:
-            return
-        time.sleep(poll_s)
-
-
-def run_processes(target, arguments: list[tuple], stop: TuneStop | None = None) -> bool:
-    """Run target(*args) for each args in its own spawned process; False (exit codes printed)
-    when any of them failed. The workers start with SIGINT ignored (a terminal's Ctrl-C reaches
-    the whole process group): `stop`, installed in this process, forwards each signal to them as
-    SIGTERM, which a worker takes as `worker_main` says; a worker stopped that way (exit 0, 130, or
-    -SIGTERM before it set its handler) has not failed."""
-    context = multiprocessing.get_context("spawn")
-    procs = [context.Process(target=target, args=args) for args in arguments]
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
-    try:
-        for proc in procs:
-            proc.start()  # the spawned interpreter keeps SIGINT ignored
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-    if stop is not None:
-        stop.children = procs
-    try:
-        for proc in procs:
-            proc.join()
-    finally:
-        if stop is not None:
-            stop.children = []
-    stopped = (0, 130, -signal.SIGTERM) if stop is not None and stop.requested else (0,)
-    if any(proc.exitcode not in stopped for proc in procs):
-        print(f"worker exit codes: {[proc.exitcode for proc in procs]}", file=sys.stderr)
-        return False
-    return True
-
-
-def worker_main(run, *args) -> None:
-    """A spawned worker's body, run(*args) with SIGINT ignored (its parent forwards signals as
-    SIGTERM, whose handler `run` sets); a KeyboardInterrupt from it exits with 130, quietly."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        run(*args)
-    except KeyboardInterrupt:
-        sys.exit(130)
 
 
 def _stoppable_worker(config: Config, index: int, n_trials: int, deadline: float | None, n_existing: int) -> None:
@@ -803,17 +592,6 @@ def _metrics(attrs: dict) -> dict:
     return {k: attrs[k] for k in ("return", *METRIC_KEYS, "failures", "failure_rate", "episodes") if k in attrs}
 
 
-def _hide_password(url: str) -> str:
-    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
-
-
-def _counts(study) -> dict:
-    counts: dict[str, int] = {}
-    for t in study.get_trials(deepcopy=False):
-        counts[t.state.name.lower()] = counts.get(t.state.name.lower(), 0) + 1
-    return counts
-
-
 def _trial_seconds(study) -> float:
     total = 0.0
     for t in study.get_trials(deepcopy=False):
@@ -832,7 +610,7 @@ def write_outputs(
     if best is None:
         print("no complete trial yet: no gains file written", file=sys.stderr)
         return None
-    default = study.trials[0] if study.trials and study.trials[0].params == default_params(config.base) else None
+    default = default_trial(study.get_trials(deepcopy=False))
     validation = {}
     if validation_episodes > 0:
         episodes = EpisodeSet(validation_episodes, VALIDATION_SEED_BASE, TRAIN_ENV_ID, config.max_episode_steps)
@@ -845,7 +623,7 @@ def write_outputs(
         "study": {
             "command": "python -m baselines.tune " + " ".join(args),
             "study_name": config.study_name,
-            "storage": _hide_password(config.storage),
+            "storage": hide_password(config.storage),
             "sampler": config.sampler,
             "seed": config.seed,
             "pruner": "none"
@@ -858,7 +636,7 @@ def write_outputs(
             "training_seeds": f"{TUNE_SEED_BASE} + i, i < {config.episodes}",
             "episodes": config.episodes,
             "max_episode_steps": config.max_episode_steps,
-            "trials": _counts(study),
+            "trials": counts(study),
             "budget": budget,
             "wall_time_s": round(wall_s, 1),
             "trial_time_s": _trial_seconds(study),
@@ -882,7 +660,8 @@ def write_outputs(
         observer=params_to_observer(config.base, best.params),
         record=record,
     )
-    path = tuned.write(out / f"{config.base}.json")
+    with output_file(out / f"{config.base}.json"):
+        path = tuned.write(out / f"{config.base}.json")
     try:
         plot_study(study, best, out / f"{config.base}_study.png", config.base)
     except ImportError:
@@ -893,7 +672,7 @@ def write_outputs(
 def _write_csv(study, path: Path) -> None:
     trials = study.get_trials(deepcopy=False)
     names = sorted({k for t in trials for k in t.params})
-    attrs = sorted({k for t in trials for k in t.user_attrs})
+    attrs = sorted({k for t in trials for k in t.user_attrs} - {OWNER_ATTR})  # the owner: while a trial runs
     path.parent.mkdir(parents=True, exist_ok=True)
     text = io.StringIO(newline="")
     w = csv.writer(text)
@@ -901,7 +680,8 @@ def _write_csv(study, path: Path) -> None:
     for t in trials:
         w.writerow([t.number, t.state.name, t.value, *(t.params.get(k) for k in names),
                     *(t.user_attrs.get(k) for k in attrs)])  # fmt: skip
-    atomic_write_text(path, text.getvalue())  # a signal while it is written leaves the old file
+    with output_file(path):
+        atomic_write_text(path, text.getvalue())  # a signal while it is written leaves the old file
 
 
 def plot_study(study, best, path: Path, base: str) -> None:
@@ -940,11 +720,11 @@ def plot_study(study, best, path: Path, base: str) -> None:
     ax1.set_ylabel("-(mean episode return)")
     ax1.set_title(f"{base}: objective over trials")
     ax1.legend(fontsize=8)
-    zero = trials[0] if trials else None
-    if zero is not None and zero.state.name == "COMPLETE":
+    zero = default_trial(trials)
+    if zero is not None:
         ax2.loglog(
             zero.user_attrs["control_effort"], zero.user_attrs["iae"], "s", ms=10, mfc="none", color="k",
-            label="default (trial 0)",
+            label=f"default (trial {zero.number})",
         )  # fmt: skip
     ax2.loglog(
         best.user_attrs["control_effort"], best.user_attrs["iae"], "*", ms=15, color="gold", mec="k",
@@ -959,7 +739,8 @@ def plot_study(study, best, path: Path, base: str) -> None:
     image = io.BytesIO()
     fig.savefig(image, dpi=110, format="png")
     plt.close(fig)
-    atomic_write_bytes(path, image.getvalue())
+    with output_file(path):
+        atomic_write_bytes(path, image.getvalue())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1002,6 +783,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--study-name", default=None, help="default: <base>-gains")
     p.add_argument("--n-workers", type=int, default=1, help="local worker processes sharing --n-trials")
+    p.add_argument("--storage-retry-s", type=retry_seconds, default=STORAGE_RETRY_S,
+                   help="with --storage URL: how long a lost database connection is retried before the command "
+                        "stops (writing the outputs of the trials it has read)")  # fmt: skip
     p.add_argument("--smoke", action="store_true", help="a few short trials (tests)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--plot-only", action="store_true", help="redraw DIR/<base>_study.png and trials.csv; no trials")
@@ -1055,22 +839,21 @@ def main(argv: list[str] | None = None) -> int:
         out=str(out),
         progress=not args.no_progress,
         pruner=args.pruner,
+        storage_retry_s=args.storage_retry_s,
     )
     if args.plot_only:
-        study = load_existing_study(config)
-        record_output_dir(out, claim)
-        best = choose_best(study)
-        _write_csv(study, out / "trials.csv")
-        written = [out / "trials.csv"]
-        if best is not None:
-            plot_study(study, best, out / f"{config.base}_study.png", config.base)
-            written.append(out / f"{config.base}_study.png")
-        print(f"study {config.study_name!r}: trials {_counts(study)} -> {', '.join(map(str, written))}")
-        return 0
+        try:
+            return _plot_only(config, out, claim)
+        except OutputError as exc:
+            say(str(exc))
+            return EXIT_OUTPUT_ERROR
     stop = TuneStop()
     with stop.installed():
         try:
             return _run_study(args, args_list, config, n_trials, validation, stop, claim)
+        except OutputError as exc:
+            say(str(exc))
+            return EXIT_OUTPUT_ERROR
         except KeyboardInterrupt:
             print(f"\ninterrupted: {_interrupted_note(config, storage)}; the outputs in {out} may not all be "
                   "updated (each file is whole, old or new): the same command with --n-trials 0 writes them",
@@ -1078,13 +861,27 @@ def main(argv: list[str] | None = None) -> int:
             return 130
 
 
+def _plot_only(config: Config, out: Path, claim: dict) -> int:
+    study = load_existing_study(config)
+    record_output_dir(out, claim)
+    best = choose_best(study)
+    _write_csv(study, out / "trials.csv")
+    written = [out / "trials.csv"]
+    if best is not None:
+        plot_study(study, best, out / f"{config.base}_study.png", config.base)
+        written.append(out / f"{config.base}_study.png")
+    print(f"study {config.study_name!r}: trials {counts(study)} -> {', '.join(map(str, written))}")
+    return 0
+
+
 def _interrupted_note(config: Config, storage: str) -> str:
     """What the study holds after a stop (read anew: a worker may have added trials)."""
     try:
-        counts = _counts(open_study(config))
+        with without_waiting(storage):
+            held = counts(open_study(config))
     except Exception as exc:  # the stop may have come while the storage was being opened
-        return f"the study's storage ({_hide_password(storage)}) could not be read: {exc}"
-    return f"the study {config.study_name!r} keeps its trials {counts}"
+        return f"the study's storage ({hide_password(storage)}) could not be read: {exc}"
+    return f"the study {config.study_name!r} keeps its trials {held}"
 
 
 def _run_study(
@@ -1092,26 +889,47 @@ def _run_study(
 ) -> int:
     started = time.time()
     deadline = None if args.timeout is None or args.timeout <= 0 else started + args.timeout
-    study = open_study(config)
+    study = open_study(config, reached=False)  # a storage that does not answer now is named at once
     record_output_dir(Path(config.out), claim)
+    fail_orphaned_trials(study, config.storage)  # the trials of an earlier command's dead workers: retried
     n_existing = len(study.trials)
     if n_existing == 0:
         study.enqueue_trial(default_params(args.base), skip_if_exists=True)
     shares = [n_trials // args.n_workers + (i < n_trials % args.n_workers) for i in range(args.n_workers)]
-    if args.n_workers == 1:
-        run_worker(config, 0, shares[0], deadline, n_existing, stop=stop)
-    else:
-        arguments = [(config, i, shares[i], deadline, n_existing) for i in range(args.n_workers)]
-        if not run_processes(_spawned_worker, arguments, stop=stop):
-            return 1
+    lost, died = None, False
+    try:
+        if args.n_workers == 1:
+            run_worker(config, 0, shares[0], deadline, n_existing, stop=stop)
+        else:
+            arguments = [(config, i, shares[i], deadline, n_existing) for i in range(args.n_workers)]
+            codes = run_processes(_spawned_worker, arguments, stop=stop, on_exit=lambda: _reap(study, config),
+                                  poll=lambda: _reap(study, config))  # fmt: skip
+            if EXIT_STORAGE_UNAVAILABLE in codes:
+                raise StorageUnavailable(f"the study storage {hide_password(config.storage)} has not answered for "
+                                         f"{config.storage_retry_s:.0f} s (--storage-retry-s)")  # fmt: skip
+            stopped = (0, 130, -signal.SIGTERM) if stop.requested else (0,)
+            died = any(code not in stopped for code in codes)
+    except StorageUnavailable as exc:
+        lost = str(exc)
     stop.trials_over = True  # from here a signal stops the outputs at once (each file is whole or as it was)
-    study = open_study(config)
+    if lost is None:
+        try:
+            study = open_study(config)
+        except StorageUnavailable as exc:
+            lost = str(exc)
+    if lost is not None:
+        study = snapshot(config.storage, config.study_name)
     budget = {"n_trials": n_trials, "timeout_s": args.timeout, "n_workers": args.n_workers}
-    path = write_outputs(config, study, args_list, budget, time.time() - started, validation)
+    try:
+        path = write_outputs(config, study, args_list, budget, time.time() - started, validation)
+    except OutputError as exc:
+        say(f"{exc}; the study {config.study_name!r} keeps its trials {counts(study)}, and the outputs written "
+            "before are whole (each file old or new): make room, then the same command with --n-trials 0 "
+            "writes them")  # fmt: skip
+        return EXIT_OUTPUT_ERROR
     best = choose_best(study)
-    counts = _counts(study)
     print(
-        f"study {config.study_name!r} ({_hide_password(config.storage)}): trials {counts}, "
+        f"study {config.study_name!r} ({hide_password(config.storage)}): trials {counts(study)}, "
         f"wall {time.time() - started:.1f} s"
     )
     if best is not None:
@@ -1120,10 +938,28 @@ def _run_study(
             f"best trial {best.number}: return {best.value:.2f}, IAE {m['iae']:.3f} m s, "
             f"failures {m['failures']}/{m['episodes']}, max swing {m['max_swing_deg']:.2f} deg -> {path}"
         )
+    if lost is not None:
+        say(f"{lost}: stopped; the outputs are those of the {len(study.trials)} trials it listed last; the same "
+            "command resumes the study once the storage answers")  # fmt: skip
+        return EXIT_STORAGE_UNAVAILABLE
     if stop.requested:
         print("stopped by a signal: the outputs are those of the complete trials; the same command adds trials")
         return 130
+    if died:
+        say("a worker ended early (above): the outputs are those of the study's finished trials; the same "
+            "command adds trials")  # fmt: skip
+        return 1
     return 0
+
+
+def _reap(study, config: Config) -> None:
+    """The parent's look at the study while its workers run (each poll, and when one dies): fail
+    the trials of dead workers at once, and keep the trial list read for a storage that goes."""
+    try:
+        with without_waiting(config.storage):
+            fail_orphaned_trials(study, config.storage)
+    except StorageUnavailable:
+        pass  # the workers wait for it
 
 
 main = quiet_interrupt(main, "the study keeps the trials it recorded")

@@ -6,22 +6,19 @@ inputs, so there is no round-off to allow for.
 """
 
 import copy
-import glob
 import json
-import os
-import shutil
-import socket
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from postgres_server import PostgresServer
 
 import uav_payload_env  # noqa: F401  (registers the ids)
 from agents.vec_env import SB3VectorEnv
+from baselines import study as study_tools
 from baselines import tune
 from baselines.controllers import ControllerGains
 from baselines.gains import GainsFileError, ObserverDesign, TunedGains, load_tuned_gains, tuned_gains_path
@@ -300,50 +297,14 @@ def test_oracle_uses_the_environments_disturbance():
 # Two workers on one PostgreSQL study.
 
 
-def _postgres_bin() -> Path | None:
-    candidates = sorted(glob.glob("/usr/lib/postgresql/*/bin/pg_ctl"))
-    found = shutil.which("pg_ctl")
-    if found:
-        candidates.append(found)
-    for c in candidates:
-        path = Path(c).resolve().parent
-        if (path / "initdb").exists() and (path / "postgres").exists():
-            return path
-    return None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def postgres_url():
-    """A throwaway PostgreSQL server on loopback (run as the postgres user when we are root)."""
-    bindir = _postgres_bin()
-    if bindir is None:
-        pytest.skip("no PostgreSQL server binaries (initdb, pg_ctl, postgres) installed: apt-get install postgresql")
-    pytest.importorskip("psycopg2", reason="psycopg2 (the tune extra) is needed to talk to PostgreSQL")
-    root = Path(tempfile.mkdtemp(prefix="uav_pg_"))
-    as_user: list[str] = []
-    if os.geteuid() == 0:  # PostgreSQL refuses to run as root
-        shutil.chown(root, "postgres")
-        as_user = ["runuser", "-u", "postgres", "--"]
-    port = _free_port()
-    data, log = root / "data", root / "server.log"
-
-    def run(*cmd):
-        subprocess.run([*as_user, *map(str, cmd)], check=True, capture_output=True, timeout=120)
-
-    run(bindir / "initdb", "-D", data, "-A", "trust", "-U", "postgres", "--no-sync")
-    options = f"-h 127.0.0.1 -p {port} -k {root} -c fsync=off"
-    run(bindir / "pg_ctl", "-D", data, "-o", options, "-l", log, "-w", "-t", "60", "start")
+    """A throwaway PostgreSQL server on loopback (tests/postgres_server.py)."""
+    server = PostgresServer()
     try:
-        yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
+        yield server.url
     finally:
-        run(bindir / "pg_ctl", "-D", data, "-m", "fast", "-w", "stop")
-        shutil.rmtree(root, ignore_errors=True)
+        server.close()
 
 
 def test_two_workers_share_one_postgresql_study(postgres_url, tmp_path):
@@ -355,7 +316,7 @@ def test_two_workers_share_one_postgresql_study(postgres_url, tmp_path):
     ]  # fmt: skip
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    study = optuna.load_study(study_name="shared", storage=tune.open_storage(postgres_url))
+    study = optuna.load_study(study_name="shared", storage=study_tools.open_storage(postgres_url))
     trials = study.trials
     assert [t.number for t in trials] == list(range(n_trials))  # none lost
     assert all(t.state.is_finished() and t.state.name != "FAIL" for t in trials)
@@ -465,16 +426,16 @@ def test_plot_only_never_creates_a_study(tmp_path):
     assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--storage", url]) == 0
     with pytest.raises(SystemExit, match="holds no study 'typo'"):
         tune.main(["--plot-only", "--storage", url, "--study-name", "typo", "--out", str(tmp_path / "plot")])
-    assert [s.study_name for s in optuna.get_all_study_summaries(tune.open_storage(url))] == ["dobc-gains"]
+    assert [s.study_name for s in optuna.get_all_study_summaries(study_tools.open_storage(url))] == ["dobc-gains"]
 
 
 def test_a_directory_of_an_earlier_version_is_taken_when_its_journal_holds_only_this_study(tmp_path):
     out = tmp_path / "run"
     assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out)]) == 0
-    (out / tune.STUDY_RECORD).unlink()  # as an earlier version left it: a journal, no record
+    (out / study_tools.STUDY_RECORD).unlink()  # as an earlier version left it: a journal, no record
     assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out)]) == 0
     assert len(_study(out).trials) == 2
-    (out / tune.STUDY_RECORD).unlink()
+    (out / study_tools.STUDY_RECORD).unlink()
     with pytest.raises(SystemExit, match="holds the studies"):
         tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--study-name", "b"])
 
@@ -508,7 +469,7 @@ def test_a_command_that_fails_before_its_study_opens_leaves_no_record(tmp_path):
     with pytest.raises(SystemExit, match="cannot open the study storage"):
         tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out),
                    "--storage", f"sqlite:///{tmp_path / 'no' / 'dir' / 'x.db'}"])  # fmt: skip
-    assert not (out / tune.STUDY_RECORD).exists()
+    assert not (out / study_tools.STUDY_RECORD).exists()
     assert tune.main(["--smoke", "--no-progress", "--n-trials", "1", "--out", str(out), "--storage", good]) == 0
     plot = tmp_path / "plot"
     with pytest.raises(SystemExit, match="holds no study 'typo'"):
