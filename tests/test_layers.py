@@ -89,8 +89,11 @@ def test_the_tune_extra_alone_runs_the_gains_tuner(tmp_path):
     Python here (NUMBA_DISABLE_JIT=1, the same trials and values): the test is about what the extra
     installs; numba's first compilation of an installed package (about a minute) is
     scripts/check_wheel.sh's."""
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
+    listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                            capture_output=True, text=True)  # fmt: skip
+    if listed.returncode != 0:
+        pytest.skip("not a git checkout: the sources to install are those git lists")
+    files = listed.stdout.split()
     src = tmp_path / "src"
     for name in files:
         if (ROOT / name).is_file():
