@@ -120,59 +120,71 @@ def _observer_rk5(z, F, forcing, forcing_rate, a, b, c, t0, h):
     return _axpy6(z, h, acc)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row6(a, i):
+    """Row i of the (N, 6) array a as a 6-tuple."""
+    return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _set_row6(a, i, values):
+    """Row i of the (N, 6) array a set to the 6-tuple values."""
+    a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5] = values
+
+
 @numba.njit(cache=True, nogil=True)
 def observer_update_row(i, dt_i, active_i, observer, X_new, U, D, scratch):
     """The observer update of row i (Eqs. 17-18 over one sample period dt_i [s]) if active_i; D[i]
     gets the row's estimate either way.
 
-    observer: an `ObserverArrays`; its z and x_last rows are updated when active_i. X_new (N, 16) the new samples, U (N, 4) the inputs held since the last ones,
-    D (N, 6) the estimates [N]; scratch an `ObserverScratch`. Between the samples the state is
-    x_old + slope t (first-order hold), so G_x x(t) = G_x x_old + (G_x slope) t.
+    observer: an `ObserverArrays`, its z and x_last rows updated when active_i; X_new (N, 16) the
+    new samples, U (N, 4) the inputs held since the last ones, D (N, 6) the estimates [N]; scratch
+    an `ObserverScratch`. Between the samples the state is x_old + slope t (first-order hold), so
+    G_x x(t) = G_x x_old + (G_x slope) t. (The observer's arrays are read as observer.z, not bound
+    to names: a bound member costs an incref per call, `uav_payload_env.kernels`.)
     """
-    z, x_last, F, G_x, G_u, L = observer.z, observer.x_last, observer.F, observer.G_x, observer.G_u, observer.L
-    u_hover = observer.u_hover
     forcing, forcing_rate, slope = scratch
     if active_i:
         n_sub = max(1, round(dt_i / observer.sim_dt))
         step = dt_i / n_sub
         for j in range(N_STATE):  # the slope, once per entry (the same quotient for every r)
-            slope[j] = (X_new[i, j] - x_last[i, j]) / dt_i
+            slope[j] = (X_new[i, j] - observer.x_last[i, j]) / dt_i
         for r in range(N_DIST):
             acc = 0.0
             rate = 0.0
             for j in range(N_STATE):
-                acc += G_x[r, j] * x_last[i, j]
-                rate += G_x[r, j] * slope[j]
+                acc += observer.G_x[r, j] * observer.x_last[i, j]
+                rate += observer.G_x[r, j] * slope[j]
             for j in range(N_INPUT):
-                acc += G_u[r, j] * (U[i, j] - u_hover[j])
+                acc += observer.G_u[r, j] * (U[i, j] - observer.u_hover[j])
             forcing[r] = acc
             forcing_rate[r] = rate
         f = (forcing[0], forcing[1], forcing[2], forcing[3], forcing[4], forcing[5])
         f_rate = (forcing_rate[0], forcing_rate[1], forcing_rate[2], forcing_rate[3], forcing_rate[4], forcing_rate[5])
-        zt = (z[i, 0], z[i, 1], z[i, 2], z[i, 3], z[i, 4], z[i, 5])
-        a, b, c = observer.dp5_a, observer.dp5_b, observer.dp5_c
+        zt = _row6(observer.z, i)
         for s in range(n_sub):
-            zt = _observer_rk5(zt, F, f, f_rate, a, b, c, s * step, step)
-        z[i, 0], z[i, 1], z[i, 2], z[i, 3], z[i, 4], z[i, 5] = zt
+            zt = _observer_rk5(
+                zt, observer.F, f, f_rate, observer.dp5_a, observer.dp5_b, observer.dp5_c, s * step, step
+            )
+        _set_row6(observer.z, i, zt)
         for j in range(N_STATE):
-            x_last[i, j] = X_new[i, j]
+            observer.x_last[i, j] = X_new[i, j]
     finite = True
     for r in range(N_DIST):
-        acc = z[i, r]
+        acc = observer.z[i, r]
         for j in range(N_STATE):
-            acc += L[r, j] * x_last[i, j]
+            acc += observer.L[r, j] * observer.x_last[i, j]
         D[i, r] = acc
         finite = finite and math.isfinite(acc)
     if active_i:
-        max_estimate = observer.max_estimate
         for r in range(N_DIST):
             # Non-finite estimates restart from 0; the clip keeps z consistent (Eq. 18).
-            d = clip(D[i, r] if finite else 0.0, -max_estimate, max_estimate)
+            d = clip(D[i, r] if finite else 0.0, -observer.max_estimate, observer.max_estimate)
             D[i, r] = d
             acc = d
             for j in range(N_STATE):
-                acc -= L[r, j] * x_last[i, j]
-            z[i, r] = acc
+                acc -= observer.L[r, j] * observer.x_last[i, j]
+            observer.z[i, r] = acc
 
 
 @numba.njit(cache=True, nogil=True)

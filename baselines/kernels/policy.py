@@ -151,8 +151,8 @@ def split_policy_arrays(pol):
 def policy_observe_row(i, obs, start, state, observer, raw, scratch):
     """`policy_observe_rows` for row i alone, from its observation obs (>= 36,) and its episode
     start flag; state a `PolicyState`, observer an `observer.ObserverArrays`, raw (36,) and
-    scratch (`observer.ObserverScratch`) scratch."""
-    z, x_last, L, limits = observer.z, observer.x_last, observer.L, state.limits
+    scratch (`observer.ObserverScratch`) scratch. (The bundles' arrays are read as state.X, not
+    bound to names: `observer.observer_update_row`.)"""
     if start:
         state.controller_fresh[i] = True
         state.controller_u[i, 0] = state.hover_thrust
@@ -161,30 +161,28 @@ def policy_observe_row(i, obs, start, state, observer, raw, scratch):
         if state.mode == MODE_DOBC:
             for j in range(N_STATE):
                 raw[j] = 0.0
-            observer_reset_row(i, raw[:N_STATE], raw[:N_DIST], z, x_last, L)
+            observer_reset_row(i, raw[:N_STATE], raw[:N_DIST], observer.z, observer.x_last, observer.L)
             state.needs_init[i] = True
         state.times[i] = 0.0
         state.policy_fresh[i] = True
-    span = limits[LIMIT_THRUST_MAX] - limits[LIMIT_THRUST_MIN]
+    span = state.limits[LIMIT_THRUST_MAX] - state.limits[LIMIT_THRUST_MIN]
     for j in range(OBS_DIM):
         raw[j] = np.float64(obs[j]) * state.obs_scale[j]
     x = state.X[i]
-    R = state.R
     for j in range(3):
         x[j] = raw[19 + j]
         x[3 + j] = raw[6 + j]
         x[8 + j] = raw[22 + j]
         x[11 + j] = raw[9 + j]
-        R[i, 0, j] = raw[j] + x[j]
-        R[i, 1, j] = raw[3 + j] + raw[22 + j]
-        R[i, 2, j] = raw[16 + j]
+        state.R[i, 0, j] = raw[j] + x[j]
+        state.R[i, 1, j] = raw[3 + j] + raw[22 + j]
+        state.R[i, 2, j] = raw[16 + j]
     x[6], x[7] = raw[12], raw[13]
     x[14], x[15] = raw[14], raw[15]
-    applied = state.applied
     a0 = clip(raw[25], -1.0, 1.0)
-    applied[i, 0] = -(limits[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
+    state.applied[i, 0] = -(state.limits[LIMIT_THRUST_MIN] + 0.5 * (a0 + 1.0) * span)
     for j in range(3):
-        applied[i, 1 + j] = clip(raw[26 + j], -1.0, 1.0) * limits[LIMIT_TORQUE_MAX + j]
+        state.applied[i, 1 + j] = clip(raw[26 + j], -1.0, 1.0) * state.limits[LIMIT_TORQUE_MAX + j]
     if not state.policy_fresh[i]:
         state.times[i] += state.ctrl_dt
     state.advance[i] = not state.controller_fresh[i]
@@ -192,10 +190,10 @@ def policy_observe_row(i, obs, start, state, observer, raw, scratch):
         if state.controller_fresh[i] and state.needs_init[i]:
             for j in range(N_DIST):
                 raw[j] = 0.0
-            observer_reset_row(i, x, raw[:N_DIST], z, x_last, L)
+            observer_reset_row(i, x, raw[:N_DIST], observer.z, observer.x_last, observer.L)
             state.needs_init[i] = False
         dt_i = state.times[i] - state.controller_t[i] if state.advance[i] else 1.0
-        observer_update_row(i, dt_i, state.advance[i], observer, state.X, applied, state.D, scratch)
+        observer_update_row(i, dt_i, state.advance[i], observer, state.X, state.applied, state.D, scratch)
     elif state.mode == MODE_REFERENCE:
         for r in range(N_DIST):
             state.D[i, r] = 0.0

@@ -20,5 +20,6 @@ field names (4.2 us for 33 arrays, against 1.4 us for the plain tuple of the sam
 Python hands the entry points the plain tuple (`tuple(bundle)`) and they name it again on entry.
 And numba increfs every array of a tuple argument at each call, so a function called once per
 row takes the parts of a bundle it reads, not the whole bundle
-(`baselines.kernels.policy.split_policy_arrays`).
+(`baselines.kernels.policy.split_policy_arrays`), and reads their members in place
+(`env.states[i]`): a member bound to a name costs one more incref per call.
 """

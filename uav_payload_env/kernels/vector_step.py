@@ -104,26 +104,26 @@ def step_rows(first, stop, settings, env, recorder, wind, obs, terms, effort, wo
     float32 and terms (N, 4) receive the observations and reward terms; work (`WORK_SHAPE`) and
     scratch (`wind.fused.WindScratch`) are scratch. One call per block of rows (the vector env's
     chunks; `agents.held_step` calls it for one row at a time): a call per row cost 1.1x the
-    time at N = 1024."""
-    X, W, winds, R, grid = env.states, env.substep_winds, env.winds, env.references, settings.grid
+    time at N = 1024. The bundles' arrays are read as env.states, not bound to names: a bound
+    member costs an incref per call (`uav_payload_env.kernels`)."""
     n_substeps, ctrl_dt = settings.n_substeps, settings.ctrl_dt
     for i in range(first, stop):
         if env.invariant[i]:  # the same field at every substep
-            for s in range(W.shape[1]):
+            for s in range(env.substep_winds.shape[1]):
                 for p in range(2):
                     for c in range(3):
-                        W[i, s, p, c] = winds[i, p, c]
+                        env.substep_winds[i, s, p, c] = env.winds[i, p, c]
         elif env.fused[i]:  # sampled here (`wind.fused`); the other rows arrive filled
-            wind_substeps_row(i, env.sim_step[i], n_substeps, W, winds, wind, scratch)
+            wind_substeps_row(i, env.sim_step[i], n_substeps, env.substep_winds, env.winds, wind, scratch)
         env.status[i] = integrate_substeps(
-            X[i],
+            env.states[i],
             env.inputs[i],
-            W[i],
+            env.substep_winds[i],
             env.params[i],
             settings.sim_dt,
             n_substeps,
             work,
-            X[i],
+            env.states[i],
             settings.max_tilt,
             settings.max_swing,
         )
@@ -132,13 +132,13 @@ def step_rows(first, stop, settings, env, recorder, wind, obs, terms, effort, wo
         k = env.ctrl_step[i]
         for r in range(3):
             for c in range(3):
-                R[i, r, c] = grid[k, r, c]
+                env.references[i, r, c] = settings.grid[k, r, c]
         env.reasons[i], env.errors[i] = post_step_into(
-            X[i],
-            R[i],
+            env.states[i],
+            env.references[i],
             env.actions[i],
             settings.hover_action,
-            winds[i],
+            env.winds[i],
             env.params[i],
             settings.weights,
             settings.bounds,
@@ -148,7 +148,7 @@ def step_rows(first, stop, settings, env, recorder, wind, obs, terms, effort, wo
             env.disturbances[i],
             terms[i],
         )
-        preview_into(obs[i], X[i], grid, k, settings.preview_steps, k * ctrl_dt / env.durations[i])
+        preview_into(obs[i], env.states[i], settings.grid, k, settings.preview_steps, k * ctrl_dt / env.durations[i])
         # One sample of the episode metrics (EpisodeRecorder.add, Eqs. 33-35).
         t = k * ctrl_dt
         dt = t - recorder.last_t[i]
@@ -161,7 +161,7 @@ def step_rows(first, stop, settings, env, recorder, wind, obs, terms, effort, wo
         recorder.last_t[i] = t
         recorder.last_norm[i] = n_new
         recorder.max_norm[i] = _maximum(recorder.max_norm[i], n_new)
-        swing = _maximum(abs(X[i, 6]), abs(X[i, 7]))
+        swing = _maximum(abs(env.states[i, 6]), abs(env.states[i, 7]))
         recorder.max_swing[i] = _maximum(recorder.max_swing[i], swing)
         recorder.effort[i] += effort[i]
         recorder.count[i] += 1
