@@ -386,6 +386,34 @@ def test_owner_records_tell_a_gone_worker_from_a_live_one(tmp_path):
         zombie.wait()
 
 
+def test_a_running_trial_in_a_journal_refreshes_its_owner_record(monkeypatch):
+    """The beat that tells another host the worker is alive: the owner record rewritten every
+    HEARTBEAT_S while the objective runs, and no more once it returned."""
+
+    class Trial:
+        number = 3
+
+        def __init__(self) -> None:
+            self.records: list = []
+
+        def set_user_attr(self, key, value):
+            assert key == "owner"
+            self.records.append(dict(value))
+
+    monkeypatch.setattr(study_tools, "HEARTBEAT_S", 0.1)
+    trial = Trial()
+    assert study_tools.owned(lambda t: time.sleep(0.75) or 1.5, "journal:x")(trial) == 1.5
+    beats = [r["beat"] for r in trial.records]
+    assert len(beats) >= 4 and beats == sorted(beats) and beats[-1] - beats[0] >= 0.4
+    assert all(r["trial"] == 3 and r["pid"] == os.getpid() for r in trial.records)
+    done = len(trial.records)
+    time.sleep(0.3)
+    assert len(trial.records) == done  # the refresh stops with the trial
+    rdb = Trial()
+    study_tools.owned(lambda t: time.sleep(0.35), "postgresql://x/y")(rdb)
+    assert len(rdb.records) == 1  # an RDB trial beats in Optuna's heartbeat table instead
+
+
 def test_a_trial_of_another_host_is_failed_once_its_beat_is_stale_and_waited_for_while_fresh(
     tmp_path, capfd, monkeypatch
 ):
@@ -508,7 +536,9 @@ def test_a_full_disk_while_the_outputs_are_written_is_named_and_the_study_kept(t
         (hook / "sitecustomize.py").write_text(_ENOSPC_HOOK)
         env.update(PYTHONPATH=f"{hook}{os.pathsep}{env.get('PYTHONPATH', '')}", UAV_TEST_ENOSPC="dobc_study.png")
     try:
+        started = time.time()
         done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        assert time.time() - started < 120  # the smoke study's time: nothing waits on the full disk
         assert done.returncode == study_tools.EXIT_OUTPUT_ERROR, done.stderr[-3000:]
         assert "Traceback" not in done.stderr, done.stderr[-3000:]
         (line,) = [line for line in done.stderr.splitlines() if line.startswith("cannot write ")]
