@@ -31,6 +31,13 @@ class SACConfig:
     net_arch: list[int] = field(default_factory=lambda: [64, 64])
     norm_reward: bool = False
 
+    @classmethod
+    def from_scratch(cls) -> SACConfig:
+        """A policy that commands the UAV directly: 24 environments (8 of each part of the
+        all-tasks mixture), four gradient steps per vector step, [256, 256] networks, a 1M-sample
+        replay buffer (docs/training.md, "From scratch: PPO and SAC")."""
+        return cls(n_envs=24, buffer_size=1_000_000, gradient_steps=4, learning_starts=10_000, net_arch=[256, 256])
+
     def to_dict(self) -> dict:
         return asdict(self)
 

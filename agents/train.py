@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--timesteps", type=int, default=None,
                    help="total agent steps (decisions; each is --action-repeat control steps), rounded up to whole "
-                        "rollouts (default: 400,000 for ppo, 300,000 for sac; from scratch 10M and 1M)")  # fmt: skip
+                        "rollouts (default: 400,000 for ppo, 300,000 for sac; from scratch 10M and 400,000)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help=f"training seed, 0 <= seed < {MAX_TRAIN_SEED}")
     p.add_argument("--out", type=output_directory, required=True, help="run directory")
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: algorithm config)")
@@ -117,13 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size (default: config)")
     p.add_argument("--net-arch", type=str, default=None, help="hidden layers, e.g. 64,64 (default: config)")
     p.add_argument("--eval-freq", type=int, default=None,
-                   help="evaluate every this many steps (rounded to whole checkpoint chunks; default 50,000, "
-                        "1,000,000 for --base none)")  # fmt: skip
+                   help="evaluate every this many steps (rounded to whole checkpoint chunks; default 50,000; "
+                        "for --base none 1,000,000 with ppo, 100,000 with sac)")  # fmt: skip
     p.add_argument("--eval-episodes", type=int, default=64,
                    help="held-out evaluation episodes (seeds 1,000,000 + i, the same at every evaluation)")  # fmt: skip
     p.add_argument("--checkpoint-freq", type=int, default=None,
-                   help="checkpoint every this many steps (rounded to whole rollouts; default 50,000, 1,000,000 for "
-                        "--base none: SB3 restarts the episodes at every chunk, which must hold several of them)")  # fmt: skip
+                   help="checkpoint every this many steps (rounded to whole rollouts; default 50,000; for --base "
+                        "none 1,000,000 with ppo, 100,000 with sac: SB3 restarts the episodes at every chunk, which "
+                        "must hold several of them)")  # fmt: skip
     p.add_argument(
         "--max-episode-steps",
         type=int,
@@ -330,7 +331,7 @@ def algo_config(args):
     from agents.ppo import PPOConfig
     from agents.sac import SACConfig
 
-    config = SACConfig()
+    config = SACConfig.from_scratch() if args.base == "none" else SACConfig()
     if args.algo == "ppo":
         if args.base == "none":
             config = PPOConfig.from_scratch()
@@ -471,7 +472,7 @@ def _fresh_args(args):
         args.timesteps = DEFAULT_TIMESTEPS[args.algo, scratch]
     for name in ("eval_freq", "checkpoint_freq"):
         if getattr(args, name) is None:
-            setattr(args, name, 1_000_000 if scratch else 50_000)
+            setattr(args, name, (1_000_000 if args.algo == "ppo" else 100_000) if scratch else 50_000)
     return args
 
 
