@@ -71,6 +71,7 @@ class HeldStepBuffers(NamedTuple):
     terms: np.ndarray  # (N, 4) scratch: a control step's reward terms
     returns: np.ndarray  # (N,) the episodes' returns, advanced
     lengths: np.ndarray  # (N,) int64 the episodes' lengths, advanced
+    term_sums: np.ndarray  # (N, 4) the episodes' reward terms, summed by term, advanced
     end_step: np.ndarray  # (N,) int64 the control step in which the row's episode ended (-1: none)
     terminated: np.ndarray  # (N,) bool
     truncated: np.ndarray  # (N,) bool
@@ -82,10 +83,11 @@ class HeldStepBuffers(NamedTuple):
 
 
 def held_step_buffers(
-    n: int, action_dim: int, block_steps: int, returns: np.ndarray, lengths: np.ndarray
+    n: int, action_dim: int, block_steps: int, returns: np.ndarray, lengths: np.ndarray, term_sums: np.ndarray
 ) -> HeldStepBuffers:
     """New buffers for N rows, actions of action_dim entries and a wind block of block_steps
-    simulation steps, around the caller's returns (N,) and lengths (N,) int64."""
+    simulation steps, around the caller's returns (N,), lengths (N,) int64 and reward-term sums
+    (N, 4)."""
     return HeldStepBuffers(
         residuals=np.zeros((n, action_dim)),
         block=np.zeros((n, block_steps, 3)),
@@ -93,6 +95,7 @@ def held_step_buffers(
         terms=np.zeros((n, 4)),
         returns=returns,
         lengths=lengths,
+        term_sums=term_sums,
         end_step=np.zeros(n, dtype=np.int64),
         terminated=np.zeros(n, dtype=bool),
         truncated=np.zeros(n, dtype=bool),
@@ -199,6 +202,8 @@ def _held_rows(first, stop, agent, settings, env, recorder, wind, pol, buffers, 
             total[i] += reward - agent.penalty[i]
             buffers.returns[i] += reward
             buffers.lengths[i] += 1
+            for c in range(4):
+                buffers.term_sums[i, c] += terms[i, c]
             if env.reasons[i] != 0:
                 terminated[i] = True
             elif settings.max_steps > 0 and env.ctrl_step[i] >= settings.max_steps:

@@ -25,6 +25,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from baselines.policy import BaselinePolicy
+from uav_payload_env.kernels.env_step import REWARD_TERMS
 from uav_payload_env.metrics import EPISODE_METRIC_KEYS
 from uav_payload_env.vector_env import UAVPayloadVectorEnv, _all_finite
 
@@ -137,6 +138,11 @@ class SB3VectorEnv(VecEnv):
         obs_space = venv.single_observation_space
         action_space = venv.single_action_space
         if base is not None:
+            if getattr(venv, "action_mode", "inputs") != "inputs":
+                raise ValueError(
+                    f"a residual over {base!r} adds to the controller's inputs, but the environment's action_mode "
+                    f"is {venv.action_mode!r}; make it with action_mode='inputs' (the default)"
+                )
             self.base = base if isinstance(base, BaselinePolicy) else BaselinePolicy(base, venv)
             self.residual_scale = _per_channel("residual_scale", residual_scale)
             self.interface = ResidualInterface.make(residual, venv.limits, residual_scale, setpoint_scale, accel_scale)
@@ -152,6 +158,7 @@ class SB3VectorEnv(VecEnv):
         self._u_base = np.zeros((self.num_envs, 4))
         self._returns = np.zeros(self.num_envs)
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)
+        self._term_sums = np.zeros((self.num_envs, len(REWARD_TERMS)))  # each episode's reward terms so far
         self._start = time.time()
         self._last_obs = None
         self.fused = (
@@ -193,6 +200,7 @@ class SB3VectorEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0
+        self._term_sums[:] = 0.0
         self._lengths[:] = 0
         self._last_obs = self._observe(obs, np.ones(self.num_envs, dtype=bool))
         self._fresh_rows = np.ones(self.num_envs, dtype=bool)
@@ -253,7 +261,9 @@ class SB3VectorEnv(VecEnv):
         penalty, step_penalty = self._penalties()
         buf = self._fused_buffers
         if buf is None or buf.block.shape[1] != k * venv.n_substeps:
-            buf = held_step_buffers(n, actions.shape[1], k * venv.n_substeps, self._returns, self._lengths)
+            buf = held_step_buffers(
+                n, actions.shape[1], k * venv.n_substeps, self._returns, self._lengths, self._term_sums
+            )
             self._fused_buffers = buf
         venv.sample_wind_block(k * venv.n_substeps, buf.block)
         wind = venv.fused_wind_arrays(k * venv.n_substeps)
@@ -297,9 +307,11 @@ class SB3VectorEnv(VecEnv):
                     "l": int(self._lengths[i]),
                     "t": round(time.time() - self._start, 6),
                 }
+                info["episode_reward_terms"] = dict(zip(REWARD_TERMS, self._term_sums[i].tolist(), strict=True))
                 info_list[i] = info
             self._returns[ended] = 0.0
             self._lengths[ended] = 0
+            self._term_sums[ended] = 0.0
             venv.restart_rows(ended, obs)
             self.base.restart_rows(obs, rows)
             # The baseline's last command of each row, as the general path leaves it: for a row
@@ -348,6 +360,7 @@ class SB3VectorEnv(VecEnv):
             total += rewards - np.where(ended, 0.0, penalty)
             self._returns += rewards
             self._lengths += ~ended
+            self._add_terms(infos, dones, ended)
             if dones.any():
                 self._finish(dones, terminated, truncated, infos, previous, info_list)
             ended |= dones
@@ -379,9 +392,22 @@ class SB3VectorEnv(VecEnv):
                 "l": int(self._lengths[i]),
                 "t": round(time.time() - self._start, 6),
             }
+            info["episode_reward_terms"] = dict(zip(REWARD_TERMS, self._term_sums[i].tolist(), strict=True))
             info_list[i] = info
         self._returns[dones] = 0.0
         self._lengths[dones] = 0
+        self._term_sums[dones] = 0.0
+
+    def _add_terms(self, infos: dict, dones: np.ndarray, ended: np.ndarray) -> None:
+        """Add a control step's reward terms to each row's episode sums (an ended row's from its
+        final info: the top-level infos of a reset row describe its new episode)."""
+        terms = infos.get("reward_terms")
+        if terms is None:
+            return
+        final = infos.get("final_info", {}).get("reward_terms") if dones.any() else None
+        for k, name in enumerate(REWARD_TERMS):
+            values = np.where(dones, final[name], terms[name]) if final is not None else terms[name]
+            self._term_sums[:, k] += np.where(ended, 0.0, values)
 
     def get_images(self) -> list[np.ndarray | None]:
         """One rgb frame (H, W, 3) uint8 per environment (SB3's `render()` tiles them and

@@ -169,6 +169,12 @@ class BaselinePolicy:
             raise ValueError("pass gains= and observer_gain= to BaselinePolicy, not a controller object")
         controller, controller_gains, tuned = resolve_base(kind, gains)
         settings = _env_settings(env)
+        mode = getattr(getattr(env, "unwrapped", env), "action_mode", "inputs") if env is not None else "inputs"
+        if mode != "inputs":
+            raise ValueError(
+                f"BaselinePolicy commands the paper's inputs U1-U4, but the environment's action_mode is {mode!r}; "
+                "make it with action_mode='inputs' (the default)"
+            )
         self.kind = kind
         self.controller_kind = controller
         self.gains = controller_gains

@@ -5,7 +5,9 @@ An agent acts in [-1, 1]^4; the plant takes u = (U1, U2, U3, U4) in N and N m (E
     U1 = -(T_min + (a_1 + 1) / 2 (T_max - T_min))      collective thrust along body k (up is U1 < 0)
     U_i = a_i tau_max,i                                 i = 2, 3, 4 (generalized forces, Eqs. 12d-f)
 
-`action_to_input` and `input_to_action` are exact inverses on the box.
+`action_to_input` and `input_to_action` are exact inverses on the box. In the "rates" action mode
+the action commands collective thrust and body rates instead, and a rate loop (`RateLoop`) turns
+them into u at every RK5 step.
 """
 
 from __future__ import annotations
@@ -19,10 +21,16 @@ __all__ = [
     "LIMIT_THRUST_MAX",
     "LIMIT_THRUST_MIN",
     "LIMIT_TORQUE_MAX",
+    "LOOP_GAIN",
+    "LOOP_HOVER_THRUST",
+    "LOOP_RATE_MAX",
     "N_LIMITS",
+    "N_LOOP",
     "ActuatorLimits",
+    "RateLoop",
     "action_to_input",
     "input_to_action",
+    "rate_loop_input",
 ]
 
 # Entries of `ActuatorLimits.as_array()`, the limits every compiled kernel reads: the bound on
@@ -121,3 +129,73 @@ def input_to_action(u: np.ndarray, limits: ActuatorLimits) -> np.ndarray:
     a[..., 0] = 2.0 * (-u[..., 0] - limits.thrust_min) / span - 1.0
     a[..., 1:] = u[..., 1:] / np.asarray(limits.torque_max)
     return np.clip(a, -1.0, 1.0)
+
+
+# The rate loop of the "rates" action mode, packed for the kernels (`RateLoop.as_array()`): the
+# loop gains k_p [1/s] at LOOP_GAIN .. +3, the body-rate limits [rad/s] at LOOP_RATE_MAX .. +3,
+# the nominal hover thrust (m + m_p) g [N] at LOOP_HOVER_THRUST.
+LOOP_GAIN = 0
+LOOP_RATE_MAX = 3
+LOOP_HOVER_THRUST = 6
+N_LOOP = 7
+
+
+@dataclass(frozen=True)
+class RateLoop:
+    """The inner loop of the "rates" action mode, as a flight controller's rate mode (PX4's
+    rate controller, Betaflight's acro mode, the Crazyflie's rate mode) closes it.
+
+    The agent's action a in [-1, 1]^4 commands the collective thrust T = T_hover (1 + a_1),
+    clipped to the actuator limits (a_1 = 0: the nominal hover thrust), and the body rates
+    omega_cmd = (a_2, a_3, a_4) rate_limits. At every RK5 step (the 2 ms simulation rate) the loop
+    turns them into the paper's inputs: the body torque tau = J k_p (omega_cmd - omega), with omega
+    = W(phi, theta) (phi_dot, theta_dot, psi_dot) the body rates, and the generalized forces
+    (U2, U3, U4) = W^T tau on the Euler angles (docs/model.md), each clipped to the torque limits.
+    Each body rate is a first-order lag of bandwidth k_p (time constant 1 / k_p) while the torque
+    does not saturate (the default 20 rad/s: 50 ms).
+
+    Attributes:
+        gain: k_p per body axis (x, y, z) [1/s], in (0, 250] (k_p h < 2 at the 2 ms step).
+        rate_limits: the body rates at |a| = 1 per axis [rad/s], in (0, 20].
+    """
+
+    gain: tuple[float, float, float] = (20.0, 20.0, 20.0)
+    rate_limits: tuple[float, float, float] = (4.0, 4.0, 2.0)
+
+    def __post_init__(self) -> None:
+        for name, upper in (("gain", 250.0), ("rate_limits", 20.0)):
+            value = getattr(self, name)
+            try:
+                values = tuple(float(v) for v in np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)))
+            except (TypeError, ValueError):
+                raise ValueError(f"RateLoop.{name} must be a number or three numbers, got {value!r}") from None
+            if isinstance(value, bool) or not all(0.0 < v <= upper for v in values):
+                raise ValueError(f"RateLoop.{name} must lie in (0, {upper:g}], got {value!r}")
+            object.__setattr__(self, name, values)
+
+    def as_array(self, hover_thrust: float) -> np.ndarray:
+        """The loop packed for the kernels, with the nominal hover thrust [N] (> 0), shape (N_LOOP,)."""
+        packed = np.empty(N_LOOP)
+        packed[LOOP_GAIN : LOOP_GAIN + 3] = self.gain
+        packed[LOOP_RATE_MAX : LOOP_RATE_MAX + 3] = self.rate_limits
+        packed[LOOP_HOVER_THRUST] = hover_thrust
+        return packed
+
+    def to_dict(self) -> dict:
+        return {"gain": list(self.gain), "rate_limits": list(self.rate_limits)}
+
+
+def rate_loop_input(state: np.ndarray, action: np.ndarray, loop: RateLoop, hover_thrust: float, inertia,
+                    limits: ActuatorLimits) -> np.ndarray:  # fmt: skip
+    """The paper's inputs u = (U1, U2, U3, U4) [N, N m] that the rate loop applies at `state` (16,)
+    for the action (4,) (clipped to [-1, 1] first): the readable form of the compiled loop
+    (`kernels.rate_loop`). inertia: (I_xx, I_yy, I_zz) [kg m^2]; hover_thrust [N]."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    phi, theta = state[3], state[4]
+    euler_rates = state[11:14]
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    W = np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])  # omega = W q_dot (Eq. 7)
+    omega = W @ euler_rates
+    tau = np.asarray(inertia) * np.asarray(loop.gain) * (a[1:] * np.asarray(loop.rate_limits) - omega)
+    thrust = min(max(hover_thrust * (1.0 + a[0]), limits.thrust_min), limits.thrust_max)
+    return limits.saturate(np.concatenate([[-thrust], W.T @ tau]))

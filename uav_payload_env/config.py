@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .actuators import ActuatorLimits, input_to_action
+from .actuators import ActuatorLimits, RateLoop, input_to_action
 from .bounds import MAX_MISSION_STEPS, MAX_SUBSTEPS, REFERENCE_BOUND
 from .kernels.env_step import BOUND_POSITION_ERROR, BOUND_SWING, BOUND_TILT, N_BOUNDS
 from .observation import PREVIEW_TIMES
@@ -41,7 +41,11 @@ NOISE_ANGLE_SCALE = 0.2
 
 
 class RewardWeights:
-    """Weights of the reward terms (see `UAVPayloadEnv` docstring)."""
+    """Weights of the reward terms (see `UAVPayloadEnv` docstring).
+
+    With `position_scale` 0 (the "tracking" reward) the tracking term is -tracking |e|; with a
+    position scale sigma > 0 (the "bounded" reward) it is +tracking (1 - tanh(|e| / sigma)) [m].
+    """
 
     def __init__(
         self,
@@ -49,20 +53,33 @@ class RewardWeights:
         swing: float = 0.5,
         effort: float = 0.01,
         termination: float = 100.0,
+        position_scale: float = 0.0,
     ):
         for name, value in (
             ("tracking", tracking),
             ("swing", swing),
             ("effort", effort),
             ("termination", termination),
+            ("position_scale", position_scale),
         ):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
         self.tracking, self.swing, self.effort, self.termination = map(float, (tracking, swing, effort, termination))
+        self.position_scale = float(position_scale)
+
+    @classmethod
+    def bounded(cls, **overrides) -> RewardWeights:
+        """The "bounded" reward: 1 - tanh(|e| / 0.5 m) less 0.1 (alpha^2 + beta^2) and 0.1 ||a -
+        a_hover||^2, no termination penalty; each step's reward lies in [-0.75, 1]. In the rates mode
+        the effort term is mostly the commanded body rates: 0.1 per unit (4 rad/s of roll), which
+        keeps the policy's rotations gentle (with 0.01 it learnt to tilt past the 60 deg limit)."""
+        return cls(**{"tracking": 1.0, "swing": 0.1, "effort": 0.1, "termination": 0.0, "position_scale": 0.5,
+                      **overrides})  # fmt: skip
 
     def as_array(self) -> np.ndarray:
-        """The weights in the order of the reward terms (`kernels.env_step.REWARD_TERMS`), shape (4,)."""
-        return np.array([self.tracking, self.swing, self.effort, self.termination])
+        """The weights in the order of the reward terms (`kernels.env_step.REWARD_TERMS`), then the
+        position scale, shape (5,)."""
+        return np.array([self.tracking, self.swing, self.effort, self.termination, self.position_scale])
 
     def to_dict(self) -> dict:
         return dict(
@@ -70,6 +87,7 @@ class RewardWeights:
             swing=self.swing,
             effort=self.effort,
             termination=self.termination,
+            position_scale=self.position_scale,
         )
 
 
@@ -96,10 +114,26 @@ def _limits(spec) -> ActuatorLimits:
     )
 
 
-def _reward_weights(spec) -> RewardWeights:
-    return _from_spec(
-        RewardWeights, spec, ["tracking", "swing", "effort", "termination"], "reward_weights", "reward weights"
-    )
+_WEIGHT_NAMES = ["tracking", "swing", "effort", "termination", "position_scale"]
+REWARDS = ("tracking", "bounded")
+ACTION_MODES = ("inputs", "rates")
+
+
+def _reward_weights(spec, reward: str = "tracking") -> RewardWeights:
+    """The weights of `reward` ("tracking": `RewardWeights()`, "bounded": `RewardWeights.bounded()`)
+    with the overrides of a dict spec, or a RewardWeights as given."""
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {list(REWARDS)}, got {reward!r}")
+    if reward == "bounded" and (spec is None or isinstance(spec, Mapping)):
+        unknown = sorted(set(spec or {}) - set(_WEIGHT_NAMES))
+        if unknown:
+            raise ValueError(f"unknown reward weights {unknown}; available: {_WEIGHT_NAMES}")
+        return RewardWeights.bounded(**(spec or {}))
+    return _from_spec(RewardWeights, spec, _WEIGHT_NAMES, "reward_weights", "reward weights")
+
+
+def _rate_loop(spec) -> RateLoop:
+    return _from_spec(RateLoop, spec, ["gain", "rate_limits"], "rate_loop", "rate-loop settings")
 
 
 def resolve_params(spec, base: UAVParams) -> UAVParams:
@@ -189,6 +223,10 @@ class EnvConfig:
             bounds_array: (N_BOUNDS,) at `kernels.env_step.BOUND_*`.
         nominal_grid: the default trajectory on the control grid (`reference_grid`).
         preview_steps: control steps ahead of each preview time.
+        action_mode: "inputs" (the paper's U1-U4) or "rates" (collective thrust and body rates
+            through `rate_loop`); reward: "tracking" or "bounded" (`RewardWeights`).
+        rate_loop: the `actuators.RateLoop` of the rates mode; rate_loop_array: its packing with
+            the nominal hover thrust (shape (0,) in the inputs mode: the kernels' mode flag).
         initial_reference: `trajectory.evaluate(0.0)`, kept for the resets on the default
             trajectory (None: evaluated at each reset).
     """
@@ -213,6 +251,10 @@ class EnvConfig:
     nominal_grid: np.ndarray
     preview_steps: tuple[int, ...]
     initial_reference: np.ndarray | None = None
+    action_mode: str = "inputs"
+    reward: str = "tracking"
+    rate_loop: RateLoop = dataclasses.field(default_factory=RateLoop)
+    rate_loop_array: np.ndarray = dataclasses.field(default_factory=lambda: np.empty(0))
 
     @classmethod
     def build(
@@ -229,6 +271,9 @@ class EnvConfig:
         max_tilt: float = math.radians(60.0),
         max_swing: float = math.radians(75.0),
         max_position_error: float = 5.0,
+        action_mode: str = "inputs",
+        rate_loop: RateLoop | Mapping | None = None,
+        reward: str = "tracking",
     ) -> EnvConfig:
         """Validate the `UAVPayloadEnv` arguments (except render_mode) and build the configuration.
 
@@ -276,7 +321,10 @@ class EnvConfig:
         wind_model = make_wind(wind)
         randomization = DomainRandomization.from_spec(randomize)
         limits = _limits(limits)
-        reward_weights = _reward_weights(reward_weights)
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
+        reward_weights = _reward_weights(reward_weights, reward)
+        loop = _rate_loop(rate_loop)
         bounds_array = np.empty(N_BOUNDS)
         bounds_array[BOUND_TILT] = max_tilt
         bounds_array[BOUND_SWING] = max_swing
@@ -295,13 +343,23 @@ class EnvConfig:
             max_tilt=float(max_tilt),
             max_swing=float(max_swing),
             max_position_error=float(max_position_error),
-            hover_action=input_to_action(np.array([nominal_params.hover_thrust, 0, 0, 0]), limits),
+            hover_action=(
+                input_to_action(np.array([nominal_params.hover_thrust, 0, 0, 0]), limits)
+                if action_mode == "inputs"
+                else np.zeros(4)  # a_1 = 0: the nominal hover thrust; zero body rates
+            ),
             limits_array=limits.as_array(),
             weights_array=reward_weights.as_array(),
             bounds_array=bounds_array,
             nominal_grid=reference_grid(trajectory, ctrl_dt),  # validated here, reused at resets
             preview_steps=preview_steps(ctrl_dt),
             initial_reference=_read_only(trajectory.evaluate(0.0)),
+            action_mode=action_mode,
+            reward=reward,
+            rate_loop=loop,
+            rate_loop_array=(
+                _read_only(loop.as_array(-nominal_params.hover_thrust)) if action_mode == "rates" else np.empty(0)
+            ),
         )
 
 
@@ -321,6 +379,9 @@ SETTINGS = (
     "max_swing",
     "max_position_error",
     "hover_action",
+    "action_mode",
+    "reward",
+    "rate_loop",
 )
 
 

@@ -16,12 +16,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .actuators import ActuatorLimits, action_to_input
+from .actuators import ActuatorLimits, RateLoop, action_to_input
 from .bounds import STATE_BOUND
 from .config import NOISE_ANGLE_SCALE, ConfigAttributes, EnvConfig, RewardWeights, reference_grid, resolve_params
 from .dynamics import payload_position
 from .kernels.dynamics import WORK_SHAPE, step_single
 from .kernels.env_step import REASON_CODES, REWARD_TERMS, action_to_input_into, post_step_into, preview_into
+from .kernels.rate_loop import integrate_rates
 from .observation import OBS_BOUND, OBS_DIM, OBS_SCALE, build_observation, fill_preview
 from .params import UAVParams
 from .trajectories import make_trajectory
@@ -227,6 +228,9 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         max_tilt: float = math.radians(60.0),
         max_swing: float = math.radians(75.0),
         max_position_error: float = 5.0,
+        action_mode: str = "inputs",
+        rate_loop: RateLoop | Mapping | None = None,
+        reward: str = "tracking",
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -245,6 +249,9 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
             max_tilt=max_tilt,
             max_swing=max_swing,
             max_position_error=max_position_error,
+            action_mode=action_mode,
+            rate_loop=rate_loop,
+            reward=reward,
         )
         self.metadata = dict(self.metadata, render_fps=1.0 / self.ctrl_dt)
         self.render_mode = render_mode
@@ -262,7 +269,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         self.disturbance = np.zeros(6)
         self.wind_velocity = np.zeros((2, 3))
         self.last_action = self.hover_action.copy()
-        self.last_input = action_to_input(self.hover_action, self.limits)
+        self.last_input = self._hover_input()
         self._sim_step = 0
         self._needs_reset = True
         self._winds = np.zeros((self.n_substeps, 2, 3))
@@ -303,8 +310,15 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
             self._wind_cache = self.wind_velocity
         self.disturbance = disturbance_forces(x0[:8], x0[8:], self.wind_velocity[0], self.wind_velocity[1], params)
         self.last_action = self.hover_action.copy()
-        self.last_input = action_to_input(self.last_action, self.limits)
+        self.last_input = self._hover_input()
         self._needs_reset = False
+
+    def _hover_input(self) -> np.ndarray:
+        """The input of the hover action: the nominal hover thrust in the rates mode (its loop
+        computes the torques from the state), the mapped hover action otherwise."""
+        if self.action_mode == "rates":
+            return np.array([self.nominal_params.hover_thrust, 0.0, 0.0, 0.0])
+        return action_to_input(self.hover_action, self.limits)
 
     def step(self, action):
         if self._needs_reset:
@@ -319,18 +333,35 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         winds[0] = self.wind_velocity
         for j in range(1, self.n_substeps):  # uniform fields: the start-of-period positions suffice
             winds[j] = self._wind_at(self._sim_step + j, self.state)
-        status = step_single(
-            self.state,
-            u,
-            winds,
-            self._params_array,
-            self.sim_dt,
-            self.n_substeps,
-            self._work,
-            self._x_next,
-            self.max_tilt,
-            self.max_swing,
-        )
+        if self.action_mode == "rates":  # the rate loop sets u at every RK5 step (u: the last one's)
+            status = integrate_rates(
+                self.state,
+                a,
+                self.config.rate_loop_array,
+                self.config.limits_array,
+                winds,
+                self._params_array,
+                self.sim_dt,
+                self.n_substeps,
+                self._work,
+                self._x_next,
+                self.max_tilt,
+                self.max_swing,
+                u,
+            )
+        else:
+            status = step_single(
+                self.state,
+                u,
+                winds,
+                self._params_array,
+                self.sim_dt,
+                self.n_substeps,
+                self._work,
+                self._x_next,
+                self.max_tilt,
+                self.max_swing,
+            )
         self._sim_step += self.n_substeps
         self._ctrl_step += 1
         x = self._x_next.copy()

@@ -37,6 +37,7 @@ __all__ = [
     "EPISODE_METRIC_KEYS",
     "METRIC_NAMES",
     "RecorderArrays",
+    "SUCCESS_MEAN_ERROR",
     "EpisodeRecorder",
     "MetricAccumulator",
     "iae",
@@ -57,7 +58,13 @@ EPISODE_METRIC_KEYS = (
     "episode_time",
     "failed",
     "iae_mission",
+    "is_success",
 )
+# An episode succeeds when it flies its whole mission (no termination) with a mean position error
+# iae_mission / mission_duration of at most this [m] (SB3's `info["is_success"]`: Monitor and
+# EvalCallback report the success rate). The hand-chosen DOBC's mean error is 0.02-0.2 m on the
+# benchmark's scenarios, the Reference controller's up to 2.2 m.
+SUCCESS_MEAN_ERROR = 0.25
 
 
 def _real_array(name: str, value: Any) -> np.ndarray:
@@ -353,9 +360,10 @@ class EpisodeRecorder:
         """Arrays (n,) keyed by EPISODE_METRIC_KEYS, for rows whose last sample ends the episode.
 
         ``max_swing_deg`` [deg], ``control_effort`` [s], ``episode_time`` (the last sample time)
-        [s], ``failed`` (1.0 where terminated) and ``iae_mission`` (``mission_iae``: the error is
+        [s], ``failed`` (1.0 where terminated), ``iae_mission`` (``mission_iae``: the error is
         held at `held_error` for the rest of `mission_duration` where terminated; equal to the
-        IAE elsewhere).
+        IAE elsewhere) and ``is_success`` (1.0 where not terminated and the mean error is within
+        ``SUCCESS_MEAN_ERROR``).
 
         Args:
             terminated: bool (n,).
@@ -370,6 +378,8 @@ class EpisodeRecorder:
         result["failed"] = terminated.astype(np.float64)
         held = np.where(terminated, held_error, 0.0)  # no hold after a truncation
         result["iae_mission"] = _mission_iae(result["iae"], self.last_t - self.t0, mission_duration, held)
+        mean_error = result["iae_mission"] / np.maximum(np.asarray(mission_duration, dtype=np.float64), 1e-12)
+        result["is_success"] = (~terminated & (mean_error <= SUCCESS_MEAN_ERROR)).astype(np.float64)
         return result
 
 

@@ -32,6 +32,7 @@ from .env import (
 )
 from .kernels.dynamics import step_batch
 from .kernels.env_step import REASON_CODES, REWARD_TERMS, post_step_batch
+from .kernels.rate_loop import step_batch_rates
 from .kernels.vector_step import StepSettings, VectorState, vector_step_batch
 from .metrics import EPISODE_METRIC_KEYS, EpisodeRecorder
 from .observation import OBS_DIM, build_observation, fill_preview
@@ -249,7 +250,13 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._P = np.tile(self.nominal_params.as_array(), (n, 1))
         self.states = np.zeros((n, 16))
         self.last_actions = np.tile(self.hover_action, (n, 1))
-        self.last_inputs = action_to_input(self.last_actions, self.limits)
+        # every reset's last input: the mapped hover action, or the rate loop's hover thrust
+        self._hover_input = (
+            np.array([self.nominal_params.hover_thrust, 0.0, 0.0, 0.0])
+            if self.action_mode == "rates"
+            else action_to_input(self.hover_action, self.limits)
+        )
+        self.last_inputs = np.tile(self._hover_input, (n, 1))
         self.references = np.zeros((n, 3, 3))
         self.winds = np.zeros((n, 2, 3))
         self.disturbances = np.zeros((n, 6))
@@ -275,7 +282,6 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         self._row_sets: dict | None = None  # `_rows`: what the resets decide, computed once per reset
         self._recorder = EpisodeRecorder(n)
         self._limits_array = self.limits.as_array()
-        self._hover_input = action_to_input(self.hover_action, self.limits)  # every reset's last input
         self._W = np.zeros((n, self.n_substeps, 2, 3))
         self._X_next = np.zeros((n, 16))
         self._status = np.zeros(n, dtype=np.int8)
@@ -327,6 +333,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
                 bounds=self.config.bounds_array,
                 obs_scale=OBS_SCALE_ARRAY,
                 max_steps=max_steps,
+                rate_loop=self.config.rate_loop_array,
             )
         return self._kernel_settings
 
@@ -741,18 +748,36 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         W = self._W
         W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
         self._sample_time_varying(active)
-        step_batch(
-            self.states,
-            u,
-            W,
-            self._P,
-            self.sim_dt,
-            self.n_substeps,
-            self._X_next,
-            self._status,
-            self.max_tilt,
-            self.max_swing,
-        )
+        if self.action_mode == "rates":  # the rate loop sets u at every RK5 step (u: the last one's)
+            u = np.empty_like(u)
+            step_batch_rates(
+                self.states,
+                np.ascontiguousarray(a),
+                self.config.rate_loop_array,
+                self._limits_array,
+                W,
+                self._P,
+                self.sim_dt,
+                self.n_substeps,
+                self._X_next,
+                self._status,
+                self.max_tilt,
+                self.max_swing,
+                u,
+            )
+        else:
+            step_batch(
+                self.states,
+                u,
+                W,
+                self._P,
+                self.sim_dt,
+                self.n_substeps,
+                self._X_next,
+                self._status,
+                self.max_tilt,
+                self.max_swing,
+            )
         X = self.states
         X[active] = self._X_next[active]
         self._sim_step[active] += self.n_substeps

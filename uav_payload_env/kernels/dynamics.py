@@ -61,6 +61,7 @@ __all__ = [
     "rk5_plant_step",
     "step_batch",
     "step_single",
+    "substep_status",
     "warmup",
 ]
 
@@ -257,7 +258,7 @@ def _all_finite(x):
 
 
 @numba.njit(**_JIT, inline="always")
-def _substep_status(x, max_tilt, max_swing):
+def substep_status(x, max_tilt, max_swing):
     """Status of a candidate substep state: non-finite or diverged first, then tilt, then swing."""
     for j in range(x.shape[0]):
         if not abs(x[j]) <= STATE_BOUND:  # also true for NaN
@@ -281,7 +282,7 @@ def integrate_substeps(x, u, winds, p, h, n_substeps, work, out, max_tilt, max_s
     candidate = work[_CANDIDATE]
     for s in range(n_substeps):
         rk5_plant_step(out, u, winds[s, 0], winds[s, 1], p, h, work, candidate)
-        status = _substep_status(candidate, max_tilt, max_swing)
+        status = substep_status(candidate, max_tilt, max_swing)
         if status != STATUS_OK:
             return status
         for j in range(N_STATE):

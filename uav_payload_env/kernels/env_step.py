@@ -25,6 +25,7 @@ __all__ = [
     "N_BOUNDS",
     "REASON_CODES",
     "REWARD_TERMS",
+    "WEIGHT_POSITION_SCALE",
     "action_to_input_into",
     "post_step_batch",
     "post_step_into",
@@ -41,6 +42,8 @@ _REASON_NONE, _REASON_TILT, _REASON_SWING, _REASON_POSITION_ERROR, _REASON_NON_F
 # kernels read (`RewardWeights.as_array()`) has the weight of each term at the term's index.
 REWARD_TERMS = ("tracking", "swing", "effort", "termination")
 _TERM_TRACKING, _TERM_SWING, _TERM_EFFORT, _TERM_TERMINATION = range(len(REWARD_TERMS))
+# After the term weights: the position scale sigma [m] of the bounded reward (0: the tracking reward).
+WEIGHT_POSITION_SCALE = len(REWARD_TERMS)
 
 # Entries of the termination bounds array (max_tilt [rad], max_swing [rad], max_position_error [m]).
 BOUND_TILT = 0
@@ -92,8 +95,8 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
 
     Args:
         x (16,), ref (3, 3), last_action (4,), hover_action (4,), wind (2, 3) at the UAV and the
-        payload, p (N_PARAMS,) (`UAVParams.as_array`), weights (4,) (`RewardWeights.as_array`,
-        in the order of REWARD_TERMS), bounds (N_BOUNDS,) at BOUND_TILT, BOUND_SWING,
+        payload, p (N_PARAMS,) (`UAVParams.as_array`), weights (5,) (`RewardWeights.as_array`:
+        the weights in the order of REWARD_TERMS, then the position scale), bounds (N_BOUNDS,) at BOUND_TILT, BOUND_SWING,
         BOUND_POSITION_ERROR [rad, rad, m], status: of the integration (``kernels.dynamics.step_single``,
         which checks the tilt and swing bounds at every substep).
         Outputs: obs (36,) float32 (entries 0-28 here; the preview 29-35 by
@@ -118,7 +121,11 @@ def post_step_into(x, ref, last_action, hover_action, wind, p, weights, bounds, 
     effort = 0.0
     for i in range(4):
         effort += (last_action[i] - hover_action[i]) ** 2
-    terms[_TERM_TRACKING] = -weights[_TERM_TRACKING] * min(error, max_error)
+    scale = weights[WEIGHT_POSITION_SCALE]
+    if scale > 0.0:  # the bounded reward: positive, 1 at zero error (`config.RewardWeights`)
+        terms[_TERM_TRACKING] = weights[_TERM_TRACKING] * (1.0 - math.tanh(min(error, max_error) / scale))
+    else:
+        terms[_TERM_TRACKING] = -weights[_TERM_TRACKING] * min(error, max_error)
     terms[_TERM_SWING] = -weights[_TERM_SWING] * min(x[6] ** 2 + x[7] ** 2, 2.0 * bounds[BOUND_SWING] ** 2)
     terms[_TERM_EFFORT] = -weights[_TERM_EFFORT] * effort
     terms[_TERM_TERMINATION] = -weights[_TERM_TERMINATION] if reason != _REASON_NONE else 0.0

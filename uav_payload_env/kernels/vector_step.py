@@ -22,6 +22,7 @@ from ..metrics import RecorderArrays
 from ..wind.fused import FusedWindArrays, wind_scratch, wind_substeps_row
 from .dynamics import BATCH_CHUNKS, WORK_SHAPE, integrate_substeps
 from .env_step import action_to_input_into, post_step_into, preview_into
+from .rate_loop import integrate_rates
 
 __all__ = ["StepOutputs", "StepSettings", "VectorState", "step_rows", "vector_step_batch"]
 
@@ -40,10 +41,11 @@ class StepSettings(NamedTuple):
     preview_steps: np.ndarray  # (n_preview,) int64
     ctrl_dt: float  # [s]
     hover_action: np.ndarray  # (4,)
-    weights: np.ndarray  # (4,) `RewardWeights.as_array()`
+    weights: np.ndarray  # (5,) `RewardWeights.as_array()`
     bounds: np.ndarray  # (N_BOUNDS,) termination bounds (`env_step.BOUND_*`)
     obs_scale: np.ndarray  # (36,) `observation.OBS_SCALE`
     max_steps: int  # the time limit in control steps (0: none)
+    rate_loop: np.ndarray  # `EnvConfig.rate_loop_array`: (N_LOOP,) in the rates action mode, (0,) otherwise
 
 
 class VectorState(NamedTuple):
@@ -115,18 +117,35 @@ def step_rows(first, stop, settings, env, recorder, wind, obs, terms, effort, wo
                         env.substep_winds[i, s, p, c] = env.winds[i, p, c]
         elif env.fused[i]:  # sampled here (`wind.fused`); the other rows arrive filled
             wind_substeps_row(i, env.sim_step[i], n_substeps, env.substep_winds, env.winds, wind, scratch)
-        env.status[i] = integrate_substeps(
-            env.states[i],
-            env.inputs[i],
-            env.substep_winds[i],
-            env.params[i],
-            settings.sim_dt,
-            n_substeps,
-            work,
-            env.states[i],
-            settings.max_tilt,
-            settings.max_swing,
-        )
+        if settings.rate_loop.shape[0] == 0:
+            env.status[i] = integrate_substeps(
+                env.states[i],
+                env.inputs[i],
+                env.substep_winds[i],
+                env.params[i],
+                settings.sim_dt,
+                n_substeps,
+                work,
+                env.states[i],
+                settings.max_tilt,
+                settings.max_swing,
+            )
+        else:  # the rates action mode: the loop sets the inputs at every RK5 step
+            env.status[i] = integrate_rates(
+                env.states[i],
+                env.actions[i],
+                settings.rate_loop,
+                settings.limits,
+                env.substep_winds[i],
+                env.params[i],
+                settings.sim_dt,
+                n_substeps,
+                work,
+                env.states[i],
+                settings.max_tilt,
+                settings.max_swing,
+                env.inputs[i],
+            )
         env.sim_step[i] += n_substeps
         env.ctrl_step[i] += 1
         k = env.ctrl_step[i]
