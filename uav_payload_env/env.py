@@ -149,6 +149,18 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     | 2 | U3, generalized force on theta | +-2 N m |
     | 3 | U4, generalized force on psi | +-0.5 N m |
 
+    With `action_mode="rates"` the action commands collective thrust and body rates instead, and a
+    rate loop at every RK5 step (`actuators.RateLoop`: tau = J k_p (omega_cmd - omega), (U2, U3, U4)
+    = W^T tau, each clipped to the torque limits; k_p = 20 1/s by default, a first-order lag of
+    50 ms) turns them into the inputs above; `info["input"]` holds those of the last RK5 step.
+
+    | index | command (rates mode) | physical range (default `rate_loop`) |
+    |---|---|---|
+    | 0 | collective thrust T = T_hover (1 + a_1), T_hover = (m + m_p) g nominal | 0.5 N (idle) to 47.1 N; hover is a = 0 |
+    | 1 | body roll rate omega_x | +-4 rad/s |
+    | 2 | body pitch rate omega_y | +-4 rad/s |
+    | 3 | body yaw rate omega_z | +-2 rad/s |
+
     ## Observation Space
     `Box(-100, 100, (36,), float32)`: tracking errors, attitude, swing, reference acceleration, raw
     position and velocity, the last applied action, the reference 0.5 s and 1 s ahead relative to
@@ -160,12 +172,22 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     r = r_tracking + r_swing + r_effort + r_termination, each in `info["reward_terms"]`:
     r_tracking = -w_t ||r_d - r|| (so that ctrl_dt * sum r_tracking = -IAE by the rectangle rule),
     r_swing = -w_s (alpha^2 + beta^2), r_effort = -w_e ||a - a_hover||^2, r_termination = -w_T on a
-    termination. Defaults w_t = 1 /m, w_s = 0.5 /rad^2, w_e = 0.01, w_T = 100.
+    termination. Defaults w_t = 1 /m, w_s = 0.5 /rad^2, w_e = 0.01, w_T = 100. With
+    `reward="bounded"` the tracking term is positive and bounded, r_tracking = 1 - tanh(||r_d - r||
+    / 0.5 m), with w_s = 0.1, w_e = 0.1 and no termination penalty (a termination just ends the
+    rewards): each step's reward lies in [-0.75, 1] (`RewardWeights.bounded`), the form under which
+    PPO learns to fly from scratch (docs/training.md). `reward_weights` overrides either.
 
     ## Starting State
     At rest at the reference's start position, level, payload hanging, plus uniform noise of
     +-`initial_noise` (m, rad, m/s, rad/s scaled: position 1x, angles 0.2x, rates 0.2x) if set;
     `options["initial_state"]` overrides it.
+
+    ## Success
+    The info of the step that ends an episode (with `TrackingMetrics`, the vector env's final info,
+    the SB3 adapter) holds `is_success`: 1.0 when the mission was flown to its end with a mean
+    position error `iae_mission / duration` of at most 0.25 m (`metrics.SUCCESS_MEAN_ERROR`), so
+    SB3's Monitor and EvalCallback report success rates.
 
     ## Episode End
     Terminated (with `info["termination_reason"]`, a `TerminationReason`): |phi| or |theta| >
@@ -184,8 +206,12 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     ## Arguments
     ```python
     env = gym.make("UAVPayload-v0", ctrl_dt=0.01, sim_dt=0.002, wind="paper", trajectory="paper",
-                   params=None, randomize=None, initial_noise=0.0, render_mode=None)
+                   params=None, randomize=None, initial_noise=0.0, action_mode="inputs",
+                   rate_loop=None, reward="tracking", render_mode=None)
     ```
+    `action_mode`: "inputs" (the paper's U1-U4, above) or "rates" (thrust and body rates);
+    `rate_loop`: an `actuators.RateLoop` or a dict of its `gain` [1/s] and `rate_limits` [rad/s];
+    `reward`: "tracking" or "bounded" (Rewards).
     `wind`: preset name, dict or WindModel (`uav_payload_env.wind.make_wind`); `trajectory`: name,
     dict or Trajectory (`uav_payload_env.trajectories.make_trajectory`); `params`: UAVParams or a
     dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. The time limit
@@ -208,7 +234,8 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     `kernels.env_step.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
 
     ## Version History
-    * v0: initial release.
+    * v0: initial release; the `action_mode`, `rate_loop` and `reward` arguments and
+      `info["is_success"]` added later, with the defaults unchanged.
     """
 
     # render_fps is 1 / ctrl_dt per instance (one frame per step); 100 is the default ctrl_dt's.

@@ -25,7 +25,9 @@ class TrackingMetrics(gym.Wrapper):
     terminated, else 0.0), `iae_mission` [m s] (IAE over the whole mission, `metrics.mission_iae`:
     after a termination the error is held at the env's `max_position_error`, or where it has none
     at the error of the last step, for the rest of `mission_duration`; equal to `iae` for an
-    episode that was not terminated), and `termination_message` (str). The samples are the reset
+    episode that was not terminated), `is_success` (1.0 when the mission was flown to its end with
+    a mean error iae_mission / duration of at most `metrics.SUCCESS_MEAN_ERROR` = 0.25 m; SB3's
+    convention) and `termination_message` (str). The samples are the reset
     observation and every step, recorded by `metrics.EpisodeRecorder` (one row), the recorder of
     the vector env, so the values equal `uav_payload_env.metrics` on the recorded trajectory to
     round-off. Use with `stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_METRIC_KEYS)`.
