@@ -33,7 +33,7 @@ train: setup
 	$(PY) train.py --seed 0 --out runs/my_residual
 
 # numba's on-disk cache does not see edits to the functions a kernel inlines from other modules
-# (e.g. wind/fused.py and wind/models.py inside kernels/vector_step.py and agents/held_step.py):
+# (e.g. wind/fused.py, wind/gust.py and wind/dryden.py inside kernels/vector_step.py and agents/held_step.py):
 # clear it after editing a compiled function (README "Documentation").
 clean-numba-cache:
 	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -exec rm -f {} +

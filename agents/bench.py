@@ -114,7 +114,8 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
         warm_until = time.perf_counter() + 1.5
         while time.perf_counter() < warm_until:
             envs.step(hover)
-        plant = (venv.states.copy(), venv.last_inputs.copy(), venv._W.copy(), venv._P.copy())
+        arrays = venv.kernel_arrays()
+        plant = (venv.states.copy(), venv.last_inputs.copy(), arrays.substep_winds.copy(), arrays.params.copy())
         plant_out = np.empty_like(plant[0])
         status = np.empty(n, dtype=np.int8)
 
@@ -164,7 +165,7 @@ def bench_vector(total_steps: int, repeats: int, sizes=VECTOR_SIZES) -> dict:
             # Round by round (the neighbouring timings), then the median.
             "fraction_of_plant_kernel": float(np.median(np.array(kernel_seconds) / np.array(env_seconds))),
             "num_threads": venv.num_threads,  # at the end (num_threads="adaptive": the count chosen)
-            "thread_switches": venv._threads.switches,
+            "thread_switches": venv.thread_switches,
         }
         envs.close()
     return out

@@ -117,7 +117,7 @@ def _assign_seeds(venv, seeds: list[int]) -> None:
         if own == list(range(own[0], own[0] + len(own))):
             adapter.seed(own[0])  # SB3's VecEnv.seed: environment i resets with seed + i
         else:
-            adapter._seeds = own  # the per-environment seeds SB3's VecEnv applies at the next reset
+            adapter._seeds = own  # SB3's VecEnv attribute: the per-environment seeds of the next reset
 
 
 def _episode_steps(venv) -> int:
@@ -172,7 +172,7 @@ def run_block(
             open_episode[0] = False
             return
         inner = _adapters(env)[0].venv
-        t = 0.0 if dones is None else float(inner._ctrl_step[0] * inner.ctrl_dt)
+        t = 0.0 if dones is None else float(inner.kernel_arrays().ctrl_step[0] * inner.ctrl_dt)
         samples.append((t, inner.states[0].copy(), inner.references[0, 0].copy()))
 
     records = evaluate_episodes(venv, spec.act, seeds, on_step=record_first if trace else None)

@@ -132,9 +132,9 @@ def test_the_bounded_reward_is_positive_at_zero_error_and_has_no_termination_pen
     [
         ({"action_mode": "attitude"}, "action_mode must be one of"),
         ({"reward": "sparse"}, "reward must be one of"),
-        ({"rate_loop": {"gain": 0.0}}, "RateLoop.gain must lie in"),
-        ({"rate_loop": {"rate_limits": [4.0, 4.0, 50.0]}}, "RateLoop.rate_limits must lie in"),
-        ({"rate_loop": {"bandwidth": 3.0}}, "unknown rate-loop settings"),
+        ({"action_mode": {"gain": 0.0}}, "RateLoop.gain must lie in"),
+        ({"action_mode": {"rate_limits": [4.0, 4.0, 50.0]}}, "RateLoop.rate_limits must lie in"),
+        ({"action_mode": {"bandwidth": 3.0}}, "action_mode must be one of"),
     ],
 )
 def test_bad_modes_and_loops_are_refused_by_name(kwargs, message):

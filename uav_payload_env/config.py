@@ -224,7 +224,8 @@ class EnvConfig:
         nominal_grid: the default trajectory on the control grid (`reference_grid`).
         preview_steps: control steps ahead of each preview time.
         action_mode: "inputs" (the paper's U1-U4) or "rates" (collective thrust and body rates
-            through `rate_loop`); reward: "tracking" or "bounded" (`RewardWeights`).
+            through `rate_loop`; the argument may also be a RateLoop, or a dict of its fields, for
+            the rates mode with that loop); reward: "tracking" or "bounded" (`RewardWeights`).
         rate_loop: the `actuators.RateLoop` of the rates mode; rate_loop_array: its packing with
             the nominal hover thrust (shape (0,) in the inputs mode: the kernels' mode flag).
         initial_reference: `trajectory.evaluate(0.0)`, kept for the resets on the default
@@ -271,8 +272,7 @@ class EnvConfig:
         max_tilt: float = math.radians(60.0),
         max_swing: float = math.radians(75.0),
         max_position_error: float = 5.0,
-        action_mode: str = "inputs",
-        rate_loop: RateLoop | Mapping | None = None,
+        action_mode: str | RateLoop = "inputs",
         reward: str = "tracking",
     ) -> EnvConfig:
         """Validate the `UAVPayloadEnv` arguments (except render_mode) and build the configuration.
@@ -321,10 +321,16 @@ class EnvConfig:
         wind_model = make_wind(wind)
         randomization = DomainRandomization.from_spec(randomize)
         limits = _limits(limits)
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
+        loop = RateLoop()
+        if isinstance(action_mode, RateLoop):  # the rates mode with this loop
+            action_mode, loop = "rates", action_mode
+        elif isinstance(action_mode, Mapping) and set(action_mode) <= {"gain", "rate_limits"}:
+            action_mode, loop = "rates", _rate_loop(action_mode)
+        elif not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
+            raise ValueError(
+                f"action_mode must be one of {list(ACTION_MODES)}, a RateLoop or a dict of its fields, got {action_mode!r}"
+            )
         reward_weights = _reward_weights(reward_weights, reward)
-        loop = _rate_loop(rate_loop)
         bounds_array = np.empty(N_BOUNDS)
         bounds_array[BOUND_TILT] = max_tilt
         bounds_array[BOUND_SWING] = max_swing

@@ -207,11 +207,12 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     ```python
     env = gym.make("UAVPayload-v0", ctrl_dt=0.01, sim_dt=0.002, wind="paper", trajectory="paper",
                    params=None, randomize=None, initial_noise=0.0, action_mode="inputs",
-                   rate_loop=None, reward="tracking", render_mode=None)
+                   reward="tracking", render_mode=None)
     ```
-    `action_mode`: "inputs" (the paper's U1-U4, above) or "rates" (thrust and body rates);
-    `rate_loop`: an `actuators.RateLoop` or a dict of its `gain` [1/s] and `rate_limits` [rad/s];
-    `reward`: "tracking" or "bounded" (Rewards).
+    `action_mode`: "inputs" (the paper's U1-U4, above), "rates" (thrust and body rates through
+    the default loop), or an `actuators.RateLoop` or a dict of its `gain` [1/s] and
+    `rate_limits` [rad/s] (the rates mode with that loop); `reward`: "tracking" or "bounded"
+    (Rewards).
     `wind`: preset name, dict or WindModel (`uav_payload_env.wind.make_wind`); `trajectory`: name,
     dict or Trajectory (`uav_payload_env.trajectories.make_trajectory`); `params`: UAVParams or a
     dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. The time limit
@@ -234,7 +235,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     `kernels.env_step.REASON_CODES`, as in the vector env), `position_error` [m] and `reward_terms`.
 
     ## Version History
-    * v0: initial release; the `action_mode`, `rate_loop` and `reward` arguments and
+    * v0: initial release; the `action_mode` and `reward` arguments and
       `info["is_success"]` added later, with the defaults unchanged.
     """
 
@@ -255,8 +256,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         max_tilt: float = math.radians(60.0),
         max_swing: float = math.radians(75.0),
         max_position_error: float = 5.0,
-        action_mode: str = "inputs",
-        rate_loop: RateLoop | Mapping | None = None,
+        action_mode: str | RateLoop | Mapping = "inputs",
         reward: str = "tracking",
         render_mode: str | None = None,
     ) -> None:
@@ -277,7 +277,6 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
             max_swing=max_swing,
             max_position_error=max_position_error,
             action_mode=action_mode,
-            rate_loop=rate_loop,
             reward=reward,
         )
         self.metadata = dict(self.metadata, render_fps=1.0 / self.ctrl_dt)
