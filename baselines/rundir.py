@@ -10,6 +10,9 @@
   whatever a kill left: at every instant either the old unit or the new one is complete on disk.
 - `clean_temporary_files`: removes the `.NAME.*.tmp` files that an atomic write killed half-way
   leaves (`uav_payload_env.io.atomic_write_bytes`).
+- `OutputError`, `output_file`, `check_writable`: an output that cannot be written (a full disk, a
+  quota, a read-only directory or one of another user) named in one line, and a directory that
+  cannot be written found before any work; a tool exits with `EXIT_OUTPUT_ERROR` (74) on one.
 - `read_json_file`: a JSON record read with a size and depth bound, its errors naming the file.
 
 Standard library only, so that every tool can import it before its native libraries load.
@@ -17,24 +20,31 @@ Standard library only, so that every tool can import it before its native librar
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
 import shutil
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 __all__ = [
+    "EXIT_OUTPUT_ERROR",
     "MAX_RECORD_BYTES",
+    "OutputError",
     "RunLock",
     "RunLockedError",
+    "check_writable",
     "clean_temporary_files",
+    "output_file",
     "read_json_file",
     "recover_units",
     "write_unit",
 ]
 
 _COMPLETE = "COMPLETE"
+EXIT_OUTPUT_ERROR = 74  # EX_IOERR: an output could not be written (a full disk, a read-only directory)
 
 
 class RunLockedError(RuntimeError):
@@ -95,21 +105,27 @@ def _fsync_dir(path: Path) -> None:
 def write_unit(target: str | os.PathLike, write: Callable[[Path], None]) -> None:
     """Write a directory of files that belong together, atomically as a unit.
 
-    `write(folder)` writes the files into a fresh `TARGET.new/`; then a `COMPLETE` marker is
-    written, the old `TARGET/` (if any) is renamed to `TARGET.old/`, `TARGET.new/` to `TARGET/`,
-    and `TARGET.old/` is removed. `recover_units` repairs a kill at any point of this.
+    `write(folder)` writes the files into a fresh `TARGET.new/` (each fsynced, so that the marker
+    never precedes them on disk); then a `COMPLETE` marker is written, the old `TARGET/` (if any) is
+    renamed to `TARGET.old/`, `TARGET.new/` to `TARGET/`, and `TARGET.old/` is removed. An
+    exception before the marker (a full disk) removes `TARGET.new/` and leaves `TARGET/` as it was;
+    `recover_units` repairs a kill at any point of this.
     """
     target = Path(target)
     new, old = target.with_name(target.name + ".new"), target.with_name(target.name + ".old")
     shutil.rmtree(new, ignore_errors=True)
     new.mkdir(parents=True)
-    write(new)
-    marker = new / _COMPLETE
-    with marker.open("w") as fh:
-        fh.write("complete\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    _fsync_dir(new)
+    try:
+        write(new)
+        marker = new / _COMPLETE
+        with marker.open("w") as fh:
+            fh.write("complete\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        _fsync_dir(new)
+    except BaseException:  # a full disk: the old unit stays, the partial one goes (a kill: recover_units)
+        shutil.rmtree(new, ignore_errors=True)
+        raise
     if target.exists():
         shutil.rmtree(old, ignore_errors=True)
         os.rename(target, old)
@@ -158,6 +174,59 @@ def clean_temporary_files(directory: str | os.PathLike, recursive: bool = False)
             tmp.unlink(missing_ok=True)
             removed.append(tmp.name)
     return removed
+
+
+class OutputError(Exception):
+    """An output could not be written (a full disk, a quota, a read-only directory); the message
+    names the file or directory and the reason, `remedy` what the user can do about it."""
+
+    def __init__(self, message: str, errno_code: int | None = None) -> None:
+        super().__init__(message)
+        self.errno = errno_code
+
+    @property
+    def remedy(self) -> str:
+        if self.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            return "make room"
+        if self.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
+            return "make it writable"
+        return "fix the cause"
+
+
+@contextlib.contextmanager
+def output_file(path: str | os.PathLike) -> Iterator[None]:
+    """The OSError of the block (writes of `path`, atomic: the old file is kept) as an
+    OutputError naming the file the error names (an atomic write names its target), else `path`."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputError(f"cannot write {exc.filename or path}: {exc.strerror or exc}", exc.errno) from None
+
+
+def check_writable(directory: str | os.PathLike, below: Iterable[str] = ()) -> None:
+    """Whether files can be created in `directory` and in those of its folders `below` that exist
+    (where a tool writes), tried with a file created and removed in each; while `directory` does
+    not exist, in the nearest folder above it (where it would be created). OutputError naming the
+    first folder that cannot be written: read-only, not the user's, or no room left for a file.
+
+    An atomic write's rename needs no more than this, so a directory that passes takes every write
+    a tool makes there unless the disk fills meanwhile.
+    """
+    directory = Path(directory)
+    if directory.is_dir():
+        folders = [directory, *(directory / name for name in below)]
+    else:
+        folders = [next((p for p in directory.absolute().parents if p.is_dir()), Path("/"))]
+    for folder in folders:
+        if not folder.is_dir():
+            continue
+        try:
+            fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-probe.", suffix=".tmp")
+            os.close(fd)
+            os.unlink(probe)
+        except OSError as exc:
+            where = "" if directory.is_dir() else f" (where {directory} would be created)"
+            raise OutputError(f"cannot write {folder}{where}: {exc.strerror or exc}", exc.errno) from None
 
 
 MAX_RECORD_BYTES = 2**20  # a run record, config.json (the shipped ones: 3 kB)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from collections.abc import Iterable
@@ -13,20 +14,29 @@ __all__ = ["atomic_write_bytes", "atomic_write_text", "prepare_output_dir"]
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write to a temporary file in the same directory, fsync, then rename over `path`.
 
-    A reader (or a process killed half-way) sees either the old file or the complete new one.
+    A reader (or a process killed half-way) sees either the old file or the complete new one. A
+    write that fails (a full disk, a read-only directory) leaves `path` as it was, removes the
+    temporary file and raises its OSError, whose `filename` is `path` (or the folder that could not
+    be created); a kill leaves the temporary file behind, as `.NAME.*.tmp`
+    (`baselines.rundir.clean_temporary_files`).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file the usual mode
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
-            os.fsync(fh.fileno())
+            os.fsync(fh.fileno())  # a full disk or a quota may only say so here
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            with contextlib.suppress(OSError):  # a directory turned read-only keeps the first error
+                os.unlink(tmp)
+        if isinstance(exc, OSError) and (exc.filename is None or Path(exc.filename).name.startswith(f".{path.name}.")):
+            exc.filename = str(path)  # the file the caller asked for, not the temporary one
         raise
 
 
