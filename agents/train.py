@@ -32,7 +32,16 @@ import sys
 from pathlib import Path
 
 from baselines.cli import CompileWatch, DefaultsHelpFormatter, StopControl, invoked_as, output_directory, thread_count
-from baselines.rundir import MAX_RECORD_BYTES, RunLock, RunLockedError, read_json_file
+from baselines.rundir import (
+    EXIT_OUTPUT_ERROR,
+    MAX_RECORD_BYTES,
+    OutputError,
+    RunLock,
+    RunLockedError,
+    check_writable,
+    output_file,
+    read_json_file,
+)
 
 # Agent steps (decisions: x --action-repeat control steps) by algorithm, for a residual and for
 # a policy from scratch (--base none).
@@ -447,21 +456,38 @@ def main(argv: list[str] | None = None) -> int:
                     parser.error("--resume and --overwrite exclude each other")
                 if args.resume and not out.exists():  # before the lock creates it
                     parser.error(f"--resume: {out} does not exist (no run to resume)")
+                try:  # a directory that cannot be written is refused before torch loads
+                    check_writable(out, ("checkpoints", "best"))
+                except OutputError as exc:
+                    return _refused(exc, args.resume)
                 if not args.resume:  # refuse bad options before anything is created
                     fresh = _fresh_args(copy.copy(args))
                     check_args(parser, fresh)
                     check_relevant(parser, fresh, explicit)  # with the residual check_args resolved
             try:
-                lock = RunLock(out, "run directory")
-            except (RunLockedError, OSError) as exc:
+                with output_file(out / ".lock"):
+                    lock = RunLock(out, "run directory")
+            except RunLockedError as exc:
                 parser.error(str(exc))
+            except OutputError as exc:  # a full disk has no room for the lock's pid
+                return _refused(exc, args.resume)
             try:
                 return run(parser, args, argv, explicit, out, control)
+            except OutputError as exc:
+                print(output_error_message(out, exc), file=sys.stderr, flush=True)
+                return EXIT_OUTPUT_ERROR
             finally:
                 lock.release()
         except KeyboardInterrupt:
             print(interrupted_message(out), flush=True)
             return 130
+
+
+def _refused(exc: OutputError, resume: bool) -> int:
+    """The line and exit status of a run directory that cannot be written, found before any work."""
+    other = "" if resume else " or choose another --out"
+    print(f"{exc}; nothing was done: {exc.remedy}{other}, then run the command again", file=sys.stderr, flush=True)
+    return EXIT_OUTPUT_ERROR
 
 
 def _fresh_args(args):
@@ -476,17 +502,34 @@ def _fresh_args(args):
     return args
 
 
-def interrupted_message(out: Path) -> str:
+def _last_checkpoint(out: Path) -> dict | None:
     from agents.training import read_checkpoint_state
 
     try:
-        saved = read_checkpoint_state(out)
+        return read_checkpoint_state(out)
     except ValueError:
-        saved = None
+        return None
+
+
+def _resume_command(out: Path) -> str:
+    return shlex.join([*invoked_as("train.py", "agents.train", "uav-train").split(), "--resume", "--out", str(out)])
+
+
+def interrupted_message(out: Path) -> str:
+    saved = _last_checkpoint(out)
     if saved is None:
         return "\ninterrupted before the first checkpoint; rerun the same command to start again"
-    resume = shlex.join([*invoked_as("train.py", "agents.train", "uav-train").split(), "--resume", "--out", str(out)])
-    return f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {resume}"
+    return f"\ninterrupted; checkpoint at step {saved['timesteps']:,d}: resume with: {_resume_command(out)}"
+
+
+def output_error_message(out: Path, exc: OutputError) -> str:
+    """The line of a write that failed mid-run: the file and the reason, the checkpoint the run
+    keeps (every file is old or new: the writes are atomic) and the command that continues."""
+    saved = _last_checkpoint(out)
+    if saved is None:
+        return f"{exc}; no checkpoint was written: {exc.remedy}, then rerun the same command to start again"
+    return (f"{exc}; the run keeps its checkpoint at step {saved['timesteps']:,d} (each file old or new): "
+            f"{exc.remedy}, then resume with: {_resume_command(out)}")  # fmt: skip
 
 
 def run(parser, args, argv, explicit, out: Path, control) -> int:
@@ -503,7 +546,7 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
     )
     from baselines.rundir import clean_temporary_files, recover_units
 
-    for folder in (out, out / "checkpoints"):
+    for folder in (out, out / "checkpoints", out / "best"):
         for line in recover_units(folder) + [f"removed {n}" for n in clean_temporary_files(folder)]:
             print(f"[recover] {line}", flush=True)
     record_path = out / "config.json"
@@ -566,7 +609,8 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
             trainer.build(state)
             if state is None:
                 record = run_record(args, config, trainer, command)
-                write_json(record_path, record)
+                with output_file(record_path):
+                    write_json(record_path, record)
                 trainer.start_fresh()
             trainer.train(progress_bar=not args.no_progress)
             result = trainer.finish(record)

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.cli import StopControl
-from baselines.rundir import read_json_file
+from baselines.rundir import OutputError, output_file, read_json_file
 from uav_payload_env.io import atomic_write_bytes, atomic_write_text
 from uav_payload_env.scenarios import EVAL_SEED_BASE, TRAIN_SEED_BASE
 
@@ -338,6 +338,7 @@ class Trainer:
         self.control = control or StopControl()
         self.progress = None
         self._train_returns: list[float] = []
+        self._committed: tuple[str, ...] = ()  # the files of the checkpoint state.json names
 
     # -- set-up --------------------------------------------------------------------------------
     def residual_kwargs(self) -> dict:
@@ -402,6 +403,7 @@ class Trainer:
         self.elapsed_before = float(state["wall_time_s"])
         self.chunk = int(state["chunk"])
         self._train_returns = list(state["train_returns"])
+        self._committed = (state["model"], state["vecnormalize"])
 
     def wall_time(self) -> float:
         return self.elapsed_before + time.time() - self.start
@@ -429,7 +431,8 @@ class Trainer:
             row["train_episodes"] = len(self._train_returns)
         self._train_returns = []
         self.rows.append(row)
-        write_eval_csv(self.out / "eval.csv", self.rows)
+        with output_file(self.out / "eval.csv"):
+            write_eval_csv(self.out / "eval.csv", self.rows)
         # Selection by the mission IAE (a crashed episode's remaining time charged at the error
         # bound; equal to the IAE without failures), never with more failures than at step 0.
         score = metrics.get("iae_mission", metrics["iae"])
@@ -438,11 +441,12 @@ class Trainer:
             from baselines.rundir import write_unit
 
             def write(folder: Path) -> None:
-                (folder / "model.zip").write_bytes(model_bytes(self.model))
+                atomic_write_bytes(folder / "model.zip", model_bytes(self.model))
                 save_stats(folder / "vecnormalize.npz", self.venv)
                 write_json(folder / "meta.json", row)
 
-            write_unit(self.out / "best", write)
+            with output_file(self.out / "best"):
+                write_unit(self.out / "best", write)
         self.log(
             f"[eval] steps {row['timesteps']:>9,d}  IAE {metrics['iae']:.3f}  ISE {metrics['ise']:.3f}  "
             f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best mission IAE {self.best_iae:.3f})"
@@ -451,14 +455,12 @@ class Trainer:
             self.control.on_evaluation(row, self.baseline_iae)
 
     def checkpoint(self) -> None:
-        """Checkpoint at a chunk boundary; state.json, written last, is the commit point."""
+        """Checkpoint at a chunk boundary; state.json, written last, is the commit point. A write
+        that fails (OutputError) leaves the last checkpoint as it was and removes this one's files."""
         from .normalization import save_stats
 
-        self.ckpt_dir.mkdir(exist_ok=True)
         steps = int(self.model.num_timesteps)
         model_name, stats_name = f"ckpt_{steps}.zip", f"ckpt_{steps}_vecnormalize.npz"
-        atomic_write_bytes(self.ckpt_dir / model_name, model_bytes(self.model))
-        save_stats(self.ckpt_dir / stats_name, self.venv)
         state = {
             "timesteps": steps,
             "chunk": self.chunk,
@@ -470,7 +472,18 @@ class Trainer:
             "wall_time_s": self.wall_time(),
             "train_returns": self._train_returns,
         }
-        write_json(self.ckpt_dir / "state.json", state)
+        try:
+            with output_file(self.ckpt_dir):
+                self.ckpt_dir.mkdir(exist_ok=True)
+                atomic_write_bytes(self.ckpt_dir / model_name, model_bytes(self.model))
+                save_stats(self.ckpt_dir / stats_name, self.venv)
+                write_json(self.ckpt_dir / "state.json", state)
+        except OutputError:  # state.json was not replaced: its checkpoint stands, this one's files go
+            for name in {model_name, stats_name} - set(self._committed):
+                with contextlib.suppress(OSError):
+                    (self.ckpt_dir / name).unlink(missing_ok=True)
+            raise
+        self._committed = (model_name, stats_name)
         for old in self.ckpt_dir.glob("ckpt_*"):
             if old.name not in (model_name, stats_name):
                 old.unlink(missing_ok=True)
@@ -505,7 +518,8 @@ class Trainer:
             self.log(f"[eval] baseline {self.args.base} alone: mean IAE {self.baseline_iae:.3f}")
         if self.args.warm_start == "pd":
             extra["warm_start"] = self.warm_start()
-            write_json(self.out / "warm_start.json", extra["warm_start"])
+            with output_file(self.out / "warm_start.json"):
+                write_json(self.out / "warm_start.json", extra["warm_start"])
         elif self.args.base != "none":
             zero_mean_action(self.model)
         self.record_evaluation()
@@ -565,16 +579,19 @@ class Trainer:
                 self.progress = None
 
     def finish(self, record: dict) -> dict:
-        """Final model, statistics, learning curve and result.json."""
+        """Final model, statistics, learning curve and result.json (written last: a run without it
+        is finished by --resume from its last checkpoint)."""
         from .normalization import save_stats
 
-        atomic_write_bytes(self.out / "model.zip", model_bytes(self.model))
-        save_stats(self.out / "vecnormalize.npz", self.venv)
+        with output_file(self.out / "model.zip"):
+            atomic_write_bytes(self.out / "model.zip", model_bytes(self.model))
+            save_stats(self.out / "vecnormalize.npz", self.venv)
         args = self.args
         warm = json.loads((self.out / "warm_start.json").read_text()) if (self.out / "warm_start.json").exists() else {}
         title = f"{args.base} residual on {args.env}, seed {args.seed}" if args.base != "none" else f"PPO on {args.env}"
-        plot_learning_curve(self.out / "learning_curve.png", self.rows, self.baseline_iae, title,
-                            prior_iae=warm.get("prior_alone", {}).get("iae"))  # fmt: skip
+        with output_file(self.out / "learning_curve.png"):
+            plot_learning_curve(self.out / "learning_curve.png", self.rows, self.baseline_iae, title,
+                                prior_iae=warm.get("prior_alone", {}).get("iae"))  # fmt: skip
         result = {
             "command": record["command"],
             "wall_time_s": round(self.wall_time(), 1),
@@ -584,5 +601,6 @@ class Trainer:
             "baseline_iae": self.baseline_iae,
             "warm_start": warm or None,
         }
-        write_json(self.out / "result.json", result)
+        with output_file(self.out / "result.json"):
+            write_json(self.out / "result.json", result)
         return result
