@@ -55,7 +55,7 @@ from baselines.cli import (
     quiet_interrupt,
     thread_count,
 )
-from baselines.rundir import read_json_file
+from baselines.rundir import EXIT_OUTPUT_ERROR, OutputError, check_writable, output_file, read_json_file
 
 PRETRAINED = Path(__file__).resolve().parent / "pretrained"
 BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-tuned"), ("DOBC", "dobc"),
@@ -473,6 +473,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out} exists and is not a directory")
+    try:  # before torch loads and any block is computed
+        check_writable(out, ("blocks", *(f"blocks/{s}" for s in scenarios)))
+    except OutputError as exc:
+        return _refused(exc)
     from baselines.cli import import_held
     from baselines.rundir import RunLock, RunLockedError, clean_temporary_files
 
@@ -490,9 +494,12 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         parser.error(f"policy names must be letters, digits and _.+- only: {bad}")
     try:  # before any episode: an unwritable or busy --out is refused at once
-        lock = RunLock(out, "benchmark output")
-    except (RunLockedError, OSError) as exc:
+        with output_file(out / ".lock"):
+            lock = RunLock(out, "benchmark output")
+    except RunLockedError as exc:
         parser.error(f"--out {out}: {exc}")
+    except OutputError as exc:  # a full disk has no room for the lock's pid
+        return _refused(exc)
     try:
         if (out / "episodes.csv").exists() and not (out / "blocks").is_dir() and not args.overwrite:
             parser.error(f"{out} holds benchmark results in an older format (no blocks/); pass --overwrite "
@@ -515,26 +522,56 @@ def main(argv: list[str] | None = None) -> int:
         lock.release()
 
 
+def _refused(exc: OutputError) -> int:
+    """The line and exit status of an --out that cannot be written, found before any block."""
+    print(f"{exc}; nothing was computed: {exc.remedy} or choose another --out, then run the command again",
+          file=sys.stderr, flush=True)  # fmt: skip
+    return EXIT_OUTPUT_ERROR
+
+
 def _kept_note(out: Path, written: list[str]) -> str:
     """What an interrupted run leaves: the blocks it wrote to --out, which the same command reuses."""
     if not written:
         return f"no block had finished: none was written to {out / 'blocks'}"
+    return f"{_finished(out, written)}; the same command reuses them"
+
+
+def _finished(out: Path, written: list[str]) -> str:
     names = ", ".join(written[:3]) + (", ..." if len(written) > 3 else "")
     count = f"{len(written)} block{'s' if len(written) > 1 else ''}"
-    return f"{count} finished and kept in {out / 'blocks'} ({names}); the same command reuses them"
+    return f"{count} finished and kept in {out / 'blocks'} ({names})"
+
+
+def _output_error_line(out: Path, exc: OutputError, written: list[str], tabled: list[int]) -> str:
+    """The line of a write that failed: the file and the reason, the blocks kept (each file is old
+    or new: the writes are atomic) and what the same command does afterwards."""
+    if tabled:  # the blocks were all kept; a table or figure could not be written
+        count = f"{tabled[0]} block{'s' if tabled[0] != 1 else ''}"
+        return (f"{exc}; the {count} of this configuration are kept in {out / 'blocks'} and the tables written "
+                f"before are whole (each file old or new): {exc.remedy}, then the same command reuses the "
+                "blocks and writes the tables")  # fmt: skip
+    if not written:
+        return f"{exc}; no block was written to {out / 'blocks'}: {exc.remedy}, then run the same command again"
+    return f"{exc}; {_finished(out, written)}: {exc.remedy}, then the same command reuses them and computes the rest"
 
 
 def run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache: BlockCache | None = None) -> int:
     """The benchmark in the locked `out`: plan the blocks, compute or reuse them, write the outputs.
-    A Ctrl-C ends in a `NotedInterrupt` that says which blocks were kept."""
+    A Ctrl-C ends in a `NotedInterrupt` that says which blocks were kept; a write that fails (a
+    full disk) in one line saying the same, and exit status EXIT_OUTPUT_ERROR."""
     written: list[str] = []  # the blocks this run wrote to --out
+    tabled: list[int] = []  # once the tables are written: the number of blocks they hold
     try:
-        return _run(args, argv, out, scenarios, specs, seed_base, parser, cache, written)
+        return _run(args, argv, out, scenarios, specs, seed_base, parser, cache, written, tabled)
     except KeyboardInterrupt:
         raise NotedInterrupt(_kept_note(out, written)) from None
+    except OutputError as exc:
+        print(_output_error_line(out, exc, written, tabled), file=sys.stderr, flush=True)
+        return EXIT_OUTPUT_ERROR
 
 
-def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache, written: list[str]) -> int:
+def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache, written: list[str],
+         tabled: list[int]) -> int:  # fmt: skip
     from agents.evaluation import run_block, stable_hash, summarize
     from agents.model_io import ModelLoadError
     from agents.report import plot_metrics, plot_trajectories, policy_colors
@@ -587,7 +624,9 @@ def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache,
                     if stored is not None:
                         print(f"{label}: reused ({len(records)} episodes)", flush=True)
                     else:
-                        atomic_write_text(block_path(out, scenario, spec.name), json.dumps(cached, indent=1) + "\n")
+                        path = block_path(out, scenario, spec.name)
+                        with output_file(path):
+                            atomic_write_text(path, json.dumps(cached, indent=1) + "\n")
                         written.append(f"{scenario}/{spec.name}")
                         from_cache += 1
                         print(f"{label}: from the cache ({len(records)} episodes, {cache.directory})", flush=True)
@@ -597,7 +636,9 @@ def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache,
                     )
                     block = {"scenario": scenario, "policy": spec.name, "fingerprint": key, "components": components,
                              "episodes": records, "wall_time_s": round(time.time() - block_start, 2)}  # fmt: skip
-                    atomic_write_text(block_path(out, scenario, spec.name), json.dumps(block, indent=1) + "\n")
+                    path = block_path(out, scenario, spec.name)
+                    with output_file(path):
+                        atomic_write_text(path, json.dumps(block, indent=1) + "\n")
                     written.append(f"{scenario}/{spec.name}")
                     if cache is not None and spec.act is None:
                         cache.put(key, block)
@@ -622,13 +663,17 @@ def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache,
     kept = sorted(str(p.relative_to(out / "blocks")) for p in (out / "blocks").rglob("*.json")
                   if (p.parent.name, p.stem) not in current)  # fmt: skip
     table = summarize(rows)
-    write_outputs(out, rows, table)
+    tabled.append(len(current))
+    with output_file(out / "episodes.csv"):
+        write_outputs(out, rows, table)
     if not args.no_plots:
         colors = policy_colors(e["policy"] for e in table)  # one colour per policy in every figure
         for scenario in scenarios:
-            plot_metrics(out, table, scenario, colors)
+            with output_file(out / f"metrics_{scenario}.png"):
+                plot_metrics(out, table, scenario, colors)
             if traces[scenario]:
-                plot_trajectories(out, scenario, traces[scenario], colors)
+                with output_file(out / f"trajectory_{scenario}.png"):
+                    plot_trajectories(out, scenario, traces[scenario], colors)
     record = {
         "command": shlex.join(["python", "benchmark.py", *argv]),
         "seeds": seeds,
@@ -647,7 +692,8 @@ def _run(args, argv, out: Path, scenarios, specs, seed_base: int, parser, cache,
         "cpu_count": os.cpu_count(),
         "load_average_at_end": os.getloadavg(),
     }
-    atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
+    with output_file(out / "run.json"):
+        atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
     print()
     print_summary(out)  # from summary.csv, as --summary prints it
     if kept:
