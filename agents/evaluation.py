@@ -153,7 +153,7 @@ def run_block(
         env_kwargs["max_episode_steps"] = max_steps
     venv = make_sb3_vec_env(scene.env_id, len(seeds), base=spec.base, env_kwargs=env_kwargs, **spec.residual)
     if spec.view is not None:  # a policy without a base: the view of the observation it learnt from
-        from .tasks import AgentViewVecEnv
+        from .mixture import AgentViewVecEnv
 
         venv = AgentViewVecEnv(venv, spec.view["extras"], spec.view["history"])
     expected = getattr(spec.act, "mean", None)

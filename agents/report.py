@@ -179,6 +179,15 @@ def write_summary(out: Path, table: list[dict], not_realizable: set[str] = froze
     atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
 
 
+def _save(fig, path: Path) -> None:
+    """The figure as a PNG written whole or not at all (a full disk or a kill leaves the old file)."""
+    from uav_payload_env.io import atomic_write_bytes
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
 def plot_metrics(out: Path, table: list[dict], scenario: str, colors: dict[str, str] | None = None) -> None:
     """IAE and ISE (log scale, 95% CI), the IAE change against the tuned DOBC, and the failure rate.
 
@@ -221,7 +230,7 @@ def plot_metrics(out: Path, table: list[dict], scenario: str, colors: dict[str, 
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(f"{scenario}: {SCENARIOS[scenario].description} (mean, 95% CI; ranked)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out / f"metrics_{scenario}.png", dpi=100)
+    _save(fig, out / f"metrics_{scenario}.png")
     plt.close(fig)
 
 
@@ -258,5 +267,5 @@ def plot_trajectories(out: Path, scenario: str, traces: dict, colors: dict[str, 
     ax2.grid(True, alpha=0.3)
     fig.suptitle(f"{scenario}: {SCENARIOS[scenario].description}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out / f"trajectory_{scenario}.png", dpi=100)
+    _save(fig, out / f"trajectory_{scenario}.png")
     plt.close(fig)

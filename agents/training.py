@@ -347,7 +347,8 @@ class Trainer:
     def make_envs(self, n_envs: int, seed: int | None):
         """The run's environments: its task (a registered id or a mixture, `agents.tasks`) with its
         environment options, and for a policy without a base the agent's view of the observation."""
-        from .tasks import AgentViewVecEnv, make_task_env
+        from .mixture import AgentViewVecEnv
+        from .tasks import make_task_env
 
         args = self.args
         env_kwargs = {"num_threads": getattr(args, "env_threads", "adaptive"), **env_options_of(args)}

@@ -29,6 +29,8 @@ from collections.abc import Callable, Iterator
 from datetime import datetime
 from pathlib import Path
 
+from .rundir import EXIT_OUTPUT_ERROR, OutputError, output_file
+
 __all__ = [
     "EXIT_OUTPUT_ERROR",
     "EXIT_STORAGE_UNAVAILABLE",
@@ -66,7 +68,6 @@ HEARTBEAT_S = 30  # a running trial's heartbeat: Optuna's in an RDB, its owner r
 GRACE_S = 120  # a heartbeat older than this: the trial's worker is gone
 WAIT_S = GRACE_S + HEARTBEAT_S + 60  # the longest wait for other workers' running trials
 EXIT_STORAGE_UNAVAILABLE = 75  # EX_TEMPFAIL: the storage did not answer; the same command resumes
-EXIT_OUTPUT_ERROR = 74  # EX_IOERR: an output could not be written (a full disk)
 OWNER_ATTR = "owner"  # the user attribute of a running trial naming its worker process
 
 
@@ -558,25 +559,6 @@ def record_output_dir(out: Path, record: dict) -> None:
     if not path.exists():
         with output_file(path):
             atomic_write_text(path, json.dumps(record, indent=2) + "\n")
-
-
-# ---------------------------------------------------------------------------------------------
-# Outputs.
-
-
-class OutputError(Exception):
-    """An output file could not be written (a full disk, a read-only directory); the message names
-    the file and the reason."""
-
-
-@contextlib.contextmanager
-def output_file(path: Path) -> Iterator[None]:
-    """The OSError of the block (an atomic write of `path`: the old file is kept) as an
-    OutputError naming `path`."""
-    try:
-        yield
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """The agent's view of the observation (`observation.agent_view`, `wrappers.AgentView`,
-`agents.tasks.AgentViewVecEnv`): its entries against independent computations, and the single and
+`agents.mixture.AgentViewVecEnv`): its entries against independent computations, and the single and
 vector env giving the same views, history included, across resets."""
 
 import gymnasium as gym
@@ -53,7 +53,7 @@ def test_the_default_view_and_its_errors():
 
 
 def test_single_and_vector_env_views_agree_across_resets():
-    from agents.tasks import AgentViewVecEnv
+    from agents.mixture import AgentViewVecEnv
     from agents.vec_env import make_sb3_vec_env
 
     n, history, steps = 3, 2, 140

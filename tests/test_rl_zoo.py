@@ -2,6 +2,7 @@
 users run it: `python -m rl_zoo3.train --algo ppo --env ID --gym-packages uav_payload_env
 --conf-file agents/zoo/ppo.yml`, here for a few hundred steps."""
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +25,10 @@ def test_the_hyperparameter_file_covers_every_registered_id():
 
 
 def test_rl_zoo_trains_on_a_registered_id(tmp_path):
-    pytest.importorskip("rl_zoo3")
+    # Not imported here: rl_zoo3 patches gymnasium's TimeLimit when it is imported (its gym_patches),
+    # which would change the infos every later test of this process sees.
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("rl_zoo3 is not installed (the zoo extra)")
     result = subprocess.run(
         [
             sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "UAVPayloadHover-v0",

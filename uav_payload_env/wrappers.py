@@ -81,7 +81,7 @@ class AgentView(gym.Wrapper):
     environment's observation less the absolute position, with the rotation matrix, body rates
     or body-frame velocity appended, then the `history` actions before the last one (which the
     observation holds), most recent first, the hover action before the episode's first steps. The native vector env's SB3 adapter offers
-    the same view (`agents.tasks.AgentViewVecEnv`), entry for entry.
+    the same view (`agents.mixture.AgentViewVecEnv`), entry for entry.
 
     Args:
         env: a `UAVPayloadEnv` (or a wrapper of one).
