@@ -42,8 +42,8 @@ class PolicySpec:
             observations and give the actions of `base` with `residual`, or it is refused at once: a
             train.py run directory is loaded with `load_trained_policy(run_dir)`, which reads its
             residual settings and normalization statistics, none of which a bare model holds.
-        env_kwargs: environment options the policy was trained with (`action_mode`, `reward`), applied
-            on top of every scenario's.
+        env_kwargs: environment options the policy needs to act (its `action_mode`), applied on top of
+            every scenario's.
         view: for a policy without a base, the agent's view of the observation it learnt from
             ({"extras": [...], "history": k}, `uav_payload_env.wrappers.AgentView`), or None.
         source: where the policy comes from (for the run record).
@@ -258,7 +258,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
         act=TrainedPolicy(model, stats),
         source=str(model_path),
         digest=digest,
-        env_kwargs=_check_env_options(record.get("env_options", {}), config_path),
+        env_kwargs=_policy_env_kwargs(_check_env_options(record.get("env_options", {}), config_path)),
         view=_check_view(record.get("agent_view"), base, config_path),
     )
 
@@ -271,11 +271,24 @@ def _check_env_options(options, config_path: Path) -> dict:
     if not isinstance(options, dict):
         raise ModelLoadError(f"{config_path}: env_options must be a mapping, got {type(options).__name__}")
     for key, value in options.items():
-        if key not in _ENV_OPTIONS:
+        if key == "reward_weights":
+            scale = (
+                value.get("position_scale") if isinstance(value, dict) and set(value) == {"position_scale"} else None
+            )
+            if not (isinstance(scale, (int, float)) and not isinstance(scale, bool) and 0 < scale <= 10):
+                raise ModelLoadError(f"{config_path}: env_options.reward_weights must be {{position_scale: (0, 10]}}, "
+                                     f"got {value!r}")  # fmt: skip
+        elif key not in _ENV_OPTIONS:
             raise ModelLoadError(f"{config_path}: env_options has unknown key {key!r}")
-        if value not in _ENV_OPTIONS[key]:
+        elif value not in _ENV_OPTIONS[key]:
             raise ModelLoadError(f"{config_path}: env_options.{key} must be one of {_ENV_OPTIONS[key]}, got {value!r}")
     return dict(options)
+
+
+def _policy_env_kwargs(options: dict) -> dict:
+    """What a trained policy needs of the environment to act: its action mode. Its training reward
+    is not applied, so that every policy of a benchmark is scored with the same reward."""
+    return {"action_mode": options["action_mode"]} if "action_mode" in options else {}
 
 
 def _check_view(view, base, config_path: Path) -> dict | None:

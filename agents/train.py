@@ -67,15 +67,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", choices=BASES, default="dobc-tuned", help="baseline under the residual")
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
     p.add_argument("--env", default=None,
-                   help="registered environment id, or a mixture of them (agents.tasks.TASKS: all-tasks), to train on "
-                        "(default: UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
+                   help="registered environment id, or a mixture of them (agents.tasks.TASKS: all-tasks, hover, "
+                        "the paper's mission and the figure-eight in winds to 8 m/s), to train on (default: "
+                        "UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
     p.add_argument("--action-mode", choices=("inputs", "rates"), default=None,
                    help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs) "
                         "or collective thrust and body rates through the environment's rate loop (rates; default)")  # fmt: skip
     p.add_argument("--reward", choices=("tracking", "bounded"), default=None,
-                   help="the environment's reward: tracking (its weighted costs and termination penalty; default "
-                        "for a residual) or bounded (1 - tanh of the position error less small costs, no "
-                        "termination penalty; default for --base none)")  # fmt: skip
+                   help="the environment's reward: tracking (its linear cost and termination penalty; default for "
+                        "a residual) or bounded (1 - tanh(|e| / --reward-scale) less small swing and effort costs, "
+                        "no termination penalty; default for --base none)")  # fmt: skip
+    p.add_argument("--reward-scale", type=float, default=None,
+                   help="the bounded reward's position scale sigma [m] (default: 0.1 for a residual, whose "
+                        "errors are centimetres, 0.5 for --base none)")  # fmt: skip
     p.add_argument("--agent-view", default=None,
                    help="--base none: the extras of the agent's observation (uav_payload_env.wrappers.AgentView, "
                         "comma-separated: rotation, body_rates, body_velocity; 'none': no extras; default: "
@@ -227,6 +231,10 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
         args.action_mode = "rates" if scratch else "inputs"
     if args.reward is None:
         args.reward = "bounded" if scratch else "tracking"
+    if args.reward_scale is None and args.reward == "bounded":
+        args.reward_scale = 0.5 if scratch else 0.1
+    if args.reward_scale is not None and (args.reward != "bounded" or not 0 < args.reward_scale <= 10):
+        parser.error(f"--reward-scale must be in (0, 10] m and needs --reward bounded, got {args.reward_scale}")
     if scratch:
         from uav_payload_env.observation import AGENT_VIEW_DEFAULT, check_agent_view
 

@@ -121,6 +121,9 @@ def read_checkpoint_state(run_dir: Path) -> dict | None:
         "baseline_iae": lambda v: v is None or _is_number(v),
         "train_returns": lambda v: isinstance(v, list) and all(_is_number(x) for x in v),
     }  # fmt: skip
+    parts = state.get("baseline_parts", {}) if isinstance(state, dict) else {}
+    if not (isinstance(parts, dict) and all(isinstance(k, str) and _is_number(v) and v > 0 for k, v in parts.items())):
+        raise ValueError(f"{path} is corrupt: baseline_parts = {parts!r}; rerun with --overwrite")
     if not isinstance(state, dict):
         raise ValueError(f"{path} is corrupt (not a JSON object); rerun with --overwrite")
     for key, valid in checks.items():
@@ -248,12 +251,16 @@ def zero_mean_action(model) -> None:
 
 def env_options_of(args) -> dict:
     """The environment options of a run that are not the environment's defaults (action mode,
-    reward), as `gymnasium.make` keyword arguments; empty for the residual runs' records."""
+    reward and its position scale), as `gymnasium.make` keyword arguments; empty for the records
+    of runs that trained with the defaults."""
     options = {}
     if getattr(args, "action_mode", "inputs") != "inputs":
         options["action_mode"] = args.action_mode
     if getattr(args, "reward", "tracking") != "tracking":
         options["reward"] = args.reward
+        scale = getattr(args, "reward_scale", None)
+        if scale is not None and scale != 0.5:  # `RewardWeights.bounded`'s own
+            options["reward_weights"] = {"position_scale": scale}
     return options
 
 
@@ -332,6 +339,7 @@ class Trainer:
         self.rows: list[dict] = []
         self.best_iae = math.inf
         self.baseline_iae: float | None = None
+        self.baseline_parts: dict[str, float] = {}  # a residual on a mixture: its base's IAE per part
         self.chunk = 0
         self.elapsed_before = 0.0
         self.start = time.time()
@@ -355,7 +363,10 @@ class Trainer:
         if args.max_episode_steps is not None:
             env_kwargs["max_episode_steps"] = args.max_episode_steps
         if getattr(args, "termination_penalty", None) is not None:
-            env_kwargs["reward_weights"] = {"termination": args.termination_penalty}
+            env_kwargs["reward_weights"] = {
+                **env_kwargs.get("reward_weights", {}),
+                "termination": args.termination_penalty,
+            }
         base = None if args.base == "none" else args.base
         venv = make_task_env(args.env, n_envs, base=base, seed=seed, env_kwargs=env_kwargs, **self.residual_kwargs())
         view = agent_view_of(args)
@@ -401,6 +412,7 @@ class Trainer:
         self.rows = list(state["rows"])
         self.best_iae = float(state["best_iae"])
         self.baseline_iae = state.get("baseline_iae")
+        self.baseline_parts = dict(state.get("baseline_parts") or {})
         self.elapsed_before = float(state["wall_time_s"])
         self.chunk = int(state["chunk"])
         self._train_returns = list(state["train_returns"])
@@ -420,7 +432,31 @@ class Trainer:
 
         episodes = evaluate_episodes(self.eval_env, policy, self.eval_seeds)
         keys = ("iae", "iae_mission", "ise", "itae", "rmse", "failed", "return")
-        return {k: float(np.mean([e[k] for e in episodes])) for k in keys if k in episodes[0]}
+        metrics = {k: float(np.mean([e[k] for e in episodes])) for k in keys if k in episodes[0]}
+        for name, (start, stop) in self.eval_parts().items():  # a mixture: each part's mission IAE
+            metrics[f"iae_mission:{name}"] = float(np.mean([e["iae_mission"] for e in episodes[start:stop]]))
+        return metrics
+
+    def eval_parts(self) -> dict[str, tuple[int, int]]:
+        """The rows (start, stop) of each part of a mixture's evaluation episodes (none for one task)."""
+        names = getattr(self.eval_env, "names", None)
+        if names is None:
+            return {}
+        offsets = self.eval_env.offsets
+        return {name: (int(offsets[j]), int(offsets[j + 1])) for j, name in enumerate(names)}
+
+    @property
+    def _score_name(self) -> str:
+        return "worst part ratio" if self.baseline_parts else "mission IAE"
+
+    def selection_score(self, metrics: dict) -> float:
+        """What `best/` minimizes: the mission IAE (a crashed episode's remaining time charged at the
+        error bound), or, for a residual on a mixture, the worst ratio of a part's mission IAE to its
+        base's on the same episodes, so that the kept policy is better than its base on every part of
+        the held-out episodes, not on their mean alone (a few hard episodes of one part dominate it)."""
+        if self.baseline_parts:
+            return max(metrics[f"iae_mission:{name}"] / base for name, base in self.baseline_parts.items())
+        return metrics.get("iae_mission", metrics["iae"])
 
     def record_evaluation(self) -> None:
         from .normalization import save_stats
@@ -434,9 +470,8 @@ class Trainer:
         self.rows.append(row)
         with output_file(self.out / "eval.csv"):
             write_eval_csv(self.out / "eval.csv", self.rows)
-        # Selection by the mission IAE (a crashed episode's remaining time charged at the error
-        # bound; equal to the IAE without failures), never with more failures than at step 0.
-        score = metrics.get("iae_mission", metrics["iae"])
+        # Selection by `selection_score`, never with more failures than at step 0.
+        score = self.selection_score(metrics)
         if score < self.best_iae and metrics["failed"] <= self.rows[0]["failed"] + 1e-9:
             self.best_iae = score
             from baselines.rundir import write_unit
@@ -450,7 +485,7 @@ class Trainer:
                 write_unit(self.out / "best", write)
         self.log(
             f"[eval] steps {row['timesteps']:>9,d}  IAE {metrics['iae']:.3f}  ISE {metrics['ise']:.3f}  "
-            f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best mission IAE {self.best_iae:.3f})"
+            f"ITAE {metrics['itae']:.2f}  failed {metrics['failed']:.2f}  (best {self._score_name} {self.best_iae:.3f})"
         )
         if self.control.on_evaluation is not None:
             self.control.on_evaluation(row, self.baseline_iae)
@@ -470,6 +505,7 @@ class Trainer:
             "rows": self.rows,
             "best_iae": self.best_iae,
             "baseline_iae": self.baseline_iae,
+            "baseline_parts": self.baseline_parts,
             "wall_time_s": self.wall_time(),
             "train_returns": self._train_returns,
         }
@@ -515,7 +551,9 @@ class Trainer:
         """Baseline evaluation, warm start, the step-0 evaluation and checkpoint; returns extra record."""
         extra = {}
         if self.args.base != "none":
-            self.baseline_iae = self.evaluate(None)["iae"]
+            base = self.evaluate(None)
+            self.baseline_iae = base["iae"]
+            self.baseline_parts = {name: base[f"iae_mission:{name}"] for name in self.eval_parts()}
             self.log(f"[eval] baseline {self.args.base} alone: mean IAE {self.baseline_iae:.3f}")
         if self.args.warm_start == "pd":
             extra["warm_start"] = self.warm_start()
