@@ -263,7 +263,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
     )
 
 
-_ENV_OPTIONS = {"action_mode": ("inputs", "rates"), "reward": ("tracking", "bounded")}
+_ENV_OPTIONS = {"action_mode": ("inputs", "rates", "attitude"), "reward": ("tracking", "bounded")}
 
 
 def _check_env_options(options, config_path: Path) -> dict:

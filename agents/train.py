@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="registered environment id, or a mixture of them (agents.tasks.TASKS: all-tasks, hover, "
                         "the paper's mission and the figure-eight in winds to 8 m/s), to train on (default: "
                         "UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
-    p.add_argument("--action-mode", choices=("inputs", "rates"), default=None,
+    p.add_argument("--action-mode", choices=("inputs", "rates", "attitude"), default=None,
                    help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs) "
                         "or collective thrust and body rates through the environment's rate loop (rates; default)")  # fmt: skip
     p.add_argument("--reward", choices=("tracking", "bounded"), default=None,

@@ -22,33 +22,56 @@ from uav_payload_env.params import UAVParams
 HOVER = {"trajectory": {"type": "hover", "duration": 2.0}, "wind": "none"}
 
 
-@pytest.mark.parametrize("mode", ["inputs", "rates"])
+@pytest.mark.parametrize("mode", ["inputs", "rates", "attitude"])
 def test_the_hover_action_holds_hover_in_every_mode(mode):
     env = gym.make("UAVPayloadHover-v0", action_mode=mode, wind="none")
     obs, _ = env.reset(seed=0)
     hover = env.unwrapped.hover_action
-    if mode == "rates":
+    if mode != "inputs":
         np.testing.assert_array_equal(hover, np.zeros(4))
     for _ in range(300):
         obs, _, terminated, truncated, info = env.step(hover)
         assert not terminated
     # Still air, nominal vehicle: the hover action holds the start to round-off of the thrust map.
     assert np.max(np.abs(info["state"])) < 1e-3
-    assert info["input"][0] == pytest.approx(UAVParams().hover_thrust, abs=1e-9 if mode == "rates" else 1e-3)
+    assert info["input"][0] == pytest.approx(UAVParams().hover_thrust, abs=1e-9 if mode != "inputs" else 1e-3)
 
 
-def test_the_compiled_rate_loop_equals_the_readable_one():
+@pytest.mark.parametrize("attitude", [False, True])
+def test_the_compiled_loop_equals_the_readable_one(attitude):
     rng = np.random.default_rng(0)
-    params, limits, loop = UAVParams(), ActuatorLimits(), RateLoop(gain=(20.0, 30.0, 10.0))
+    params, limits, loop = UAVParams(), ActuatorLimits(), RateLoop(gain=(20.0, 30.0, 10.0), attitude_gain=7.0)
     p, lim = params.as_array(), limits.as_array()
-    packed = loop.as_array(-params.hover_thrust)
+    packed = loop.as_array(-params.hover_thrust, attitude=attitude)
+    inertia = (params.I_xx, params.I_yy, params.I_zz)
     for _ in range(200):
         x = rng.normal(0, 0.5, 16)
         a = rng.uniform(-1.3, 1.3, 4)
         u = np.empty(4)
         rate_loop_input_into(x, np.clip(a, -1, 1), packed, p, lim, u)
-        inertia = (params.I_xx, params.I_yy, params.I_zz)
-        np.testing.assert_allclose(u, rate_loop_input(x, a, loop, -params.hover_thrust, inertia, limits), atol=1e-12)
+        expected = rate_loop_input(x, a, loop, -params.hover_thrust, inertia, limits, attitude=attitude)
+        np.testing.assert_allclose(u, expected, atol=1e-12)
+
+
+def test_the_attitude_mode_reaches_the_commanded_tilt_and_stays_within_its_limit():
+    env = gym.make("UAVPayload-v0", action_mode="attitude", **HOVER)
+    env.reset(seed=0)
+    loop = env.unwrapped.rate_loop
+    command = 0.4  # 20 deg of roll
+    rolls = []
+    for _ in range(150):  # 1.5 s: the outer loop's time constant is 1 / k_a = 0.2 s
+        _, _, terminated, _, info = env.step(np.array([0.0, command, 0.0, 0.0]))
+        assert not terminated
+        rolls.append(info["state"][3])
+    assert rolls[-1] == pytest.approx(command * loop.tilt_limit, rel=0.05)  # the payload's swing pulls a little
+    env.reset(seed=0)
+    tilts = []
+    for _ in range(200):  # the largest command: the tilt stays at the limit, short of the 60 deg termination
+        _, _, terminated, _, info = env.step(np.array([0.3, 1.0, -1.0, 1.0]))
+        tilts.append(max(abs(info["state"][3]), abs(info["state"][4])))
+        if terminated:
+            break
+    assert max(tilts) < loop.tilt_limit * 1.05 < env.unwrapped.max_tilt
 
 
 def test_the_rate_loop_tracks_a_step_in_body_rate_as_a_first_order_lag():
@@ -130,7 +153,7 @@ def test_the_bounded_reward_is_positive_at_zero_error_and_has_no_termination_pen
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"action_mode": "attitude"}, "action_mode must be one of"),
+        ({"action_mode": "velocity"}, "action_mode must be one of"),
         ({"reward": "sparse"}, "reward must be one of"),
         ({"action_mode": {"gain": 0.0}}, "RateLoop.gain must lie in"),
         ({"action_mode": {"rate_limits": [4.0, 4.0, 50.0]}}, "RateLoop.rate_limits must lie in"),

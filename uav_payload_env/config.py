@@ -116,7 +116,7 @@ def _limits(spec) -> ActuatorLimits:
 
 _WEIGHT_NAMES = ["tracking", "swing", "effort", "termination", "position_scale"]
 REWARDS = ("tracking", "bounded")
-ACTION_MODES = ("inputs", "rates")
+ACTION_MODES = ("inputs", "rates", "attitude")
 
 
 def _reward_weights(spec, reward: str = "tracking") -> RewardWeights:
@@ -133,7 +133,9 @@ def _reward_weights(spec, reward: str = "tracking") -> RewardWeights:
 
 
 def _rate_loop(spec) -> RateLoop:
-    return _from_spec(RateLoop, spec, ["gain", "rate_limits"], "rate_loop", "rate-loop settings")
+    return _from_spec(
+        RateLoop, spec, ["gain", "rate_limits", "attitude_gain", "tilt_limit"], "rate_loop", "rate-loop settings"
+    )
 
 
 def resolve_params(spec, base: UAVParams) -> UAVParams:
@@ -223,11 +225,13 @@ class EnvConfig:
             bounds_array: (N_BOUNDS,) at `kernels.env_step.BOUND_*`.
         nominal_grid: the default trajectory on the control grid (`reference_grid`).
         preview_steps: control steps ahead of each preview time.
-        action_mode: "inputs" (the paper's U1-U4) or "rates" (collective thrust and body rates
-            through `rate_loop`; the argument may also be a RateLoop, or a dict of its fields, for
-            the rates mode with that loop); reward: "tracking" or "bounded" (`RewardWeights`).
-        rate_loop: the `actuators.RateLoop` of the rates mode; rate_loop_array: its packing with
-            the nominal hover thrust (shape (0,) in the inputs mode: the kernels' mode flag).
+        action_mode: "inputs" (the paper's U1-U4), "rates" (collective thrust and body rates
+            through `rate_loop`) or "attitude" (thrust, roll, pitch and yaw rate through its
+            attitude and rate loops); the argument may also be a RateLoop, or a dict of its fields,
+            for the rates mode with that loop; reward: "tracking" or "bounded" (`RewardWeights`).
+        rate_loop: the `actuators.RateLoop` of the rates and attitude modes; rate_loop_array: its
+            packing with the nominal hover thrust and the mode (shape (0,) in the inputs mode: the
+            kernels' mode flag).
         initial_reference: `trajectory.evaluate(0.0)`, kept for the resets on the default
             trajectory (None: evaluated at each reset).
     """
@@ -324,7 +328,12 @@ class EnvConfig:
         loop = RateLoop()
         if isinstance(action_mode, RateLoop):  # the rates mode with this loop
             action_mode, loop = "rates", action_mode
-        elif isinstance(action_mode, Mapping) and set(action_mode) <= {"gain", "rate_limits"}:
+        elif isinstance(action_mode, Mapping) and set(action_mode) <= {
+            "gain",
+            "rate_limits",
+            "attitude_gain",
+            "tilt_limit",
+        }:
             action_mode, loop = "rates", _rate_loop(action_mode)
         elif not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
             raise ValueError(
@@ -352,7 +361,7 @@ class EnvConfig:
             hover_action=(
                 input_to_action(np.array([nominal_params.hover_thrust, 0, 0, 0]), limits)
                 if action_mode == "inputs"
-                else np.zeros(4)  # a_1 = 0: the nominal hover thrust; zero body rates
+                else np.zeros(4)  # a_1 = 0: the nominal hover thrust; zero body rates or level
             ),
             limits_array=limits.as_array(),
             weights_array=reward_weights.as_array(),
@@ -364,7 +373,9 @@ class EnvConfig:
             reward=reward,
             rate_loop=loop,
             rate_loop_array=(
-                _read_only(loop.as_array(-nominal_params.hover_thrust)) if action_mode == "rates" else np.empty(0)
+                _read_only(loop.as_array(-nominal_params.hover_thrust, attitude=action_mode == "attitude"))
+                if action_mode != "inputs"
+                else np.empty(0)
             ),
         )
 

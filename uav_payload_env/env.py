@@ -161,6 +161,11 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     | 2 | body pitch rate omega_y | +-4 rad/s |
     | 3 | body yaw rate omega_z | +-2 rad/s |
 
+    With `action_mode="attitude"` it commands thrust as above, roll and pitch angles (a_2, a_3) 50
+    deg and the yaw rate a_4 2 rad/s: an outer loop (k_a = 5 1/s) turns the angle errors into rate
+    commands for the same rate loop, so the tilt stays at the commanded at most, short of the 60 deg
+    termination (`actuators.RateLoop`).
+
     ## Observation Space
     `Box(-100, 100, (36,), float32)`: tracking errors, attitude, swing, reference acceleration, raw
     position and velocity, the last applied action, the reference 0.5 s and 1 s ahead relative to
@@ -209,10 +214,9 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
                    params=None, randomize=None, initial_noise=0.0, action_mode="inputs",
                    reward="tracking", render_mode=None)
     ```
-    `action_mode`: "inputs" (the paper's U1-U4, above), "rates" (thrust and body rates through
-    the default loop), or an `actuators.RateLoop` or a dict of its `gain` [1/s] and
-    `rate_limits` [rad/s] (the rates mode with that loop); `reward`: "tracking" or "bounded"
-    (Rewards).
+    `action_mode`: "inputs" (the paper's U1-U4, above), "rates" (thrust and body rates),
+    "attitude" (thrust, roll, pitch, yaw rate), or an `actuators.RateLoop` or a dict of its fields
+    (the rates mode with that loop); `reward`: "tracking" or "bounded" (Rewards).
     `wind`: preset name, dict or WindModel (`uav_payload_env.wind.make_wind`); `trajectory`: name,
     dict or Trajectory (`uav_payload_env.trajectories.make_trajectory`); `params`: UAVParams or a
     dict of overrides; `randomize`: True, a dict of ranges or a DomainRandomization. The time limit
@@ -342,7 +346,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
     def _hover_input(self) -> np.ndarray:
         """The input of the hover action: the nominal hover thrust in the rates mode (its loop
         computes the torques from the state), the mapped hover action otherwise."""
-        if self.action_mode == "rates":
+        if self.action_mode != "inputs":
             return np.array([self.nominal_params.hover_thrust, 0.0, 0.0, 0.0])
         return action_to_input(self.hover_action, self.limits)
 
@@ -359,7 +363,7 @@ class UAVPayloadEnv(ConfigAttributes, gym.Env):
         winds[0] = self.wind_velocity
         for j in range(1, self.n_substeps):  # uniform fields: the start-of-period positions suffice
             winds[j] = self._wind_at(self._sim_step + j, self.state)
-        if self.action_mode == "rates":  # the rate loop sets u at every RK5 step (u: the last one's)
+        if self.action_mode != "inputs":  # the rate loop sets u at every RK5 step (u: the last one's)
             status = integrate_rates(
                 self.state,
                 a,

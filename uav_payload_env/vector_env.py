@@ -253,7 +253,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         # every reset's last input: the mapped hover action, or the rate loop's hover thrust
         self._hover_input = (
             np.array([self.nominal_params.hover_thrust, 0.0, 0.0, 0.0])
-            if self.action_mode == "rates"
+            if self.action_mode != "inputs"
             else action_to_input(self.hover_action, self.limits)
         )
         self.last_inputs = np.tile(self._hover_input, (n, 1))
@@ -748,7 +748,7 @@ class UAVPayloadVectorEnv(ConfigAttributes, VectorEnv):
         W = self._W
         W[:] = self.winds[:, None]  # time-invariant winds: the same field at every substep
         self._sample_time_varying(active)
-        if self.action_mode == "rates":  # the rate loop sets u at every RK5 step (u: the last one's)
+        if self.action_mode != "inputs":  # the rate loop sets u at every RK5 step (u: the last one's)
             u = np.empty_like(u)
             step_batch_rates(
                 self.states,

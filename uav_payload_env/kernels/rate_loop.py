@@ -1,4 +1,5 @@
-"""Compiled rate loop of the "rates" action mode: the counterpart of `actuators.rate_loop_input`.
+"""Compiled loops of the "rates" and "attitude" action modes: the counterpart of
+`actuators.rate_loop_input`.
 
 At every RK5 step the loop reads the state, computes the body torque J k_p (omega_cmd - omega) and
 applies its generalized forces W^T tau with the commanded thrust (`actuators.RateLoop`); the
@@ -16,9 +17,11 @@ from ..actuators import (
     LIMIT_THRUST_MAX,
     LIMIT_THRUST_MIN,
     LIMIT_TORQUE_MAX,
+    LOOP_ATTITUDE_GAIN,
     LOOP_GAIN,
     LOOP_HOVER_THRUST,
     LOOP_RATE_MAX,
+    LOOP_TILT_MAX,
 )
 from ..params import PARAM_I_XX, PARAM_I_YY, PARAM_I_ZZ
 from ..state import N_STATE
@@ -44,10 +47,20 @@ def rate_loop_input_into(x, a, loop, p, lim, u):
     sf, cf = math.sin(x[3]), math.cos(x[3])
     st, ct = math.sin(x[4]), math.cos(x[4])
     phid, thetad, psid = x[11], x[12], x[13]
+    k_att = loop[LOOP_ATTITUDE_GAIN]
+    if k_att > 0.0:  # the attitude mode: Euler-rate commands toward the commanded tilt, as body rates
+        phid_cmd = k_att * (a[1] * loop[LOOP_TILT_MAX] - x[3])
+        thetad_cmd = k_att * (a[2] * loop[LOOP_TILT_MAX] - x[4])
+        psid_cmd = a[3] * loop[LOOP_RATE_MAX + 2]
+        w_x = _clip(phid_cmd - st * psid_cmd, loop[LOOP_RATE_MAX])
+        w_y = _clip(cf * thetad_cmd + sf * ct * psid_cmd, loop[LOOP_RATE_MAX + 1])
+        w_z = _clip(-sf * thetad_cmd + cf * ct * psid_cmd, loop[LOOP_RATE_MAX + 2])
+    else:  # the rates mode
+        w_x, w_y, w_z = a[1] * loop[LOOP_RATE_MAX], a[2] * loop[LOOP_RATE_MAX + 1], a[3] * loop[LOOP_RATE_MAX + 2]
     # omega = W q_dot (Eq. 7), then tau = J k_p (omega_cmd - omega) per body axis.
-    tau_x = p[PARAM_I_XX] * loop[LOOP_GAIN] * (a[1] * loop[LOOP_RATE_MAX] - (phid - st * psid))
-    tau_y = p[PARAM_I_YY] * loop[LOOP_GAIN + 1] * (a[2] * loop[LOOP_RATE_MAX + 1] - (cf * thetad + sf * ct * psid))
-    tau_z = p[PARAM_I_ZZ] * loop[LOOP_GAIN + 2] * (a[3] * loop[LOOP_RATE_MAX + 2] - (-sf * thetad + cf * ct * psid))
+    tau_x = p[PARAM_I_XX] * loop[LOOP_GAIN] * (w_x - (phid - st * psid))
+    tau_y = p[PARAM_I_YY] * loop[LOOP_GAIN + 1] * (w_y - (cf * thetad + sf * ct * psid))
+    tau_z = p[PARAM_I_ZZ] * loop[LOOP_GAIN + 2] * (w_z - (-sf * thetad + cf * ct * psid))
     # (U2, U3, U4) = W^T tau, each within its limit.
     u[1] = _clip(tau_x, lim[LIMIT_TORQUE_MAX])
     u[2] = _clip(cf * tau_y - sf * tau_z, lim[LIMIT_TORQUE_MAX + 1])
