@@ -57,7 +57,7 @@ __all__ = [
 EVAL_FIELDS = ("timesteps", "wall_time_s", "iae", "iae_mission", "ise", "itae", "rmse", "failed", "return",
                "train_return", "train_episodes")  # fmt: skip
 RUN_FILES = ("config.json", "result.json", "model.zip", "vecnormalize.npz", "eval.csv", "learning_curve.png",
-             "best", "best_model.zip", "best_vecnormalize.npz", "checkpoints", "tensorboard", "warm_start.json")  # fmt: skip
+             "best", "checkpoints", "tensorboard", "warm_start.json")  # fmt: skip
 MAX_ENVS = 4096
 
 
@@ -283,8 +283,9 @@ def residual_kwargs_of(args) -> dict:
         "include_d_hat": extras in ("dhat", "both", "dhat-rate"),
         "include_base_action": extras in ("base", "both"),
     }
-    # Keys the oldest shipped run records (torque residuals) lack are written only when not at
-    # their defaults, so that those records and fingerprints stay as they were.
+    # Keys added after the first records were written are written only when not at their defaults,
+    # so that a record, and the fingerprint of a result, stays what it was for a run that does not
+    # use them (the shipped records have no residual_penalty).
     residual = getattr(args, "residual", "torque")
     if residual != "torque":
         kwargs["residual"] = residual
@@ -479,7 +480,7 @@ class Trainer:
             def write(folder: Path) -> None:
                 atomic_write_bytes(folder / "model.zip", model_bytes(self.model))
                 save_stats(folder / "vecnormalize.npz", self.venv)
-                write_json(folder / "meta.json", row)
+                write_json(folder / "meta.json", {**row, "selection_score": score})
 
             with output_file(self.out / "best"):
                 write_unit(self.out / "best", write)

@@ -2,8 +2,9 @@
 
     python tools/ship_median.py --to agents/pretrained/residual_dobc_tuned runs/residual_dobc_tuned_s{0,1,2}
 
-The median is by the best checkpoint's mission IAE on the 64 held-out seeds (`best/meta.json`,
-the selection train.py made); ties are broken by the seed. The copy leaves out `checkpoints/`,
+The median is by the best checkpoint's selection score on the held-out seeds (`best/meta.json`,
+the selection train.py made: the mission IAE, or for a residual on a mixture the worst ratio of a
+part's mission IAE to its base's); ties are broken by the seed. The copy leaves out `checkpoints/`,
 `tensorboard/` (a run's resumable state, not its result) and `best/COMPLETE` (the marker of the
 unit write, `baselines.rundir`) and refuses to replace an existing
 directory unless --overwrite is given.
@@ -29,6 +30,7 @@ def best_of(run: Path) -> dict:
         "run": str(run),
         "seed": record["args"]["seed"],
         "best_iae": float(meta.get("iae_mission", meta["iae"])),
+        "score": float(meta.get("selection_score", meta.get("iae_mission", meta["iae"]))),
         "best_step": int(meta["timesteps"]),
         "baseline_iae": baseline,
         "wall_time_s": result.get("wall_time_s"),
@@ -41,13 +43,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--to", type=Path, required=True)
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
-    rows = sorted((best_of(r) for r in args.runs), key=lambda r: (r["best_iae"], r["seed"]))
+    rows = sorted((best_of(r) for r in args.runs), key=lambda r: (r["score"], r["seed"]))
     median = rows[(len(rows) - 1) // 2]
-    print("| seed | best held-out mission IAE (64 seeds) | baseline | change | at agent step | wall [s] |")
-    print("|---|---|---|---|---|---|")
+    print("| seed | selection score | best held-out mission IAE | baseline | change | at agent step | wall [s] |")
+    print("|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: r["seed"]):
         mark = " (shipped: median)" if r is median else ""
-        print(f"| {r['seed']}{mark} | {r['best_iae']:.4f} | {r['baseline_iae']:.4f} | "
+        print(f"| {r['seed']}{mark} | {r['score']:.4f} | {r['best_iae']:.4f} | {r['baseline_iae']:.4f} | "
               f"{100 * (r['best_iae'] / r['baseline_iae'] - 1):+.1f}% | {r['best_step']:,d} | {r['wall_time_s']} |")  # fmt: skip
     if args.to.exists():
         if not args.overwrite:
