@@ -7,9 +7,8 @@ Policies: Reference and DOBC with the hand-chosen gains, Reference-tuned and DOB
 gains of `baselines/tuned/` (`python -m baselines.tune`), DOBC-oracle (the tuned DOBC fed the true
 disturbance: an upper bound, not realizable), the residual policies over the tuned baselines and
 PPO from scratch (the shipped models under agents/pretrained, or --residual-dobc-tuned /
---residual-reference-tuned / --scratch run directories in their place), optionally residuals over
-the hand-chosen baselines (--residual-dobc / --residual-reference), and any train.py run beside
-them (`--policy NAME=RUN_DIR`, a row NAME). Scenarios: `uav_payload_env.scenarios.SCENARIOS`.
+--residual-reference-tuned / --scratch run directories in their place), and any train.py run
+beside them (`--policy NAME=RUN_DIR`, a row NAME). Scenarios: `uav_payload_env.scenarios.SCENARIOS`.
 Every policy flies the same episodes (seeds BENCH_SEED_BASE + i: the same winds, payloads and
 initial states).
 
@@ -62,8 +61,7 @@ BASELINE_POLICIES = (("Reference", "reference"), ("Reference-tuned", "reference-
                      ("DOBC-tuned", "dobc-tuned"), ("DOBC-oracle", "dobc-oracle"))  # fmt: skip
 NOT_REALIZABLE = {"DOBC-oracle"}
 # The base each learned policy's option takes (its run record's `base`; None: no base).
-SLOT_BASES = {"Residual-DOBC-tuned": "dobc-tuned", "Residual-Reference-tuned": "reference-tuned",
-              "Residual-DOBC": "dobc", "Residual-Reference": "reference", "PPO-scratch": None}  # fmt: skip
+SLOT_BASES = {"Residual-DOBC-tuned": "dobc-tuned", "Residual-Reference-tuned": "reference-tuned", "PPO-scratch": None}
 # The files benchmark.py writes at the top of --out (and metrics_/trajectory_<scenario>.png).
 OUTPUT_FILES = ("episodes.csv", "summary.csv", "summary.md", "run.json")
 EPISODE_FIELDS = ("scenario", "policy", "episode", "seed", "iae", "iae_mission", "ise", "itae", "rmse",
@@ -129,12 +127,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run dir of the residual over Reference-tuned, in the shipped one's row ('' to skip)")  # fmt: skip
     p.add_argument("--scratch", type=run_directory, default=PRETRAINED / "ppo_scratch",
                    help="run dir of a PPO policy trained from scratch (--base none; '' to skip)")  # fmt: skip
-    p.add_argument("--residual-dobc", type=run_directory, default=None,
-                   help="run dir of a residual over the hand-chosen DOBC (the one shipped: "
-                        "agents/pretrained/residual_dobc)")  # fmt: skip
-    p.add_argument("--residual-reference", type=run_directory, default=None,
-                   help="run dir of a residual over the hand-chosen Reference (the one shipped: "
-                        "agents/pretrained/residual_reference)")  # fmt: skip
     p.add_argument("--policy", type=named_run, action="append", default=None, metavar="NAME=RUN_DIR",
                    help="a train.py run directory of any base (read from its run record), in a row NAME beside the "
                         "shipped ones (repeatable)")  # fmt: skip
@@ -160,9 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _learned_slots(args) -> list[tuple[str, Path]]:
-    slots = (("Residual-DOBC-tuned", args.residual_dobc_tuned), ("Residual-Reference-tuned",
-             args.residual_reference_tuned), ("Residual-DOBC", args.residual_dobc),
-             ("Residual-Reference", args.residual_reference), ("PPO-scratch", args.scratch))  # fmt: skip
+    slots = (("Residual-DOBC-tuned", args.residual_dobc_tuned),
+             ("Residual-Reference-tuned", args.residual_reference_tuned), ("PPO-scratch", args.scratch))  # fmt: skip
     return [(name, path) for name, path in slots if path is not None]
 
 

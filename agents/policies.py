@@ -2,9 +2,9 @@
 
 A trained policy is a directory holding `config.json` (written by train.py: which baseline it sits
 on, its residual settings and hyperparameters), the final `model.zip` with its normalization
-statistics `vecnormalize.npz`, and the best evaluated pair, either in `best/` (`best/model.zip`,
-`best/vecnormalize.npz`) or as `best_model.zip` and `best_vecnormalize.npz`. Loading goes through
-`agents.model_io` and `agents.normalization`: every field is checked and nothing is unpickled.
+statistics `vecnormalize.npz`, and the best evaluated pair in `best/` (`best/model.zip`,
+`best/vecnormalize.npz`). Loading goes through `agents.model_io` and `agents.normalization`: every
+field is checked and nothing is unpickled.
 """
 
 from __future__ import annotations
@@ -194,13 +194,11 @@ def _check_residual(residual, base, config_path: Path) -> dict:
 
 
 def _model_files(run_dir: Path, best: bool) -> tuple[Path, Path]:
-    """The model and its statistics: best/ (one directory), the best_ pair, or the final pair."""
+    """The model and its statistics: best/ (one directory) or the final pair."""
     # lexists, not is_file: a best model that is not a regular file is refused (`_read_regular`),
     # not silently passed over for the final one, which is another policy.
     if best and os.path.lexists(run_dir / "best" / "model.zip"):
         return run_dir / "best" / "model.zip", run_dir / "best" / "vecnormalize.npz"
-    if best and os.path.lexists(run_dir / "best_model.zip"):
-        return run_dir / "best_model.zip", run_dir / "best_vecnormalize.npz"
     return run_dir / "model.zip", run_dir / "vecnormalize.npz"
 
 
@@ -209,8 +207,7 @@ def load_trained_policy(run_dir: str | Path, name: str | None = None, best: bool
 
     Args:
         run_dir: holds config.json and the model with its statistics: `best/model.zip` and
-            `best/vecnormalize.npz`, or `best_model.zip` and `best_vecnormalize.npz`, and the final
-            `model.zip` and `vecnormalize.npz`.
+            `best/vecnormalize.npz`, and the final `model.zip` and `vecnormalize.npz`.
         name: label in the tables (default: from the baseline).
         best: the best evaluated model if the run has one, else the final one.
 

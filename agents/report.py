@@ -32,8 +32,6 @@ SHIPPED_POLICIES = {
     "DOBC-oracle": ("#9467bd", "Oracle"),
     "Residual-DOBC-tuned": ("#ff7f0e", "R/DOBC-t"),
     "Residual-Reference-tuned": ("#e377c2", "R/Ref-t"),
-    "Residual-DOBC": ("#8c564b", "R/DOBC"),
-    "Residual-Reference": ("#17becf", "R/Ref"),
     "PPO-scratch": ("#d62728", "PPO"),
 }
 # Colours of other labels (a user's --policy rows), in turn (tab20b and tab20c's dark shades).

@@ -71,8 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the paper's mission and the figure-eight in winds to 8 m/s), to train on (default: "
                         "UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
     p.add_argument("--action-mode", choices=("inputs", "rates", "attitude"), default=None,
-                   help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs) "
-                        "or collective thrust and body rates through the environment's rate loop (rates; default)")  # fmt: skip
+                   help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs), "
+                        "collective thrust and body rates through the environment's rate loop (rates), or thrust, "
+                        "roll, pitch and yaw rate through its attitude and rate loops (attitude; default)")  # fmt: skip
     p.add_argument("--reward", choices=("tracking", "bounded"), default=None,
                    help="the environment's reward: tracking (its linear cost and termination penalty; default for "
                         "a residual) or bounded (1 - tanh(|e| / --reward-scale) less small swing and effort costs, "
@@ -228,7 +229,7 @@ def check_args(parser: argparse.ArgumentParser, args) -> None:
             parser.error(f"--{name.replace('_', '-')} is for a policy without a controller (--base none); a "
                          "residual acts through its base and sees the observation with its extras")  # fmt: skip
     if args.action_mode is None:
-        args.action_mode = "rates" if scratch else "inputs"
+        args.action_mode = "attitude" if scratch else "inputs"
     if args.reward is None:
         args.reward = "bounded" if scratch else "tracking"
     if args.reward_scale is None and args.reward == "bounded":
@@ -444,7 +445,7 @@ def run_record(args, config, trainer, command: str) -> dict:
 
 
 MAX_ROLLOUT = 2**22  # samples per PPO rollout (the default: 16 x 512); its buffer takes about 1 GB at that
-FINISHED_RUN_FILES = ("model.zip", "vecnormalize.npz", "result.json", "best_model.zip", "best_vecnormalize.npz")
+FINISHED_RUN_FILES = ("model.zip", "vecnormalize.npz", "result.json")
 
 
 def main(argv: list[str] | None = None) -> int:

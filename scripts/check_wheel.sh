@@ -153,13 +153,15 @@ import numpy as np
 
 import agents
 from agents.policies import load_trained_policy
+from agents.residual import RESIDUALS
 from agents.vec_env import make_sb3_vec_env
 
-spec = load_trained_policy(Path(agents.__file__).parent / "pretrained" / "residual_dobc")
+spec = load_trained_policy(Path(agents.__file__).parent / "pretrained" / "residual_dobc_tuned")
 venv = make_sb3_vec_env("UAVPayload-v0", 1, base=spec.base, env_kwargs={"max_episode_steps": 50}, **spec.residual)
 action = spec.act(venv.reset())
-if action.shape != (1, 4) or not np.all(np.abs(action) <= 1.0):
-    raise SystemExit(f"check_wheel: the shipped policy gave {action!r}, expected (1, 4) in [-1, 1]")
+shape = (1, RESIDUALS[spec.residual.get("residual", "torque")])
+if action.shape != shape or not np.all(np.abs(action) <= 1.0):
+    raise SystemExit(f"check_wheel: the shipped policy gave {action!r}, expected {shape} in [-1, 1]")
 print(f"  {spec.name} from {spec.source}: action {np.round(action, 4).tolist()}")
 PY
 fi

@@ -19,11 +19,12 @@ from baselines.rundir import RunLock
 from uav_payload_env.scenarios import BENCH_SEED_BASE
 
 ROOT = Path(__file__).resolve().parents[1]
-RESIDUAL = ROOT / "agents" / "pretrained" / "residual_dobc"
-# The shipped policies over the tuned baselines and from scratch are left out of the small runs.
+PRETRAINED = ROOT / "agents" / "pretrained"
+RESIDUAL = PRETRAINED / "residual_dobc_tuned"
+# The small runs score the shipped residual over DOBC-tuned and none of the other learned policies.
 SKIP_LEARNED = ["--residual-dobc-tuned", "", "--residual-reference-tuned", "", "--scratch", ""]
 BASE_ARGS = [*SKIP_LEARNED, "--episodes", "3", "--max-episode-steps", "40", "--baselines", "Reference,DOBC",
-             "--residual-dobc", str(RESIDUAL), "--residual-reference", ""]  # fmt: skip
+             "--residual-dobc-tuned", str(RESIDUAL)]  # fmt: skip
 
 
 def _csv(path: Path) -> list[dict]:
@@ -56,7 +57,7 @@ def test_tables_are_recomputed_from_the_plain_episode_file(bench):
     episodes = _csv(bench / "episodes.csv")  # plain CSV: csv.DictReader reads it as it is
     assert len(episodes) == 2 * 3 * 3  # scenarios x policies x episodes
     summary = _csv(bench / "summary.csv")
-    assert {r["policy"] for r in summary} == {"Reference", "DOBC", "Residual-DOBC"}
+    assert {r["policy"] for r in summary} == {"Reference", "DOBC", "Residual-DOBC-tuned"}
     for row in summary:
         block = [e for e in episodes if e["scenario"] == row["scenario"] and e["policy"] == row["policy"]]
         for key in ("iae", "ise", "itae", "failed"):
@@ -99,20 +100,19 @@ def test_changed_normalization_statistics_change_the_fingerprint(bench, tmp_path
     out, policy = tmp_path / "copy", tmp_path / "policy"
     shutil.copytree(bench, out)
     shutil.copytree(RESIDUAL, policy)
-    stats = next(p for p in (policy / "best_vecnormalize.npz", policy / "best" / "vecnormalize.npz") if p.exists())
+    stats = policy / "best" / "vecnormalize.npz"
     with np.load(stats) as data:
         arrays = {k: data[k] for k in data.files}
     arrays["obs_mean"] = arrays["obs_mean"] + 0.5
     np.savez(stats, **arrays)
-    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS[:-4], "--residual-dobc", str(policy),
-            "--residual-reference", ""]  # fmt: skip
+    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS, "--residual-dobc-tuned", str(policy)]
     with pytest.raises(SystemExit) as exc:
         benchmark.main(argv)
     assert exc.value.code == 2
-    assert "paper/Residual-DOBC (policy)" in capsys.readouterr().err
-    old = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC" and r["scenario"] == "paper"]
+    assert "paper/Residual-DOBC-tuned (policy)" in capsys.readouterr().err
+    old = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC-tuned" and r["scenario"] == "paper"]
     assert benchmark.main([*argv, "--overwrite"]) == 0
-    new = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC" and r["scenario"] == "paper"]
+    new = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC-tuned" and r["scenario"] == "paper"]
     assert [r["iae"] for r in new] != [r["iae"] for r in old]
 
 
@@ -134,7 +134,7 @@ def test_one_episode_works_for_a_deterministic_scenario(tmp_path):
         (["--scenarios", "moon"], "unknown scenarios"),
         (["--baselines", "PID"], "unknown baselines"),
         (["--max-episode-steps", "1"], "--max-episode-steps must be >= 2"),
-        (["--residual-dobc", "/nonexistent"], "/nonexistent"),
+        (["--residual-dobc-tuned", "/nonexistent"], "/nonexistent"),
     ],
 )
 def test_benchmark_rejects_bad_arguments(tmp_path, args, message, capsys):
@@ -174,15 +174,17 @@ def test_files_it_would_replace_in_a_directory_that_is_not_a_benchmark_output_ar
 
 
 @pytest.mark.parametrize(
-    "option, base",
-    [("--scratch", "dobc"), ("--residual-reference", "dobc"), ("--residual-dobc-tuned", "dobc")],
-)
-def test_a_run_given_to_the_option_of_another_base_is_refused(tmp_path, option, base, capsys):
-    argv = ["--out", str(tmp_path / "b"), *SKIP_LEARNED, "--residual-dobc", "", option, str(RESIDUAL)]
+    "option, run, base",
+    [("--scratch", RESIDUAL, "dobc-tuned"), ("--residual-reference-tuned", RESIDUAL, "dobc-tuned"),
+     ("--residual-dobc-tuned", PRETRAINED / "residual_reference_tuned", "reference-tuned"),
+     ("--residual-dobc-tuned", PRETRAINED / "ppo_scratch", "none")],
+)  # fmt: skip
+def test_a_run_given_to_the_option_of_another_base_is_refused(tmp_path, option, run, base, capsys):
+    argv = ["--out", str(tmp_path / "b"), *SKIP_LEARNED, option, str(run)]
     with pytest.raises(SystemExit) as exc:
         benchmark.main(argv)
     err = capsys.readouterr().err
-    assert exc.value.code == 2 and f"{option} {RESIDUAL}: that run's base is {base}" in err
+    assert exc.value.code == 2 and f"{option} {run}: that run's base is {base}," in err
     assert not (tmp_path / "b").exists()
 
 
@@ -221,9 +223,9 @@ def test_a_policy_read_while_its_run_writes_it_is_one_consistent_pair(tmp_path):
     from baselines.rundir import write_unit
 
     pairs = {}
-    for tag, folder in (("a", "residual_dobc"), ("b", "residual_reference")):
-        src = ROOT / "agents" / "pretrained" / folder
-        pairs[tag] = ((src / "best_model.zip").read_bytes(), (src / "best_vecnormalize.npz").read_bytes())
+    for tag, folder in (("a", "residual_dobc_tuned"), ("b", "residual_reference_tuned")):
+        src = PRETRAINED / folder / "best"
+        pairs[tag] = ((src / "model.zip").read_bytes(), (src / "vecnormalize.npz").read_bytes())
     run = tmp_path / "run"
     run.mkdir()
     shutil.copy(RESIDUAL / "config.json", run / "config.json")
@@ -325,7 +327,7 @@ def test_a_learned_policys_episode_does_not_depend_on_how_many_run_beside_it():
     from agents.policies import load_trained_policy
     from uav_payload_env.scenarios import BENCH_SEED_BASE
 
-    spec = load_trained_policy(ROOT / "agents" / "pretrained" / "residual_dobc_tuned")
+    spec = load_trained_policy(RESIDUAL)
     seeds = [BENCH_SEED_BASE + i for i in range(20)]
     many = run_block("training_distribution", spec, seeds, max_steps=300)[0]
     for k in (1, 2):

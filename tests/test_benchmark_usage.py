@@ -19,7 +19,7 @@ from agents import benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 PRETRAINED = ROOT / "agents" / "pretrained"
-RESIDUAL = PRETRAINED / "residual_dobc"
+RESIDUAL = PRETRAINED / "residual_dobc_tuned"
 SKIP_LEARNED = ["--residual-dobc-tuned", "", "--residual-reference-tuned", "", "--scratch", ""]
 SMALL = [*SKIP_LEARNED, "--episodes", "2", "--max-episode-steps", "30", "--scenarios", "paper", "--no-plots"]
 
@@ -166,7 +166,7 @@ def test_the_compact_table_has_a_row_per_scenario_and_a_column_per_policy():
 
 def test_a_run_ends_with_the_compact_table_and_summary_prints_it_again(tmp_path, capsys):
     out = tmp_path / "b"
-    argv = ["--out", str(out), *SMALL, "--baselines", "Reference,DOBC", "--residual-dobc", str(RESIDUAL)]
+    argv = ["--out", str(out), *SMALL, "--baselines", "Reference,DOBC", "--residual-dobc-tuned", str(RESIDUAL)]
     printed = _run(argv, capsys)
     assert "| rank |" not in printed  # not summary.md's 245-column table
     tail = printed[printed.index("mean IAE [m s] per scenario") :]
@@ -176,7 +176,8 @@ def test_a_run_ends_with_the_compact_table_and_summary_prints_it_again(tmp_path,
     summary = {r["policy"]: r for r in _csv(out / "summary.csv")}
     row = next(line for line in tail.splitlines() if line.startswith("paper"))
     cells = [
-        _iae_cell(summary[p]["iae_mean"], summary[p]["failed_mean"]) for p in ("Reference", "DOBC", "Residual-DOBC")
+        _iae_cell(summary[p]["iae_mean"], summary[p]["failed_mean"])
+        for p in ("Reference", "DOBC", "Residual-DOBC-tuned")
     ]
     assert row.split() == ["paper", *" ".join(cells).split()]
     assert f"full tables: {out / 'summary.md'}, {out / 'summary.csv'}, {out / 'episodes.csv'}" in tail
@@ -198,13 +199,13 @@ def test_a_policy_has_one_colour_in_every_figure(tmp_path, monkeypatch):
 
     matplotlib.use("Agg")
     from matplotlib.colors import to_hex
-    from matplotlib.figure import Figure
 
+    from agents import report
     from agents.evaluation import summarize
     from agents.report import SHIPPED_POLICIES, plot_metrics, plot_trajectories, policy_colors
 
-    figures = {}
-    monkeypatch.setattr(Figure, "savefig", lambda fig, path, **kw: figures.__setitem__(Path(path).name, fig))
+    figures = {}  # each figure by the name of its file, instead of the file
+    monkeypatch.setattr(report, "_save", lambda fig, path: figures.__setitem__(Path(path).name, fig))
     rows = []
     for scenario, order in (("paper", ("DOBC", "Reference", "mine")), ("gusts", ("mine", "Reference", "DOBC"))):
         for rank, policy in enumerate(order):  # another ranking in each scenario
@@ -237,18 +238,18 @@ def test_a_policy_has_one_colour_in_every_figure(tmp_path, monkeypatch):
 
 def test_a_policy_row_is_added_beside_the_shipped_ones(tmp_path, capsys):
     out = tmp_path / "b"
-    argv = ["--out", str(out), *SMALL, "--baselines", "DOBC", "--residual-dobc", str(RESIDUAL),
-            "--policy", f"mine={RESIDUAL}", "--policy", f"mine.2={PRETRAINED / 'residual_dobc_tuned'}"]  # fmt: skip
+    argv = ["--out", str(out), *SMALL, "--baselines", "DOBC", "--residual-dobc-tuned", str(RESIDUAL),
+            "--policy", f"mine={RESIDUAL}", "--policy", f"mine.2={PRETRAINED / 'residual_reference_tuned'}"]  # fmt: skip
     _run(argv, capsys)
     episodes = _csv(out / "episodes.csv")
-    assert [r["policy"] for r in _csv(out / "summary.csv")] == ["DOBC", "Residual-DOBC", "mine", "mine.2"]
+    assert [r["policy"] for r in _csv(out / "summary.csv")] == ["DOBC", "Residual-DOBC-tuned", "mine", "mine.2"]
 
     def metrics(policy):
         return [{k: v for k, v in r.items() if k != "policy"} for r in episodes if r["policy"] == policy]
 
-    assert metrics("mine") == metrics("Residual-DOBC")  # the same run over the same base: the same episodes
+    assert metrics("mine") == metrics("Residual-DOBC-tuned")  # the same run over the same base: the same episodes
     policies = {p["name"]: p["base"] for p in json.loads((out / "run.json").read_text())["policies"]}
-    assert policies["mine"] == "dobc" and policies["mine.2"] == "dobc-tuned"  # the base from the run record
+    assert policies["mine"] == "dobc-tuned" and policies["mine.2"] == "reference-tuned"  # from the run record
 
 
 @pytest.mark.parametrize(
@@ -267,7 +268,6 @@ def test_a_policy_row_is_added_beside_the_shipped_ones(tmp_path, capsys):
         (["--residual-dobc-tuned", "no/such/dir"], "argument --residual-dobc-tuned: no/such/dir does not exist"),
         (["--residual-reference-tuned", "no/such"], "argument --residual-reference-tuned: no/such does not exist"),
         (["--scratch", "no/such"], "argument --scratch: no/such does not exist"),
-        (["--residual-reference", "no/such"], "argument --residual-reference: no/such does not exist"),
         (["--cache-dir", str(RESIDUAL), "--no-cache"], "--cache-dir and --no-cache exclude each other"),
     ],
 )
@@ -292,13 +292,13 @@ def test_a_missing_run_directory_is_refused_before_the_learning_libraries_load(t
 
 
 def test_baseline_blocks_come_from_the_cache_in_another_out(tmp_path, private_cache, capsys):
-    argv = [*SMALL, "--baselines", "Reference,DOBC", "--residual-dobc", str(RESIDUAL)]
+    argv = [*SMALL, "--baselines", "Reference,DOBC", "--residual-dobc-tuned", str(RESIDUAL)]
     first = _run(["--out", str(tmp_path / "a"), *argv], capsys)
     assert "from the cache" not in first and len(list(private_cache.glob("*.json"))) == 2  # the baselines only
     second = _run(["--out", str(tmp_path / "b"), *argv], capsys)
     assert f"paper / Reference: from the cache (2 episodes, {private_cache})" in second
     assert f"paper / DOBC: from the cache (2 episodes, {private_cache})" in second
-    assert "paper / Residual-DOBC: 2 episodes in" in second  # a learned policy is computed
+    assert "paper / Residual-DOBC-tuned: 2 episodes in" in second  # a learned policy is computed
     assert "(1 blocks computed, 0 reused, 2 from the cache)" in second
     for name in ("episodes.csv", "summary.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()

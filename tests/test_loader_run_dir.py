@@ -1,6 +1,6 @@
-"""`agents.policies.load_trained_policy`: the shipped policies act as they did before the loader was
-rewritten, both run-directory layouts load, and a bad run record is a one-line ModelLoadError that
-names the field."""
+"""`agents.policies.load_trained_policy`: the shipped policies act as they did with the loader that
+called stable-baselines3's `PPO.load`, the best model in `best/` is preferred over the final one,
+and a bad run record is a one-line ModelLoadError that names the field."""
 
 import json
 import shutil
@@ -10,64 +10,105 @@ import numpy as np
 import pytest
 
 from agents.model_io import ModelLoadError
-from agents.policies import load_trained_policy
+from agents.policies import MIN_FORWARD_BATCH, load_trained_policy
 
 PRETRAINED = Path(__file__).resolve().parents[1] / "agents" / "pretrained"
-
-# Actions of the shipped policies on `_observations()`, rows 0-2, recorded with the loader that
-# called PPO.load (commit 0fbb6c2), before it was replaced.
-OLD_ACTIONS = {
-    ("residual_dobc", True): [
-        [-0.05790117010474205, -0.38185620307922363, 0.5652179718017578, 0.07296585291624069],
-        [-0.0036319242790341377, 0.6347151398658752, -0.15781383216381073, -0.007508422713726759],
-        [0.04468166455626488, 0.2586190104484558, -0.10143400728702545, 0.002804876770824194],
-    ],
-    ("residual_dobc", False): [
-        [-0.05253306031227112, -0.3630419671535492, 0.5653367638587952, 0.09141344577074051],
-        [-0.02890067547559738, 0.6045916676521301, -0.14701108634471893, -0.014102811925113201],
-        [0.050912000238895416, 0.20514795184135437, -0.12788571417331696, 0.004237951710820198],
-    ],
-    ("residual_reference", True): [
-        [0.006725805811583996, -0.47681447863578796, 0.8720592260360718, -0.02493416517972946],
-        [-0.0011203414760529995, 0.674003541469574, -0.2583993375301361, 0.035425975918769836],
-        [-0.012790171429514885, 0.415801078081131, -0.326692134141922, -0.009701861999928951],
-    ],
-    ("residual_reference", False): [
-        [0.008725937455892563, -0.4855060279369354, 0.8875784873962402, -0.0016479380428791046],
-        [0.011386537924408913, 0.6427116990089417, -0.24853666126728058, 0.021004414185881615],
-        [-0.013003204949200153, 0.4210851788520813, -0.31813985109329224, -0.01658254861831665],
-    ],
+SHIPPED_BASES = {
+    "residual_dobc_tuned": "dobc-tuned",
+    "residual_reference_tuned": "reference-tuned",
+    "ppo_scratch": None,
 }
 
+# Actions of residual_dobc_tuned on `_observations(48)`, rows 0-2, recorded with `_sb3_actions`
+# (stable-baselines3 2.9.2): they change only with the shipped files or stable-baselines3.
+RECORDED_ACTIONS = {
+    True: [
+        [0.1417451798915863, -0.053975678980350494, 0.09225203096866608, 0.07152058184146881, -0.09157634526491165,
+         0.010480097495019436],
+        [0.14481334388256073, 0.018644651398062706, 0.14447520673274994, -0.02942962758243084, -0.07989642769098282,
+         0.022848811000585556],
+        [0.13887204229831696, 0.018174896016716957, 0.1620272994041443, 0.0331568717956543, 0.01544317789375782,
+         0.0066347140818834305],
+    ],
+    False: [
+        [0.11248724162578583, -0.08172030001878738, 0.10280697047710419, 0.09642322361469269, -0.10848207771778107,
+         0.006727293133735657],
+        [0.14896193146705627, 0.022488772869110107, 0.20859530568122864, -0.011472722515463829, -0.13269458711147308,
+         -0.025881197303533554],
+        [0.11554902791976929, 0.0390598364174366, 0.1893984079360962, 0.04014120250940323, 0.023983776569366455,
+         0.005413899198174477],
+    ],
+}  # fmt: skip
 
-def _observations() -> np.ndarray:
-    return np.random.default_rng(123).normal(size=(5, 36)) * 2.0
+
+def _observations(dim: int) -> np.ndarray:
+    # MIN_FORWARD_BATCH rows: stable-baselines3 gets the batch size that the loaded policy computes
+    # on (`agents.policies.batch_invariant`), so both give the same actions bit for bit.
+    return np.random.default_rng(123).normal(size=(MIN_FORWARD_BATCH, dim)) * 2.0
 
 
-@pytest.mark.parametrize("run, best", sorted(OLD_ACTIONS))
-def test_shipped_policies_act_as_with_the_old_loader(run, best):
+def _sb3_actions(folder: Path, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(observations, actions) of the model and statistics in `folder` as the loader before
+    `agents.model_io` computed them: stable-baselines3's `PPO.load` of a copy of `model.zip`, and
+    VecNormalize's normalization with the arrays of `vecnormalize.npz` read by `np.load`."""
+    from stable_baselines3 import PPO
+
+    copy = tmp_path / "sb3-copy.zip"
+    shutil.copyfile(folder / "model.zip", copy)
+    model = PPO.load(copy, device="cpu")
+    with np.load(folder / "vecnormalize.npz", allow_pickle=False) as stats:
+        mean, var, meta = stats["obs_mean"], stats["obs_var"], json.loads(str(stats["meta"]))
+    obs = _observations(mean.shape[0])
+    normalized = np.clip((obs - mean) / np.sqrt(var + meta["epsilon"]), -meta["clip_obs"], meta["clip_obs"])
+    return obs, model.predict(normalized.astype(np.float32), deterministic=True)[0]
+
+
+@pytest.mark.parametrize(
+    "run, best",
+    [("residual_dobc_tuned", True), ("residual_dobc_tuned", False), ("residual_reference_tuned", True),
+     ("residual_reference_tuned", False), ("ppo_scratch", True)],  # ppo_scratch has no final model
+)  # fmt: skip
+def test_shipped_policies_act_as_with_the_old_loader(run, best, tmp_path):
+    folder = PRETRAINED / run / "best" if best else PRETRAINED / run
     spec = load_trained_policy(PRETRAINED / run, best=best)
-    assert spec.base == run.removeprefix("residual_")
-    assert spec.source.endswith("best_model.zip" if best else "/model.zip")
+    assert spec.base == SHIPPED_BASES[run]
+    assert spec.source == str(folder / "model.zip")
+    obs, expected = _sb3_actions(folder, tmp_path)
+    np.testing.assert_array_equal(spec.act(obs), expected)
+    np.testing.assert_array_equal(spec.act(obs[:3]), expected[:3])  # a few rows: the same actions
+
+
+@pytest.mark.parametrize("best", [True, False])
+def test_the_shipped_residual_over_dobc_tuned_acts_as_recorded(best, tmp_path):
+    run = PRETRAINED / "residual_dobc_tuned"
+    obs, actions = _sb3_actions(run / "best" if best else run, tmp_path)
     # atol: float32 matrix products may sum in another order on another BLAS build (~1e-7).
-    np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS[run, best], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(actions[:3], RECORDED_ACTIONS[best], rtol=0, atol=1e-6)
+    spec = load_trained_policy(run, best=best)
+    np.testing.assert_allclose(spec.act(obs[:3]), RECORDED_ACTIONS[best], rtol=0, atol=1e-6)
 
 
 @pytest.fixture
 def run_copy(tmp_path):
     run = tmp_path / "run"
-    shutil.copytree(PRETRAINED / "residual_dobc", run)
+    shutil.copytree(PRETRAINED / "residual_dobc_tuned", run)
     return run
 
 
-def test_best_directory_layout_is_preferred(run_copy):
-    (run_copy / "best").mkdir()
-    (run_copy / "best_model.zip").rename(run_copy / "best" / "model.zip")
-    (run_copy / "best_vecnormalize.npz").rename(run_copy / "best" / "vecnormalize.npz")
+def test_best_directory_layout_is_preferred(run_copy, tmp_path):
     spec = load_trained_policy(run_copy)
     assert spec.source == str(run_copy / "best" / "model.zip")
-    np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS["residual_dobc", True], rtol=0, atol=1e-6)
-    assert load_trained_policy(run_copy, best=False).source == str(run_copy / "model.zip")
+    obs, best = _sb3_actions(run_copy / "best", tmp_path)
+    np.testing.assert_array_equal(spec.act(obs), best)
+    _, final = _sb3_actions(run_copy, tmp_path)
+    assert not np.array_equal(best, final)  # two policies: which one is loaded shows
+    spec = load_trained_policy(run_copy, best=False)
+    assert spec.source == str(run_copy / "model.zip")
+    np.testing.assert_array_equal(spec.act(obs), final)
+    shutil.rmtree(run_copy / "best")  # no evaluation was kept as the best: the final model
+    spec = load_trained_policy(run_copy)
+    assert spec.source == str(run_copy / "model.zip")
+    np.testing.assert_array_equal(spec.act(obs), final)
 
 
 def _edit_record(run, edit) -> None:
@@ -125,22 +166,21 @@ def test_poisoned_run_directory_never_runs_its_payload(run_copy, tmp_path):
     file of the run carries an `os.system` payload in `ep_info_buffer` and `ep_success_buffer`."""
     from test_untrusted_files import _entries, _serialized_payload, _zip
 
+    unpoisoned = {best: _sb3_actions(run_copy / ("best" if best else ""), tmp_path) for best in (True, False)}
     marker = tmp_path / "pwned"
-    for name in ("model.zip", "best_model.zip"):
+    for name in ("model.zip", "best/model.zip"):
         entries = _entries(run_copy / name)
         data = json.loads(entries["data"])
         data["ep_info_buffer"] = data["ep_success_buffer"] = _serialized_payload(marker)
         (run_copy / name).write_bytes(_zip({**entries, "data": json.dumps(data).encode()}))
-    for best in (True, False):
-        spec = load_trained_policy(run_copy, best=best)
-        np.testing.assert_allclose(spec.act(_observations())[:3], OLD_ACTIONS["residual_dobc", best], rtol=0, atol=1e-6)
+    for best, (obs, actions) in unpoisoned.items():
+        np.testing.assert_array_equal(load_trained_policy(run_copy, best=best).act(obs), actions)
     assert not marker.exists()
 
 
 def _final_only(run: Path) -> Path:
     """The run with its final model and statistics only (no best pair to fall back on)."""
-    for name in ("best_model.zip", "best_vecnormalize.npz"):
-        (run / name).unlink()
+    shutil.rmtree(run / "best")
     return run
 
 
@@ -186,7 +226,7 @@ def test_size_limits_are_checked_before_reading_and_errors_name_the_users_file(r
         f.truncate(MAX_FILE_BYTES + 1)
     with pytest.raises(ModelLoadError, match=f"{model} is larger than the {MAX_FILE_BYTES} byte limit"):
         _load_with_alarm(run)
-    data = (PRETRAINED / "residual_dobc" / "model.zip").read_bytes()
+    data = (PRETRAINED / "residual_dobc_tuned" / "model.zip").read_bytes()
     model.write_bytes(data[: len(data) // 2])
     with pytest.raises(ModelLoadError) as error:
         _load_with_alarm(run)
@@ -245,7 +285,7 @@ def test_record_values_the_policy_would_refuse_later_are_refused_at_load(run_cop
 def test_a_best_model_that_is_not_a_regular_file_is_refused_not_passed_over(run_copy):
     import os
 
-    (run_copy / "best_model.zip").unlink()
-    os.mkfifo(run_copy / "best_model.zip")  # the final model.zip is another policy: no silent fallback
-    with pytest.raises(ModelLoadError, match="best_model.zip is not a regular file"):
+    (run_copy / "best" / "model.zip").unlink()
+    os.mkfifo(run_copy / "best" / "model.zip")  # the final model.zip is another policy: no silent fallback
+    with pytest.raises(ModelLoadError, match="best/model.zip is not a regular file"):
         _load_with_alarm(run_copy)

@@ -306,12 +306,13 @@ def test_a_finished_run_without_checkpoints_is_never_deleted(tmp_path, capsys):
     import shutil
 
     out = tmp_path / "shipped"
-    shutil.copytree(ROOT / "agents" / "pretrained" / "residual_dobc", out)
-    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    shutil.copytree(ROOT / "agents" / "pretrained" / "residual_dobc_tuned", out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert Path("best/model.zip") in before
     with pytest.raises(SystemExit) as exc:
         train.main([*TINY, "--out", str(out)])
     assert exc.value.code == 2 and "no checkpoint to resume from" in capsys.readouterr().err
-    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"} == before
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != ".lock"} == before
 
 
 def test_resume_before_the_first_checkpoint_restarts_and_keeps_the_command(smoke_run, tmp_path, capsys):

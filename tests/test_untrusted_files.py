@@ -23,15 +23,19 @@ OBS = gym.spaces.Box(-np.inf, np.inf, (36,), np.float32)
 ACT = gym.spaces.Box(-1, 1, (4,), np.float32)
 PRETRAINED = Path(__file__).resolve().parents[1] / "agents" / "pretrained"
 SHIPPED = [
-    PRETRAINED / "residual_dobc" / "model.zip",
-    PRETRAINED / "residual_dobc" / "best_model.zip",
-    PRETRAINED / "residual_reference" / "model.zip",
-    PRETRAINED / "residual_reference" / "best_model.zip",
+    PRETRAINED / "residual_dobc_tuned" / "model.zip",
+    PRETRAINED / "residual_dobc_tuned" / "best" / "model.zip",
+    PRETRAINED / "residual_reference_tuned" / "model.zip",
+    PRETRAINED / "residual_reference_tuned" / "best" / "model.zip",
 ]
+# The shipped residuals' spaces: the 36 observations with the disturbance estimate and its rate
+# (48), and the 6 entries of a setpoint residual.
+SHIPPED_OBS = gym.spaces.Box(-np.inf, np.inf, (48,), np.float32)
+SHIPPED_ACT = gym.spaces.Box(-1, 1, (6,), np.float32)
 
 
 class Tiny(gym.Env):
-    """An environment with the shipped policies' spaces and nothing else."""
+    """An environment with the spaces of a torque residual (36 observations, 4 actions) and nothing else."""
 
     observation_space, action_space = OBS, ACT
 
@@ -114,7 +118,11 @@ def test_bad_model_files(model_zip, tmp_path, make, match):
         load_model(path, "ppo", observation_space=OBS, action_space=ACT)
 
 
-@pytest.mark.parametrize("source", SHIPPED[:2], ids=lambda p: f"{p.parent.name}/{p.name}")
+def _shipped_name(path: Path) -> str:
+    return str(path.relative_to(PRETRAINED))
+
+
+@pytest.mark.parametrize("source", SHIPPED[:2], ids=_shipped_name)
 def test_truncated_model_says_truncated_at_every_cut(source, tmp_path):
     """Most cuts leave the end of an embedded torch archive, which zipfile opens."""
     good = source.read_bytes()
@@ -122,7 +130,7 @@ def test_truncated_model_says_truncated_at_every_cut(source, tmp_path):
     for cut in range(0, len(good), 4099):
         path.write_bytes(good[:cut])
         with pytest.raises(ModelLoadError, match="truncated or corrupt|not a zip archive") as error:
-            load_model(path, "ppo", observation_space=OBS, action_space=ACT)
+            load_model(path, "ppo", observation_space=SHIPPED_OBS, action_space=SHIPPED_ACT)
         assert "\n" not in str(error.value)
 
 
@@ -134,18 +142,21 @@ def test_missing_file_and_wrong_spaces(model_zip, tmp_path):
 
 
 def _poisoned_sources(model_zip):
+    """name -> (model file, algorithm, observation space, action space)."""
     return {
-        **{f"{p.parent.name}/{p.name}": (p, "ppo") for p in SHIPPED},
-        "sb3-ppo": (model_zip / "model.zip", "ppo"),
-        "sb3-sac": (model_zip / "sac.zip", "sac"),
+        **{_shipped_name(p): (p, "ppo", SHIPPED_OBS, SHIPPED_ACT) for p in SHIPPED},
+        "sb3-ppo": (model_zip / "model.zip", "ppo", OBS, ACT),
+        "sb3-sac": (model_zip / "sac.zip", "sac", OBS, ACT),
     }
 
 
-@pytest.mark.parametrize("source", ["residual_dobc/model.zip", "residual_dobc/best_model.zip", "sb3-ppo", "sb3-sac"])
+@pytest.mark.parametrize(
+    "source", ["residual_dobc_tuned/model.zip", "residual_dobc_tuned/best/model.zip", "sb3-ppo", "sb3-sac"]
+)
 def test_no_serialized_entry_is_ever_unpickled(model_zip, tmp_path, source):
     """Each serialized key of the file (plus policy_kwargs and a key SB3 might add later) replaced
     by a payload: the load either works or is refused, and no payload runs."""
-    path, algo = _poisoned_sources(model_zip)[source]
+    path, algo, observation_space, action_space = _poisoned_sources(model_zip)[source]
     keys = [*_serialized_keys(path), "policy_kwargs", "some_future_key"]
     assert "ep_info_buffer" in keys and "ep_success_buffer" in keys
     entries = _entries(path)
@@ -157,7 +168,7 @@ def test_no_serialized_entry_is_ever_unpickled(model_zip, tmp_path, source):
         poisoned = tmp_path / f"evil-{key}.zip"
         poisoned.write_bytes(_zip({**entries, "data": json.dumps(data).encode()}))
         try:
-            load_model(poisoned, algo, observation_space=OBS, action_space=ACT)
+            load_model(poisoned, algo, observation_space=observation_space, action_space=action_space)
         except ModelLoadError as error:
             refused[key] = str(error)
         if marker.exists():
@@ -177,7 +188,7 @@ def test_shipped_models_are_loaded_without_unpickling(monkeypatch):
     monkeypatch.setattr(cloudpickle, "loads", refuse)
     monkeypatch.setattr(pickle, "loads", refuse)
     for path in SHIPPED:
-        load_model(path, "ppo", observation_space=OBS, action_space=ACT)
+        load_model(path, "ppo", observation_space=SHIPPED_OBS, action_space=SHIPPED_ACT)
 
 
 def test_torch_pickle_in_weights_is_a_model_load_error(model_zip, tmp_path):
