@@ -20,7 +20,7 @@ def test_the_hyperparameter_file_covers_every_registered_id():
     entries = yaml.safe_load(CONF.read_text())
     assert set(uav_payload_env.ENV_IDS) <= set(entries)
     for env_id in uav_payload_env.ENV_IDS:
-        assert entries[env_id]["env_kwargs"] == {"action_mode": "rates", "reward": "bounded"}
+        assert entries[env_id]["env_kwargs"] == {"action_mode": "attitude", "reward": "bounded"}
         assert entries[env_id]["env_wrapper"] == ["uav_payload_env.wrappers.AgentView"]
 
 

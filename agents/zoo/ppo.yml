@@ -1,9 +1,9 @@
 # RL Zoo (rl_zoo3) hyperparameters for PPO from scratch on the registered ids: the settings of
 # train.py --base none (agents/ppo.py PPOConfig.from_scratch), for RL Zoo's own loop of
-# gymnasium.make environments. The agent commands collective thrust and body rates through the
-# environment's rate loop, sees the observation without the absolute position plus the rotation
-# matrix and body rates (uav_payload_env.wrappers.AgentView), and is rewarded 1 - tanh(|e| / 0.5 m)
-# less small costs, with no termination penalty.
+# gymnasium.make environments. The agent commands collective thrust, roll, pitch and yaw rate
+# through the environment's attitude and rate loops, sees the observation without the absolute
+# position plus the rotation matrix and body rates (uav_payload_env.wrappers.AgentView), and is
+# rewarded 1 - tanh(|e| / 0.5 m) less small costs, with no termination penalty.
 #
 #   python -m rl_zoo3.train --algo ppo --env UAVPayloadHover-v0 --gym-packages uav_payload_env \
 #       --conf-file agents/zoo/ppo.yml
@@ -18,7 +18,7 @@ default: &default
   env_wrapper:
     - uav_payload_env.wrappers.AgentView
   env_kwargs:
-    action_mode: rates
+    action_mode: attitude
     reward: bounded
   n_steps: 128
   batch_size: 2048
