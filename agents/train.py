@@ -615,14 +615,16 @@ def run(parser, args, argv, explicit, out: Path, control) -> int:
         return 0
     with CompileWatch() as compiling:  # a first run compiles the kernels: say so, instead of a silent minute
         try:
-            trainer.build(state)
-            if state is None:
-                record = run_record(args, config, trainer, command)
-                with output_file(record_path):
-                    write_json(record_path, record)
-                trainer.start_fresh()
+            with control.held():  # see StopControl.held: a first signal stops at the next checkpoint
+                trainer.build(state)
+                if state is None:
+                    record = run_record(args, config, trainer, command)
+                    with output_file(record_path):
+                        write_json(record_path, record)
+                    trainer.start_fresh()
             trainer.train(progress_bar=not args.no_progress)
-            result = trainer.finish(record)
+            with control.held():  # a signal while the last files are written: the run ends complete
+                result = trainer.finish(record)
         except TrainingInterrupted:
             if getattr(control, "print_interrupt", True):  # a tuner's control prints its own line
                 print(interrupted_message(out), flush=True)

@@ -608,9 +608,10 @@ class Trainer:
                     raise TrainingInterrupted
                 self.chunk += 1
                 last = self.chunk == self.schedule.n_chunks
-                if last or self.chunk % self.schedule.eval_every == 0:
-                    self.record_evaluation()
-                self.checkpoint()
+                with self.control.held():  # a signal here stops the run after the checkpoint
+                    if last or self.chunk % self.schedule.eval_every == 0:
+                        self.record_evaluation()
+                    self.checkpoint()
                 if self.control.stop_requested:
                     raise TrainingInterrupted
         finally:

@@ -189,6 +189,8 @@ def _objective(config: Config, control):
             raise TrialStopped(f"trial {trial.number} stopped by a signal")
         if code != 0:
             raise RuntimeError(f"trial {trial.number}: train.py exited with {code}")
+        if control.stop_requested:  # the signal came as the run finished: the trial is whole, none follows
+            trial.study.stop()
         trial.set_user_attr("wall_time_s", round(time.time() - started, 1))
         trial.set_user_attr("baseline_iae", hook.baseline)
         if not math.isfinite(hook.best):

@@ -47,7 +47,10 @@ class StopControl:
 
     `handle_signal` is the SIGINT and SIGTERM handler (`installed()` sets it). While SB3 learns
     (`in_learn`), the first signal only sets `stop_requested`; the step callback then ends learn()
-    and the trainer stops at its last checkpoint. Inside a `deferred()` block the first signal only
+    and the trainer stops at its last checkpoint. Inside a `held()` block (the trainer's
+    evaluations, checkpoints and final files) the first signal too only sets `stop_requested`, and
+    the trainer acts on it where the block ends: a KeyboardInterrupt raised inside matplotlib's or
+    torch's native code can come out as another error (matplotlib's "Invalid bounding box"). Inside a `deferred()` block the first signal only
     sets `stop_requested`, and the end of the outermost block raises KeyboardInterrupt (outside
     learn(), and unless the block ends with an exception of its own, which then wins); a second
     signal there ends the process at once with exit status 130 (`os._exit`: nothing unwinds through
@@ -70,6 +73,7 @@ class StopControl:
         self.in_learn = False
         self._deferring = 0
         self._held = False  # a signal came inside a deferred block
+        self._holding = 0  # inside held() blocks
         # Called with (eval row, baseline IAE) after each evaluation (agents.tune: pruning).
         self.on_evaluation = None
 
@@ -80,10 +84,20 @@ class StopControl:
                 os._exit(130)
             self._held = self.stop_requested = True
             return
-        if self.in_learn and not self.stop_requested:
+        if (self.in_learn or self._holding) and not self.stop_requested:
             self.stop_requested = True
             return
         raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """The first signal inside the block only sets `stop_requested` (the caller acts on it
+        after the block); a second raises KeyboardInterrupt at once, as during learn()."""
+        self._holding += 1
+        try:
+            yield
+        finally:
+            self._holding -= 1
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:

@@ -94,6 +94,47 @@ def test_during_learn_the_first_signal_requests_a_stop_and_the_second_raises():
             _raise_signal()
 
 
+def test_in_a_held_block_the_first_signal_requests_a_stop_and_the_second_raises():
+    control = StopControl()
+    reached = []
+    with control.installed(), control.held():
+        _raise_signal(signal.SIGTERM)
+        reached.append("after the first")
+        assert control.stop_requested
+        with pytest.raises(KeyboardInterrupt):
+            _raise_signal()
+    assert reached == ["after the first"]
+
+
+_AT_FINISH = """
+import os, signal, sys
+import agents.training as training
+plot = training.plot_learning_curve
+
+def plot_after_a_signal(*args, **kwargs):  # the signal lands while the run's last files are written
+    os.kill(os.getpid(), signal.SIGINT)
+    print("signalled", flush=True)
+    return plot(*args, **kwargs)
+
+training.plot_learning_curve = plot_after_a_signal
+from agents import train
+raise SystemExit(train.main(sys.argv[1:]))
+"""
+
+
+def test_a_signal_while_the_last_files_are_written_ends_the_run_complete(tmp_path):
+    """A signal once training is over is held until the final model, the learning curve and
+    result.json are written (a KeyboardInterrupt raised inside matplotlib's drawing came out as
+    "ValueError: Invalid bounding box"): the run ends complete, exit status 0, no traceback."""
+    out = tmp_path / "run"
+    result = subprocess.run([sys.executable, "-c", _AT_FINISH, *TINY, "--out", str(out)], capture_output=True,
+                            text=True, cwd=ROOT, env=ENV, timeout=300)  # fmt: skip
+    output = result.stdout + result.stderr
+    assert result.returncode == 0 and "Traceback" not in output, output[-3000:]
+    assert "signalled" in result.stdout
+    assert (out / "result.json").exists() and (out / "learning_curve.png").stat().st_size > 0
+
+
 def test_an_exception_in_the_block_passes_through_unchanged():
     control = StopControl()
     with control.installed(), pytest.raises(ValueError, match="bad value"), control.deferred():
