@@ -161,9 +161,9 @@ def test_shipped_policies_load_and_fly(run, base):
     if base is not None:
         assert spec.residual["residual"] == "setpoint" and spec.residual["action_repeat"] == 5
     seeds = json.loads((folder / "seeds.json").read_text()) if (folder / "seeds.json").exists() else None
-    if seeds is not None:  # the shipped seed is the median of the three
-        values = sorted(r["best_iae"] for r in seeds["median_of"])
-        assert seeds["shipped"]["best_iae"] == values[1]
+    if seeds is not None:  # the shipped seed is the median of the three by the selection score
+        values = sorted(r["score"] for r in seeds["median_of"])
+        assert len(values) == 3 and seeds["shipped"]["score"] == values[1]
     episodes, _ = run_block("paper", spec, seeds=[2_000_000], max_steps=50)
     assert np.isfinite(episodes[0]["iae"])
 

@@ -20,23 +20,18 @@ SHIPPED_BASES = {
 }
 
 # Actions of residual_dobc_tuned on `_observations(48)`, rows 0-2, recorded with `_sb3_actions`
-# (stable-baselines3 2.9.2): they change only with the shipped files or stable-baselines3.
+# (stable-baselines3 2.9.2): they change only with the shipped files or stable-baselines3. Its best
+# checkpoint is the step-0 policy (no checkpoint beat DOBC-tuned on every part of the held-out
+# episodes; docs/training.md), whose mean action layer is zero: DOBC-tuned itself.
 RECORDED_ACTIONS = {
-    True: [
-        [0.1417451798915863, -0.053975678980350494, 0.09225203096866608, 0.07152058184146881, -0.09157634526491165,
-         0.010480097495019436],
-        [0.14481334388256073, 0.018644651398062706, 0.14447520673274994, -0.02942962758243084, -0.07989642769098282,
-         0.022848811000585556],
-        [0.13887204229831696, 0.018174896016716957, 0.1620272994041443, 0.0331568717956543, 0.01544317789375782,
-         0.0066347140818834305],
-    ],
+    True: [[0.0] * 6] * 3,
     False: [
-        [0.11248724162578583, -0.08172030001878738, 0.10280697047710419, 0.09642322361469269, -0.10848207771778107,
-         0.006727293133735657],
-        [0.14896193146705627, 0.022488772869110107, 0.20859530568122864, -0.011472722515463829, -0.13269458711147308,
-         -0.025881197303533554],
-        [0.11554902791976929, 0.0390598364174366, 0.1893984079360962, 0.04014120250940323, 0.023983776569366455,
-         0.005413899198174477],
+        [0.1345851719379425, -0.016571450978517532, 0.08831894397735596, 0.0067840805277228355, 0.014966951683163643,
+         0.08982351422309875],
+        [-0.03206385672092438, -0.0737878605723381, 0.0861925482749939, 0.013409782201051712, 0.0013493429869413376,
+         0.0633196011185646],
+        [0.06954874098300934, -0.05605538934469223, 0.010783577337861061, 0.07099199295043945, -0.002685433253645897,
+         0.0029952600598335266],
     ],
 }  # fmt: skip
 
@@ -66,7 +61,7 @@ def _sb3_actions(folder: Path, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize(
     "run, best",
     [("residual_dobc_tuned", True), ("residual_dobc_tuned", False), ("residual_reference_tuned", True),
-     ("residual_reference_tuned", False), ("ppo_scratch", True)],  # ppo_scratch has no final model
+     ("residual_reference_tuned", False), ("ppo_scratch", True), ("ppo_scratch", False)],
 )  # fmt: skip
 def test_shipped_policies_act_as_with_the_old_loader(run, best, tmp_path):
     folder = PRETRAINED / run / "best" if best else PRETRAINED / run

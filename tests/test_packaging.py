@@ -93,7 +93,6 @@ def test_shipped_policies_are_in_the_package_data():
     for run in ("residual_dobc_tuned", "residual_reference_tuned", "ppo_scratch"):
         for name in ("best/model.zip", "best/vecnormalize.npz", "best/meta.json", "config.json", "eval.csv"):
             assert (ROOT / "agents/pretrained" / run / name).resolve() in matched, f"{run}/{name}"
-    for run in ("residual_dobc_tuned", "residual_reference_tuned"):  # ppo_scratch has no final model
         for name in ("model.zip", "vecnormalize.npz", "result.json", "seeds.json"):
             assert (ROOT / "agents/pretrained" / run / name).resolve() in matched, f"{run}/{name}"
 
