@@ -151,7 +151,7 @@ def _poisoned_sources(model_zip):
 
 
 @pytest.mark.parametrize(
-    "source", ["residual_dobc_tuned/model.zip", "residual_dobc_tuned/best/model.zip", "sb3-ppo", "sb3-sac"]
+    "source", ["residual_dobc_tuned/model.zip", "residual_reference_tuned/best/model.zip", "sb3-ppo", "sb3-sac"]
 )
 def test_no_serialized_entry_is_ever_unpickled(model_zip, tmp_path, source):
     """Each serialized key of the file (plus policy_kwargs and a key SB3 might add later) replaced
