@@ -33,6 +33,7 @@ README = ROOT / "README.md"
 QUICK = {
     "benchmark.py --out results/benchmark": ["--scenarios", "paper", "--episodes", "2", "--max-episode-steps", "30"],
     "train.py --seed 0 --out runs/my_residual": ["--smoke"],
+    "train.py --base none --seed 0 --out runs/my_ppo": ["--smoke"],
     "benchmark.py --out results/mine --policy mine=runs/my_residual": [
         "--scenarios",
         "paper",
@@ -58,6 +59,7 @@ NOT_RUN = {
     "cd ": "the checkout itself",
     "pip install": "scripts/check_wheel.sh installs the built wheel in a clean venv",
     "postgresql://": "tests/test_tune.py starts a PostgreSQL server for the shared study",
+    "rl_zoo3.train": "tests/test_rl_zoo.py trains with it on a registered id",
 }
 OUTPUT_ROOTS = ("results", "runs", "dist")
 CACHE_PARTS = ("__pycache__", ".egg-info")
