@@ -13,7 +13,9 @@ as one batch. Environment i of the mixture resets with seed + i, as in one vecto
 `all-tasks` covers the conditions of every registered id: hover, the paper's mission and the
 figure-eight, in winds of 0-8 m/s with a 1-cosine gust and light Dryden turbulence, with the
 payload, rod, masses and drag randomized on the two missions (the hover task keeps its nominal
-vehicle, as `UAVPayloadHover-v0`).
+vehicle, as `UAVPayloadHover-v0`). `all-conditions` adds the registered missions as they are
+(`UAVPayload-v0`, `UAVPayloadFigureEight-v0`, `UAVPayloadTurbulence-v0`: the nominal vehicle in the
+paper's wind), which the randomized parts never hold exactly, at half the weight.
 """
 
 from __future__ import annotations
@@ -41,14 +43,21 @@ WIND_0_8 = MappingProxyType(
 
 @dataclass(frozen=True)
 class TaskPart:
-    """One part of a mixture: `gymnasium.make_vec(env_id, **kwargs)` for `weight` of its rows."""
+    """One part of a mixture: `gymnasium.make_vec(env_id, **kwargs)` for `weight` of its rows,
+    reported as `name` (default: the id) in the per-part metrics."""
 
     env_id: str
     kwargs: dict = field(default_factory=dict)
     weight: float = 1.0
+    name: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name or self.env_id
 
     def to_dict(self) -> dict:
-        return {"env_id": self.env_id, "kwargs": _plain(self.kwargs), "weight": self.weight}
+        record = {"env_id": self.env_id, "kwargs": _plain(self.kwargs), "weight": self.weight}
+        return {**record, "name": self.name} if self.name else record
 
 
 def _plain(value):
@@ -66,6 +75,14 @@ TASKS: MappingProxyType[str, tuple[TaskPart, ...]] = MappingProxyType(
             TaskPart("UAVPayloadHover-v0", {}),
             TaskPart("UAVPayload-v0", _RANDOMIZED),
             TaskPart("UAVPayloadFigureEight-v0", _RANDOMIZED),
+        ),
+        "all-conditions": (
+            TaskPart("UAVPayloadHover-v0", {}),
+            TaskPart("UAVPayload-v0", _RANDOMIZED, name="UAVPayload-v0:randomized"),
+            TaskPart("UAVPayloadFigureEight-v0", _RANDOMIZED, name="UAVPayloadFigureEight-v0:randomized"),
+            TaskPart("UAVPayload-v0", {}, 0.5),
+            TaskPart("UAVPayloadFigureEight-v0", {}, 0.5),
+            TaskPart("UAVPayloadTurbulence-v0", {}, 0.5),
         ),
     }
 )
@@ -114,7 +131,7 @@ def make_task_env(
     for part, rows in zip(parts, split_rows(n_envs, parts), strict=True):
         kwargs = {**_plain(part.kwargs), **(env_kwargs or {})}
         venvs.append(make_sb3_vec_env(part.env_id, rows, base=base, env_kwargs=kwargs, **residual_kwargs))
-    mixture = MixtureVecEnv(venvs, names=[p.env_id for p in parts])
+    mixture = MixtureVecEnv(venvs, names=[p.label for p in parts])
     if seed is not None:
         mixture.seed(seed)
     return mixture

@@ -68,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo", help="RL algorithm (docs/training.md)")
     p.add_argument("--env", default=None,
                    help="registered environment id, or a mixture of them (agents.tasks.TASKS: all-tasks, hover, "
-                        "the paper's mission and the figure-eight in winds to 8 m/s), to train on (default: "
+                        "the paper's mission and the figure-eight in winds to 8 m/s; all-conditions, those and the "
+                        "registered missions as registered), to train on (default: "
                         "UAVPayloadRandomized-v0 for a residual, all-tasks for --base none)")  # fmt: skip
     p.add_argument("--action-mode", choices=("inputs", "rates", "attitude"), default=None,
                    help="--base none: what the agent commands, the paper's thrust and Euler-angle torques (inputs), "
