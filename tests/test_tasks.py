@@ -11,7 +11,11 @@ from agents.vec_env import make_sb3_vec_env
 
 @pytest.mark.parametrize("n_envs", [3, 6, 7, 16, 96])
 def test_rows_follow_the_weights_and_every_part_has_one(n_envs):
-    parts = (TaskPart("UAVPayload-v0"), TaskPart("UAVPayloadHover-v0", weight=2.0), TaskPart("UAVPayload-v0", weight=0.5))
+    parts = (
+        TaskPart("UAVPayload-v0"),
+        TaskPart("UAVPayloadHover-v0", weight=2.0),
+        TaskPart("UAVPayload-v0", weight=0.5),
+    )
     rows = split_rows(n_envs, parts)
     assert sum(rows) == n_envs and min(rows) >= 1
     exact = n_envs * np.array([1.0, 2.0, 0.5]) / 3.5
