@@ -96,23 +96,28 @@ def test_rerun_reuses_blocks_and_other_scenarios_are_kept(bench, tmp_path, capsy
     assert {r["scenario"] for r in _csv(out / "summary.csv")} == {"paper", "gusts", "turbulence"}
 
 
-def test_changed_normalization_statistics_change_the_fingerprint(bench, tmp_path, capsys):
-    out, policy = tmp_path / "copy", tmp_path / "policy"
-    shutil.copytree(bench, out)
-    shutil.copytree(RESIDUAL, policy)
+def test_changed_normalization_statistics_change_the_fingerprint(tmp_path, capsys):
+    """A policy's normalization statistics are part of its block's fingerprint. The residual over
+    Reference-tuned is used: the shipped one over DOBC-tuned outputs zero whatever it observes."""
+    out, policy = tmp_path / "out", tmp_path / "policy"
+    shutil.copytree(PRETRAINED / "residual_reference_tuned", policy)
+    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *SKIP_LEARNED, "--episodes", "2",
+            "--max-episode-steps", "40", "--baselines", "Reference-tuned", "--residual-reference-tuned", str(policy)]  # fmt: skip
+    assert benchmark.main(argv) == 0
+    label = "Residual-Reference-tuned"
+    old = [r for r in _csv(out / "episodes.csv") if r["policy"] == label and r["scenario"] == "paper"]
     stats = policy / "best" / "vecnormalize.npz"
     with np.load(stats) as data:
         arrays = {k: data[k] for k in data.files}
     arrays["obs_mean"] = arrays["obs_mean"] + 0.5
     np.savez(stats, **arrays)
-    argv = ["--out", str(out), "--scenarios", "paper", "--no-plots", *BASE_ARGS, "--residual-dobc-tuned", str(policy)]
     with pytest.raises(SystemExit) as exc:
         benchmark.main(argv)
     assert exc.value.code == 2
-    assert "paper/Residual-DOBC-tuned (policy)" in capsys.readouterr().err
-    old = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC-tuned" and r["scenario"] == "paper"]
+    assert f"paper/{label} (policy)" in capsys.readouterr().err
     assert benchmark.main([*argv, "--overwrite"]) == 0
-    new = [r for r in _csv(out / "episodes.csv") if r["policy"] == "Residual-DOBC-tuned" and r["scenario"] == "paper"]
+    new = [r for r in _csv(out / "episodes.csv") if r["policy"] == label and r["scenario"] == "paper"]
+    assert len(new) == len(old) == 2
     assert [r["iae"] for r in new] != [r["iae"] for r in old]
 
 
