@@ -9,8 +9,8 @@ fails the test, so a new command cannot go untested. Commands that install softw
 server are listed in `NOT_RUN` with the test that covers them.
 
 Then: every command exits 0; no tracked file changed; every new file is under `results/`,
-`runs/` or `dist/` (or a Python or numba cache). The Python examples run too (the video one with a
-short episode) and must print what their comments say.
+`runs/`, `dist/` or `build/` (the wheel's build tree), or is a Python or numba cache. The Python
+examples run too (the video one with a short episode) and must print what their comments say.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ NOT_RUN = {
     "postgresql://": "tests/test_tune.py starts a PostgreSQL server for the shared study",
     "rl_zoo3.train": "tests/test_rl_zoo.py trains with it on a registered id",
 }
-OUTPUT_ROOTS = ("results", "runs", "dist")
+OUTPUT_ROOTS = ("results", "runs", "dist", "build")  # build/: setuptools' work tree of `pip wheel .`, ignored by git
 CACHE_PARTS = ("__pycache__", ".egg-info")
 
 
@@ -173,7 +173,7 @@ def test_readme_commands_run_on_a_clean_checkout(checkout):
     assert all(Path(p).is_relative_to(root) for p in probe.stdout.split())
     assert _digests(root, names) == before, "a README command changed a tracked file"
     stray = sorted(n for n in _all_files(root) - set(names) if not _is_output_or_cache(n))
-    assert not stray, f"README commands wrote outside results/, runs/ and dist/: {stray}"
+    assert not stray, f"README commands wrote outside results/, runs/, dist/ and build/: {stray}"
     assert (root / "results" / "benchmark" / "summary.md").is_file()
     assert (root / "results" / "mine" / "summary.md").is_file()
     assert "mine" in (root / "results" / "mine" / "summary.md").read_text()
